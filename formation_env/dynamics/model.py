@@ -1,0 +1,253 @@
+"""The 6-DOF model in Euler-Lagrange form (seed eq. 19, 28, 30-31, corrected per ERRATA).
+
+    x1 = [p; q_r],  x2 = [v; w_r],  x1_dot = Lambda(x1) x2,
+    M x2_dot + C x2 + D [p; 0] + n = U + W.
+
+This module is the readable reference: batched numpy, one matrix per state. The compiled kernel
+(:mod:`formation_env.dynamics.kernel`) integrates the same equations and is tested equal to
+:func:`derivative_reference`. All inputs are batch-first: states ``(n, 26)``, inputs ``(n, 6)``,
+parameter vectors ``(n, PARAM_SIZE)`` (or one ``(PARAM_SIZE,)`` broadcast).
+
+Translation (ERRATA 12 and "Perturbed leader"), LVLH components, with the frame's angular
+velocity w = [r a_h,l / h, 0, h / r^2] and its rate w_dot (w = [0, 0, nu_dot] for a Keplerian
+leader):
+
+    Ct = 2 m_f S(w)                                    (skew-symmetric)
+    Dt = m_f (S(w_dot) + S(w)^2 + mu / r_f^3 I)        (depends on p through r_f; not symmetric)
+    nt = m_f mu [r_l / r_f^3 - 1 / r_l^2, 0, 0]
+    Ft = F_a + m_f (a_f - a_l)                         (a_l = 0 for the controlled leader)
+
+Rotation (ERRATA "relative rotation, consistent form"), follower body axes, b = R_r^T w_l:
+
+    Cr = J_f S(b) + S(b) J_f - S(J_f (w_r + b))       (skew-symmetric)
+    nr = S(b) J_f b + J_f R_r^T alpha_0                (alpha_0: the leader's angular acceleration
+                                                        not caused by its torques)
+    Ur = tau_f,a ;  Wr = tau_f,d - J_f R_r^T J_l^-1 tau_l,d
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from formation_env.dynamics import layout as L
+from formation_env.dynamics import perturbations as pert
+from formation_env.dynamics.frames import lvlh_basis, quat_mul, quat_T, quat_to_dcm, skew
+
+_EZ = np.array([0.0, 0.0, 1.0])
+
+
+def _mv(A, x):
+    return np.einsum("...ij,...j->...i", A, x)
+
+
+def _mT(A):
+    return np.swapaxes(A, -1, -2)
+
+
+def _broadcast(x, u, prm):
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    n = x.shape[0]
+    u = np.broadcast_to(np.asarray(u, dtype=float), (n, 6))
+    prm = np.broadcast_to(np.asarray(prm, dtype=float), (n, L.PARAM_SIZE))
+    return x, u, prm
+
+
+def _flag(prm, i):
+    return prm[:, i][:, None] != 0.0
+
+
+def leader_kinematics(x, prm):
+    """The leader's orbit quantities for states x (n, 26), params (n, P).
+
+    Returns a dict: ``R_il`` (n, 3, 3) LVLH -> ECI, ``r`` (n,) [m], ``r_dot`` (n,) [m/s],
+    ``h`` (n,) [m^2/s], ``a_l`` (n, 3) the leader's perturbing acceleration in LVLH (zero when
+    controlled) [m/s^2], ``w`` and ``w_dot`` (n, 3) the LVLH frame's angular velocity [rad/s] and
+    acceleration [rad/s^2] in LVLH axes, ``pole`` (n, 3) the Earth's pole in LVLH, ``drag_l``
+    (n, 3) the leader's drag force in ECI [N] (for its drag torque).
+    """
+    mu, re, j2, we = (prm[:, i][:, None] for i in (L.MU, L.RE, L.J2, L.WE))
+    m_l, cda_l = prm[:, L.M_L], prm[:, L.CDA_L]
+    rl, vl = x[:, L.R_L], x[:, L.V_L]
+    rn = np.linalg.norm(rl, axis=-1, keepdims=True)
+    ez = np.broadcast_to(_EZ, rl.shape)
+    use_drag, free = _flag(prm, L.USE_DRAG), _flag(prm, L.LEADER_MODE)
+    a_j2 = pert.j2_acceleration(rl, ez, mu, j2, re) * _flag(prm, L.USE_J2)
+    j_j2 = pert.j2_jerk(rl, vl, ez, mu, j2, re) * _flag(prm, L.USE_J2)
+    a_d = pert.drag_acceleration(rl, vl, ez, cda_l, m_l, we, re) * use_drag
+    a_p = (a_j2 + a_d) * free
+    a_tot = -mu * rl / rn**3 + a_p
+    j_d = pert.drag_jerk(rl, vl, a_tot, ez, cda_l, m_l, we, re) * use_drag
+    j_p = (j_j2 + j_d) * free
+
+    R_il = lvlh_basis(rl, vl)
+    e_r, e_t, e_h = R_il[..., 0], R_il[..., 1], R_il[..., 2]
+    r = rn[:, 0]
+    r_dot = np.sum(rl * vl, -1) / r
+    h = np.linalg.norm(np.cross(rl, vl), axis=-1)
+    a_r, a_t, a_h = (np.sum(a_p * e, -1) for e in (e_r, e_t, e_h))
+    wx = r * a_h / h
+    wz = h / r**2
+    h_dot = r * a_t
+    ah_dot = np.sum(j_p * e_h, -1) - wx * a_t
+    wx_dot = r_dot * a_h / h + r * ah_dot / h - r * a_h * h_dot / h**2
+    wz_dot = a_t / r - 2.0 * h * r_dot / r**3
+    zeros = np.zeros_like(r)
+    return {
+        "R_il": R_il,
+        "r": r,
+        "r_dot": r_dot,
+        "h": h,
+        "a_l": np.stack([a_r, a_t, a_h], -1),
+        "a_l_eci": a_tot,
+        "w": np.stack([wx, zeros, wz], -1),
+        "w_dot": np.stack([wx_dot, zeros, wz_dot], -1),
+        "pole": R_il[:, 2, :],
+        "drag_l": a_d * m_l[:, None],
+    }
+
+
+def leader_attitude(x, prm, kin=None):
+    """Leader attitude quantities: ``R_l_lb`` (n, 3, 3) leader body -> LVLH, ``w_l`` (n, 3) its
+    inertial rate in body axes, ``alpha_0`` (n, 3) its angular acceleration without its torques,
+    ``tau_l`` (n, 3) its disturbance torques (rigid mode only), ``q_il`` (n, 4) its attitude in ECI.
+    """
+    kin = leader_kinematics(x, prm) if kin is None else kin
+    n = x.shape[0]
+    mode = prm[:, L.LEADER_ATTITUDE].astype(int)
+    R_il = kin["R_il"]
+    R_lb = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+    w_l = kin["w"].copy()
+    alpha0 = kin["w_dot"].copy()
+    tau_l = np.zeros((n, 3))
+    q_il = x[:, L.Q_L]
+    R_i_lb = quat_to_dcm(q_il)
+    held = mode == 0
+    other = ~held
+    R_lb[other] = (_mT(R_il) @ R_i_lb)[other]
+    inertial = mode == 1
+    w_l[inertial] = 0.0
+    alpha0[inertial] = 0.0
+    rigid = mode == 2
+    if np.any(rigid):
+        Jl = prm[:, L.J_L].reshape(n, 3, 3)
+        Jl_inv = prm[:, L.JINV_L].reshape(n, 3, 3)
+        wl = x[:, L.W_L]
+        rb = _mv(_mT(R_i_lb), x[:, L.R_L])
+        tq = pert.gravity_gradient_torque(rb, Jl, prm[:, L.MU][:, None]) * _flag(prm, L.USE_GG)
+        dtq = pert.drag_torque(prm[:, L.CP_L], _mv(_mT(R_i_lb), kin["drag_l"]))
+        tq = tq + dtq * (_flag(prm, L.USE_DRAG_TORQUE) & _flag(prm, L.USE_DRAG))
+        a0 = -_mv(Jl_inv, np.cross(wl, _mv(Jl, wl)))
+        w_l[rigid], alpha0[rigid], tau_l[rigid] = wl[rigid], a0[rigid], tq[rigid]
+    if np.any(held):
+        from formation_env.dynamics.frames import dcm_to_quat
+
+        q_il = q_il.copy()
+        q_il[held] = dcm_to_quat(R_il[held])
+    return {"R_l_lb": R_lb, "w_l": w_l, "alpha_0": alpha0, "tau_l": tau_l, "q_il": q_il}
+
+
+def system_matrices(x, u, prm):
+    """The Euler-Lagrange terms at states x (n, 26) under inputs u (n, 6).
+
+    Returns a dict with ``M``, ``C``, ``D`` (n, 6, 6), ``n``, ``U``, ``W`` (n, 6), ``Lambda``
+    (n, 7, 6), and the intermediate ``Ct``, ``Dt``, ``Cr`` (n, 3, 3), ``b`` (n, 3).
+    ``U`` is the input in the model's axes (the force turned into LVLH when it is given in body
+    axes); ``W`` collects the perturbations.
+    """
+    x, u, prm = _broadcast(x, u, prm)
+    n_env = x.shape[0]
+    kin = leader_kinematics(x, prm)
+    att = leader_attitude(x, prm, kin)
+    mu, re, j2, we = (prm[:, i][:, None] for i in (L.MU, L.RE, L.J2, L.WE))
+    m_f = prm[:, L.M_F]
+    Jf = prm[:, L.J_F].reshape(n_env, 3, 3)
+    Jl_inv_ = prm[:, L.JINV_L].reshape(n_env, 3, 3)
+    p, v, q_r, w_r = x[:, L.P], x[:, L.V], x[:, L.Q_R], x[:, L.W_R]
+    r = kin["r"]
+    w, w_dot = kin["w"], kin["w_dot"]
+    rho = p + np.stack([r, 0 * r, 0 * r], -1)
+    r_f = np.linalg.norm(rho, axis=-1)
+    I3 = np.eye(3)
+
+    Ct = 2.0 * m_f[:, None, None] * skew(w)
+    Dt = m_f[:, None, None] * (
+        skew(w_dot) + skew(w) @ skew(w) + (mu[:, 0] / r_f**3)[:, None, None] * I3
+    )
+    nt = m_f[:, None] * mu * np.stack([r / r_f**3 - 1.0 / r**2, 0 * r, 0 * r], -1)
+
+    R_r = quat_to_dcm(q_r)  # follower body -> leader body
+    R_l_fb = att["R_l_lb"] @ R_r
+    b = _mv(_mT(R_r), att["w_l"])
+    Cr = Jf @ skew(b) + skew(b) @ Jf - skew(_mv(Jf, w_r + b))
+    nr = _mv(skew(b) @ Jf, b) + _mv(Jf @ _mT(R_r), att["alpha_0"])
+
+    # perturbations on the follower (LVLH) and the differential ones
+    pole = kin["pole"]
+    v_f = np.stack([kin["r_dot"], kin["h"] / r, 0 * r], -1) + v + np.cross(w, p)
+    a_f = pert.j2_acceleration(rho, pole, mu, j2, re) * _flag(prm, L.USE_J2)
+    a_df = pert.drag_acceleration(rho, v_f, pole, prm[:, L.CDA_F], m_f, we, re)
+    a_df = a_df * _flag(prm, L.USE_DRAG)
+    Ft = m_f[:, None] * (a_f + a_df - kin["a_l"])
+    rho_b = _mv(_mT(R_l_fb), rho)
+    tq = pert.gravity_gradient_torque(rho_b, Jf, mu) * _flag(prm, L.USE_GG)
+    dtq = pert.drag_torque(prm[:, L.CP_F], _mv(_mT(R_l_fb), m_f[:, None] * a_df))
+    tq = tq + dtq * (_flag(prm, L.USE_DRAG_TORQUE) & _flag(prm, L.USE_DRAG))
+    Wr = tq - _mv(Jf @ _mT(R_r) @ Jl_inv_, att["tau_l"])
+
+    force = u[:, :3]
+    body = _flag(prm, L.FORCE_FRAME)
+    force = np.where(body, _mv(R_l_fb, force), force)
+
+    M = np.zeros((n_env, 6, 6))
+    M[:, :3, :3] = m_f[:, None, None] * I3
+    M[:, 3:, 3:] = Jf
+    C = np.zeros((n_env, 6, 6))
+    C[:, :3, :3], C[:, 3:, 3:] = Ct, Cr
+    D = np.zeros((n_env, 6, 6))
+    D[:, :3, :3] = Dt
+    Lam = np.zeros((n_env, 7, 6))
+    Lam[:, :3, :3] = I3
+    Lam[:, 3:, 3:] = quat_T(q_r)
+    return {
+        "M": M,
+        "C": C,
+        "D": D,
+        "n": np.concatenate([nt, nr], -1),
+        "U": np.concatenate([force, u[:, 3:]], -1),
+        "W": np.concatenate([Ft, Wr], -1),
+        "Lambda": Lam,
+        "Ct": Ct,
+        "Dt": Dt,
+        "Cr": Cr,
+        "b": b,
+        "kin": kin,
+        "att": att,
+    }
+
+
+def derivative_reference(x, u, prm):
+    """dx/dt (n, 26) from the matrix form: x2_dot = M^-1 (U + W - C x2 - D [p; 0] - n)."""
+    x, u, prm = _broadcast(x, u, prm)
+    sm = system_matrices(x, u, prm)
+    x2 = np.concatenate([x[:, L.V], x[:, L.W_R]], -1)
+    p0 = np.concatenate([x[:, L.P], np.zeros_like(x[:, L.P])], -1)
+    rhs = sm["U"] + sm["W"] - _mv(sm["C"], x2) - _mv(sm["D"], p0) - sm["n"]
+    x2_dot = np.linalg.solve(sm["M"], rhs[..., None])[..., 0]
+    x1_dot = _mv(sm["Lambda"], x2)
+    kin, att = sm["kin"], sm["att"]
+    dx = np.zeros_like(x)
+    dx[:, L.R_L] = x[:, L.V_L]
+    dx[:, L.V_L] = kin["a_l_eci"]
+    mode = prm[:, L.LEADER_ATTITUDE].astype(int)
+    moving = (mode != 0)[:, None]
+    wl = att["w_l"]
+    dq_l = 0.5 * quat_mul(x[:, L.Q_L], np.concatenate([np.zeros((len(x), 1)), wl], -1))
+    Jl_inv = prm[:, L.JINV_L].reshape(-1, 3, 3)
+    alpha = att["alpha_0"] + _mv(Jl_inv, att["tau_l"])
+    dx[:, L.Q_L] = dq_l * moving
+    dx[:, L.W_L] = alpha * moving
+    dx[:, L.P] = x1_dot[:, :3]
+    dx[:, L.Q_R] = x1_dot[:, 3:]
+    dx[:, L.V] = x2_dot[:, :3]
+    dx[:, L.W_R] = x2_dot[:, 3:]
+    return dx
