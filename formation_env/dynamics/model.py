@@ -31,7 +31,14 @@ import numpy as np
 
 from formation_env.dynamics import layout as L
 from formation_env.dynamics import perturbations as pert
-from formation_env.dynamics.frames import lvlh_basis, quat_mul, quat_T, quat_to_dcm, skew
+from formation_env.dynamics.frames import (
+    dcm_to_quat,
+    lvlh_basis,
+    quat_mul,
+    quat_T,
+    quat_to_dcm,
+    skew,
+)
 
 _EZ = np.array([0.0, 0.0, 1.0])
 
@@ -139,8 +146,6 @@ def leader_attitude(x, prm, kin=None):
         a0 = -_mv(Jl_inv, np.cross(wl, _mv(Jl, wl)))
         w_l[rigid], alpha0[rigid], tau_l[rigid] = wl[rigid], a0[rigid], tq[rigid]
     if np.any(held):
-        from formation_env.dynamics.frames import dcm_to_quat
-
         q_il = q_il.copy()
         q_il[held] = dcm_to_quat(R_il[held])
     return {"R_l_lb": R_lb, "w_l": w_l, "alpha_0": alpha0, "tau_l": tau_l, "q_il": q_il}
