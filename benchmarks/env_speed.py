@@ -1,0 +1,177 @@
+"""Environment throughput: Formation6DOF-v0 beside Gymnasium's Pendulum-v1 and CartPole-v1.
+
+    python benchmarks/env_speed.py            # about a minute
+    python benchmarks/env_speed.py --quick    # shorter runs, noisier figures
+
+Prints, for the machine it runs on:
+
+1. single-env steps/s through ``gym.make`` (all wrappers, actions sampled in advance from the
+   action space, resets included when an episode ends) for Formation6DOF-v0 and Pendulum-v1,
+   and their ratio (target: >= 0.2, i.e. one of our steps costs at most 5 Pendulum steps);
+2. env-steps/s of the vector env (``make_vec(..., vectorization_mode="vector_entry_point")``)
+   at n = 1, 16, 256, 1024 beside CartPole-v1's hand-batched ``CartPoleVectorEnv`` (its vector
+   entry point) and beside ``SyncVectorEnv`` of CartPole-v1 (n single envs in a loop), with
+   the ratios (target at n = 256: >= 2x CartPole's vector env), and the SB3 VecEnv adapter.
+
+Each figure is the best of several interleaved repeats, which is robust to other load on the
+machine; the ratios compare runs made moments apart.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import formation_env  # noqa: F401  (registers Formation6DOF-v0)
+from formation_env.dynamics import kernel
+from formation_env.envs.sb3 import FormationSB3VecEnv
+
+
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def machine() -> str:
+    return (f"{platform.platform()}; CPU {cpu_model()}; {os.cpu_count()} logical cores; "
+            f"Python {platform.python_version()}; numpy {np.__version__}; "
+            f"gymnasium {gym.__version__}")
+
+
+def single_env_runner(env_id, n_actions):
+    env = gym.make(env_id)
+    env.action_space.seed(0)
+    env.reset(seed=0)
+    actions = [env.action_space.sample() for _ in range(n_actions)]
+    for a in actions[:200]:  # warm-up (and numba dispatch)
+        env.step(a)
+
+    def run():
+        t0 = time.perf_counter()
+        for a in actions:
+            _, _, terminated, truncated, _ = env.step(a)
+            if terminated or truncated:
+                env.reset()
+        return len(actions) / (time.perf_counter() - t0)
+
+    return run
+
+
+def vector_runner(make, n, n_steps):
+    env = make(n)
+    env.action_space.seed(0)
+    env.reset(seed=0)
+    actions = [env.action_space.sample() for _ in range(n_steps)]
+    for a in actions[:3]:
+        env.step(a)
+
+    def run():
+        t0 = time.perf_counter()
+        for a in actions:
+            env.step(a)
+        return n * len(actions) / (time.perf_counter() - t0)
+
+    return run
+
+
+def sb3_runner(n, n_steps):
+    env = FormationSB3VecEnv(n, seed=0)
+    env.action_space.seed(0)
+    env.reset()
+    actions = [np.stack([env.action_space.sample() for _ in range(n)]) for _ in range(n_steps)]
+    env.step(actions[0])
+
+    def run():
+        t0 = time.perf_counter()
+        for a in actions:
+            env.step(a)
+        return n * len(actions) / (time.perf_counter() - t0)
+
+    return run
+
+
+def kernel_runner(n, n_steps):
+    from formation_env.simulation import seed_scenario
+
+    prm, x0 = seed_scenario(leader_mode="free")
+    X = np.ascontiguousarray(np.tile(x0, (n, 1)))
+    U = np.zeros((n, 6))
+    P = np.ascontiguousarray(np.tile(prm.pack(), (n, 1)))
+    out = np.empty_like(X)
+    kernel.rk4_batch(X, U, P, 1.0, 2, out)
+
+    def run():
+        t0 = time.perf_counter()
+        for _ in range(n_steps):
+            kernel.rk4_batch(X, U, P, 1.0, 2, out)
+        return n * n_steps / (time.perf_counter() - t0)
+
+    return run
+
+
+def best_of(runners, repeats):
+    """Interleave the runners ``repeats`` times; the best throughput of each."""
+    best = [0.0] * len(runners)
+    for _ in range(repeats):
+        for k, run in enumerate(runners):
+            best[k] = max(best[k], run())
+    return best
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="shorter runs")
+    args = ap.parse_args()
+    repeats = 3 if args.quick else 5
+    n_single = 5000 if args.quick else 20000
+
+    print(f"machine: {machine()}")
+    print()
+    ours, pend = best_of([single_env_runner("Formation6DOF-v0", n_single),
+                          single_env_runner("Pendulum-v1", n_single)], repeats)
+    print("single env through gym.make (steps/s; actions sampled in advance)")
+    print(f"  Formation6DOF-v0 {ours:12,.0f}   ({1e6 / ours:6.1f} us/step)")
+    print(f"  Pendulum-v1      {pend:12,.0f}   ({1e6 / pend:6.1f} us/step)")
+    print(f"  ratio Formation6DOF / Pendulum = {ours / pend:.2f}x (target >= 0.2x); "
+          f"our step costs {pend / ours:.2f} Pendulum steps")
+    print()
+    print("vector envs (env-steps/s)")
+    head = (f"  {'n':>5} {'Formation vec':>14} {'SB3 VecEnv':>12} {'kernel only':>12} "
+            f"{'CartPole vec':>13} {'CartPole sync':>14} {'vs vec':>7} {'vs sync':>8}")
+    print(head)
+    for n in (1, 16, 256, 1024):
+        steps = max(20, min(2000, 40000 // n))
+        sync_steps = max(5, steps // 8)
+        runners = [
+            vector_runner(lambda k: gym.make_vec("Formation6DOF-v0", num_envs=k,
+                                                 vectorization_mode="vector_entry_point"),
+                          n, steps),
+            sb3_runner(n, steps),
+            kernel_runner(n, steps),
+            vector_runner(lambda k: gym.make_vec("CartPole-v1", num_envs=k,
+                                                 vectorization_mode="vector_entry_point"),
+                          n, steps),
+            vector_runner(lambda k: gym.make_vec("CartPole-v1", num_envs=k,
+                                                 vectorization_mode="sync"),
+                          n, sync_steps),
+        ]
+        vec, sb3, kern, cp_vec, cp_sync = best_of(runners, repeats)
+        print(f"  {n:>5} {vec:14,.0f} {sb3:12,.0f} {kern:12,.0f} {cp_vec:13,.0f} "
+              f"{cp_sync:14,.0f} {vec / cp_vec:6.2f}x {vec / cp_sync:7.2f}x")
+    print("  (target at n = 256: Formation vec >= 2x CartPole's vector env; 'kernel only' is the "
+          "bare RK4 call, the ceiling of any adapter)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,575 @@
+"""The functional core of the Formation6DOF environment: pure, batch-first, no Gymnasium.
+
+Both adapters (:mod:`formation_env.envs.formation` at batch size 1, :mod:`formation_env.envs.vector`
+and :mod:`formation_env.envs.sb3` at batch size n) are thin layers over four functions:
+
+* :func:`initial` ``(rng, params, n) -> State`` -- draw n start states (and targets);
+* :func:`step` ``(state, action, params) -> Step`` -- one control step of every env: clip and
+  scale the action, RK4 with zero-order hold (the physics kernel), then observation, reward and
+  its terms, termination and success, all in one compiled pass;
+* :func:`observation`, :func:`reward` ``-> (reward, terms)``, :func:`terminal` -- the same pass
+  exposed piecewise, for analysis and tests.
+
+Nothing is mutated: every call returns new arrays. The episode clock, time limit and auto-reset
+belong to the adapters. Units are SI except where a name says ``_deg``.
+
+State (:class:`State`), batch n:
+    x (n, 26) the physical state (:mod:`formation_env.dynamics.layout`); target (n, 7) p_d [m]
+    (LVLH) and q_d (follower body relative to leader body, scalar first); held (n,) int64 the
+    consecutive steps inside the success tolerances; delta_v (n,) [m/s] used so far.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import IntEnum
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from formation_env.config import EnvConfig
+from formation_env.dynamics import kernel
+from formation_env.dynamics import layout as L
+from formation_env.dynamics.frames import dcm_to_quat, lvlh_basis, quat_mul, rotvec_to_quat
+from formation_env.dynamics.model import leader_kinematics
+from formation_env.dynamics.state import co_moving_velocity
+
+# The compiled pass indexes the state with literals; fail loudly if the layout ever moves.
+_NX = 26
+assert (L.STATE_SIZE, L.R_L, L.V_L, L.P, L.V, L.Q_R, L.W_R) == (
+    _NX, slice(0, 3), slice(3, 6), slice(13, 16), slice(16, 19), slice(19, 23), slice(23, 26)
+), "formation_env.core assumes the state layout of formation_env.dynamics.layout v1"
+
+# --- reward terms, in the order of ``Step.terms`` (info keys are "reward_" + name) ---------------
+TERM_NAMES = (
+    "position",
+    "attitude",
+    "velocity",
+    "rate",
+    "position_fine",
+    "attitude_fine",
+    "ctrl",
+    "terminal",
+)
+N_TERMS = len(TERM_NAMES)
+
+# --- termination reasons (bit flags in Step.reason) ---------------------------------------------
+COLLISION, ESCAPE, TUMBLING, NONFINITE = 1, 2, 4, 8
+REASONS = {COLLISION: "collision", ESCAPE: "escape", TUMBLING: "tumbling", NONFINITE: "nonfinite"}
+
+# --- observation layout ---------------------------------------------------------------------------
+OBS_NAMES = (
+    ("e_p", 3), ("v", 3), ("q_e", 4), ("w_r", 3), ("phase", 2),
+    ("e_p_fine", 3), ("v_fine", 3), ("phi_fine", 3), ("w_r_fine", 3),
+)
+OBS_BASE = 27
+OBS_TARGET = 7
+
+# --- packed coefficient vector (read by the compiled pass; indices K.<NAME>) ------------------
+K = IntEnum(
+    "K",
+    "MU M_F DT F_SCALE T_SCALE "  # mu [m^3/s^2], follower mass [kg], step [s], limits [N, N m]
+    "K_P V_MAX K_Q W_MAX "  # guidance gains [1/s] and limits [m/s, rad/s]
+    "W_POS S_POS W_ATT W_VEL S_VEL W_RATE S_RATE "  # linear terms: weights and scales
+    "KP1 SP1 KP2 SP2 KA1 SA1 KA2 SA2 "  # kernels: weights, scales [m] / [rad]
+    "W_FORCE W_TORQUE R_MAX GAMMA "  # effort weights, largest reward, terminal gamma
+    "KEEP_OUT ESCAPE MAX_RATE "  # episode-end limits [m, m, rad/s]
+    "TOL_P TOL_V TOL_A TOL_W HOLD_STEPS "  # success tolerances [m, m/s, rad, rad/s], steps
+    "O_POS O_VEL O_RATE F_POS F_VEL F_ANG F_RATE O_TARGET O_CLIP "  # observation scales
+    "RANDOMIZE",  # 1.0 with a randomised target
+    start=0,
+)
+
+# --- per-step record (Step.record columns) --------------------------------------------------------
+(R_REWARD, R_TERMS0) = (0, 1)
+R_POS_ERR = 1 + N_TERMS  # m
+R_VEL_ERR = R_POS_ERR + 1  # m/s, |v|
+R_ATT_ERR = R_POS_ERR + 2  # deg
+R_RATE_ERR = R_POS_ERR + 3  # deg/s, |w_r|
+R_DIST_LEADER = R_POS_ERR + 4  # m, |p|
+RECORD_SIZE = R_POS_ERR + 5
+
+
+class Params(NamedTuple):
+    """Everything :func:`step` needs, derived once from an :class:`EnvConfig`.
+
+    Attributes:
+        config: the source configuration.
+        model: (PARAM_SIZE,) packed physics parameters (:meth:`ModelParams.pack`).
+        coef: packed task, reward and observation constants.
+        action_scale: (6,) physical units per unit action [N, N, N, N m, N m, N m].
+        dt: control step [s]; substeps: RK4 substeps per step.
+        obs_dim: observation length (27, or 34 with a randomised target).
+    """
+
+    config: EnvConfig
+    model: np.ndarray
+    coef: np.ndarray
+    action_scale: np.ndarray
+    dt: float
+    substeps: int
+    obs_dim: int
+
+
+class State(NamedTuple):
+    """A batch of env states (see the module docstring)."""
+
+    x: np.ndarray
+    target: np.ndarray
+    held: np.ndarray
+    delta_v: np.ndarray
+
+
+class Step(NamedTuple):
+    """What :func:`step` returns for a batch of n envs.
+
+    Attributes:
+        state: the new :class:`State`.
+        observation: (n, obs_dim) float32.
+        reward: (n,) float64, the sum of ``terms``.
+        terms: (n, N_TERMS) float64, in the order of :data:`TERM_NAMES`.
+        terminated: (n,) bool.
+        reason: (n,) int64 bit flags (:data:`REASONS`), 0 when not terminated.
+        is_success: (n,) bool: the success tolerances have held for the hold time.
+        record: (n, RECORD_SIZE) float64: reward, terms, position error [m], speed |v| [m/s],
+            attitude error [deg], rate |w_r| [deg/s], distance to the leader [m].
+        action: (n, 6) float64, the clipped action that was applied.
+    """
+
+    state: State
+    observation: np.ndarray
+    reward: np.ndarray
+    terms: np.ndarray
+    terminated: np.ndarray
+    reason: np.ndarray
+    is_success: np.ndarray
+    record: np.ndarray
+    action: np.ndarray
+
+
+def make_params(config: EnvConfig) -> Params:
+    """Derive :class:`Params` from a validated :class:`EnvConfig`."""
+    sc, task, rw, ob = config.scenario, config.task, config.reward, config.observation
+    model = sc.model_params().pack()
+    act = sc.actuators
+    scale = np.array([act.max_force] * 3 + [act.max_torque] * 3)
+    c = np.zeros(len(K))
+    deg = math.pi / 180.0
+    values = {
+        "MU": model[L.MU], "M_F": sc.follower.mass, "DT": sc.dt,
+        "F_SCALE": act.max_force, "T_SCALE": act.max_torque,
+        "K_P": rw.guidance_position_gain, "V_MAX": rw.guidance_max_speed,
+        "K_Q": rw.guidance_attitude_gain, "W_MAX": rw.guidance_max_rate,
+        "W_POS": rw.position_weight, "S_POS": rw.position_scale,
+        "W_ATT": rw.attitude_weight,
+        "W_VEL": rw.velocity_weight, "S_VEL": rw.velocity_scale,
+        "W_RATE": rw.rate_weight, "S_RATE": rw.rate_scale,
+        "KP1": rw.position_kernel_weights[0], "SP1": rw.position_kernel_scales[0],
+        "KP2": rw.position_kernel_weights[1], "SP2": rw.position_kernel_scales[1],
+        "KA1": rw.attitude_kernel_weights[0], "SA1": rw.attitude_kernel_scales_deg[0] * deg,
+        "KA2": rw.attitude_kernel_weights[1], "SA2": rw.attitude_kernel_scales_deg[1] * deg,
+        "W_FORCE": rw.force_weight, "W_TORQUE": rw.torque_weight,
+        "R_MAX": rw.max_reward, "GAMMA": rw.terminal_gamma,
+        "KEEP_OUT": task.keep_out_radius, "ESCAPE": task.escape_radius,
+        "MAX_RATE": task.max_rate,
+        "TOL_P": task.success_position, "TOL_V": task.success_velocity,
+        "TOL_A": task.success_attitude_deg * deg, "TOL_W": task.success_rate_deg * deg,
+        "HOLD_STEPS": max(1, math.ceil(task.success_hold_time / sc.dt - 1e-9)),
+        "O_POS": ob.position_scale, "O_VEL": ob.velocity_scale, "O_RATE": ob.rate_scale,
+        "F_POS": ob.fine_position, "F_VEL": ob.fine_velocity, "F_ANG": ob.fine_angle,
+        "F_RATE": ob.fine_rate, "O_TARGET": ob.target_scale, "O_CLIP": ob.clip,
+        "RANDOMIZE": float(task.randomize_target),
+    }
+    assert set(values) == set(K.__members__), "every coefficient is set"
+    for name, v in values.items():
+        c[K[name]] = v
+    obs_dim = OBS_BASE + (OBS_TARGET if task.randomize_target else 0)
+    return Params(config, model, c, scale, float(sc.dt), int(sc.substeps), obs_dim)
+
+
+def observation_bounds(params: Params):
+    """(low, high) float32 arrays of the observation Box."""
+    clip = params.coef[K.O_CLIP]
+    high = np.ones(params.obs_dim, dtype=np.float32)
+    for sl in (slice(0, 6), slice(10, 13)):
+        high[sl] = clip
+    if params.obs_dim > OBS_BASE:
+        high[OBS_BASE:OBS_BASE + 3] = clip
+    return -high, high
+
+
+# --- start states ---------------------------------------------------------------------------------
+def _draw(rng, cfg: EnvConfig):
+    """One env's random numbers, in a fixed order (see :func:`initial`): a (23,) row."""
+    orbit, task = cfg.scenario.orbit, cfg.task
+    row = np.zeros(23)
+    row[0] = rng.uniform(orbit.true_anomaly_deg[0], orbit.true_anomaly_deg[1])
+    row[1:13] = rng.uniform(-1.0, 1.0, 12)  # position, velocity, attitude, rate noise
+    if task.randomize_target:
+        row[13:16] = rng.uniform(-1.0, 1.0, 3)  # target position
+        row[16:19] = rng.normal(size=3)  # target rotation axis
+        row[19] = rng.uniform(0.0, 1.0)  # target rotation angle (fraction of the range)
+    return row
+
+
+def leader_orbit_states(params: Params, nu):
+    """The leader's ECI position [m] and velocity [m/s], (k, 3) each, at true anomalies nu (k,)
+    [rad] on the configured orbit (ERRATA 3-4), written out elementwise so that every row is
+    independent of the batch size."""
+    orbit = params.config.scenario.orbit
+    deg = math.pi / 180.0
+    mu = params.model[L.MU]
+    e, a = orbit.eccentricity, orbit.semi_major_axis
+    l = a * (1.0 - e * e)
+    h = math.sqrt(mu * l)
+    cO, sO = math.cos(orbit.raan_deg * deg), math.sin(orbit.raan_deg * deg)
+    ci, si = math.cos(orbit.inclination_deg * deg), math.sin(orbit.inclination_deg * deg)
+    u = orbit.argp_deg * deg + nu
+    cu, su = np.cos(u), np.sin(u)
+    e_r = np.stack([cO * cu - sO * su * ci, sO * cu + cO * su * ci, su * si], -1)
+    e_t = np.stack([-cO * su - sO * cu * ci, -sO * su + cO * cu * ci, cu * si], -1)
+    k = 1.0 + e * np.cos(nu)
+    r = (l / k)[:, None] * e_r
+    v = (mu / h) * ((e * np.sin(nu))[:, None] * e_r + k[:, None] * e_t)
+    return r, v
+
+
+def initial(rng: np.random.Generator, params: Params | EnvConfig, n: int = 1) -> State:
+    """Draw ``n`` start states from ``rng``, one env after another.
+
+    Per env, in this order: the true anomaly (uniform in ``orbit.true_anomaly_deg``), twelve
+    uniforms in [-1, 1] (position, velocity, attitude and rate noise), and -- with a randomised
+    target -- three uniforms (target position), three normals (rotation axis) and one uniform
+    (rotation angle). See :func:`initial_from` for one generator per env.
+    """
+    return initial_from([rng] * n, params)
+
+
+def initial_from(rngs, params: Params | EnvConfig) -> State:
+    """One start state per generator in ``rngs`` (env i drawn from ``rngs[i]``).
+
+    The random numbers are drawn env by env; the physics is then computed for all rows at once
+    with row-independent operations, so each row equals ``initial(rngs[i], params, 1)``.
+    """
+    if isinstance(params, EnvConfig):
+        params = make_params(params)
+    cfg = params.config
+    task, sc = cfg.task, cfg.scenario
+    n = len(rngs)
+    deg = math.pi / 180.0
+    D = np.array([_draw(g, cfg) for g in rngs]).reshape(n, 23)
+    x = np.zeros((n, L.STATE_SIZE))
+    r, v = leader_orbit_states(params, D[:, 0] * deg)
+    x[:, L.R_L], x[:, L.V_L] = r, v
+    x[:, L.P] = np.asarray(task.start_position) + D[:, 1:4] * task.start_position_noise
+    x[:, L.Q_L] = (1.0, 0.0, 0.0, 0.0)
+    x[:, L.Q_R] = rotvec_to_quat(D[:, 7:10] * (task.start_attitude_noise_deg * deg))
+    x[:, L.W_R] = D[:, 10:13] * (task.start_rate_noise_deg * deg)
+    model = np.broadcast_to(params.model[-1] if params.model.ndim == 2 else params.model,
+                            (n, L.PARAM_SIZE))
+    x[:, L.V] = co_moving_velocity(x, model) + D[:, 4:7] * task.start_velocity_noise
+    if sc.leader_attitude != "lvlh":
+        # the leader body starts aligned with LVLH (turning with it when rigid)
+        x[:, L.Q_L] = dcm_to_quat(lvlh_basis(r, v))
+        if sc.leader_attitude == "rigid":
+            x[:, L.W_L] = leader_kinematics(x, model)["w"]
+    target = np.zeros((n, 7))
+    target[:, :3] = task.target_position
+    target[:, 3:] = task.target_quaternion
+    if task.randomize_target:
+        target[:, :3] += D[:, 13:16] * task.target_position_range
+        axis = D[:, 16:19] / np.maximum(np.linalg.norm(D[:, 16:19], axis=1), 1e-300)[:, None]
+        angle = D[:, 19] * (task.target_attitude_range_deg * deg)
+        dq = rotvec_to_quat(axis * angle[:, None])
+        target[:, 3:] = quat_mul(np.asarray(task.target_quaternion), dq)
+    return State(x, target, np.zeros(n, dtype=np.int64), np.zeros(n))
+
+
+def from_physical(x, params: Params, target=None) -> State:
+    """A :class:`State` from given physical states x (n, 26) (and targets (n, 7))."""
+    x = np.array(x, dtype=np.float64, ndmin=2)
+    if x.shape[1:] != (L.STATE_SIZE,) or not np.all(np.isfinite(x)):
+        raise ValueError(f"state must be finite with shape (n, {L.STATE_SIZE}), got {x.shape}")
+    n = x.shape[0]
+    if target is None:
+        t = params.config.task
+        target = np.broadcast_to(np.r_[t.target_position, t.target_quaternion], (n, 7))
+    target = np.array(target, dtype=np.float64, ndmin=2)
+    if target.shape != (n, 7) or not np.all(np.isfinite(target)):
+        raise ValueError(f"target must be finite with shape ({n}, 7), got {target.shape}")
+    return State(x, np.ascontiguousarray(target), np.zeros(n, dtype=np.int64), np.zeros(n))
+
+
+# --- the compiled pass ---------------------------------------------------------------------------
+@njit(cache=True)
+def _prepare_action(A, scale, clipped, U):
+    """Clip A (n, 6) to [-1, 1] into ``clipped`` and scale into U; return the non-finite count."""
+    bad = 0
+    for i in range(A.shape[0]):
+        for j in range(6):
+            a = A[i, j]
+            if not np.isfinite(a):
+                bad += 1
+                a = 0.0
+            elif a > 1.0:
+                a = 1.0
+            elif a < -1.0:
+                a = -1.0
+            clipped[i, j] = a
+            U[i, j] = a * scale[j]
+    return bad
+
+
+@njit(cache=True, inline="always")
+def _clip(v, c):
+    return c if v > c else (-c if v < -c else v)
+
+
+@njit(cache=True)
+def _evaluate(X0, X, A, T, held0, dv0, c, first, obs, rec, reason, success, held, dv):
+    """Post-step evaluation of each env (in place on the fresh outputs).
+
+    X0 (n, 26) the states before the step, X (n, 26) after it (a non-finite row is replaced by
+    its X0 row); A (n, 6) the clipped action; T (n, 7) targets; held0, dv0 the previous counters;
+    c the coefficient vector; ``first`` marks a reset (no termination reward, counters zeroed).
+    """
+    n = X.shape[0]
+    clip = c[K.O_CLIP]
+    for i in range(n):
+        x = X[i]
+        finite = True
+        for j in range(_NX):
+            if not np.isfinite(x[j]):
+                finite = False
+                break
+        if not finite:
+            for j in range(_NX):
+                x[j] = X0[i, j]
+        # pose errors
+        ex, ey, ez = x[13] - T[i, 0], x[14] - T[i, 1], x[15] - T[i, 2]
+        d = math.sqrt(ex * ex + ey * ey + ez * ez)
+        vx, vy, vz = x[16], x[17], x[18]
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        # q_e = conj(q_d) (x) q_r: follower body relative to the desired body
+        a0, a1, a2, a3 = T[i, 3], -T[i, 4], -T[i, 5], -T[i, 6]
+        b0, b1, b2, b3 = x[19], x[20], x[21], x[22]
+        e0 = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
+        e1 = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
+        e2 = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
+        e3 = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
+        # q ~ -q: scalar part made non-negative, ties (eta = 0) broken on the vector part
+        flip = e0 < 0.0 or (e0 == 0.0 and (e1 < 0.0 or (e1 == 0.0 and (
+            e2 < 0.0 or (e2 == 0.0 and e3 < 0.0)))))
+        if flip:
+            e0, e1, e2, e3 = -e0, -e1, -e2, -e3
+        nq = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3)
+        e0, e1, e2, e3 = e0 / nq, e1 / nq, e2 / nq, e3 / nq
+        s = math.sqrt(e1 * e1 + e2 * e2 + e3 * e3)
+        theta = 2.0 * math.atan2(s, e0)
+        k = theta / s if s > 1e-12 else 2.0 / e0
+        px, py, pz = k * e1, k * e2, k * e3
+        wx, wy, wz = x[23], x[24], x[25]
+        rate = math.sqrt(wx * wx + wy * wy + wz * wz)
+        # guidance field: v_c = -sat(k_p e_p, v_max), w_c = -sat(k_q phi, w_max)
+        g = c[K.K_P]
+        if g * d > c[K.V_MAX]:
+            g = c[K.V_MAX] / d
+        mx, my, mz = vx + g * ex, vy + g * ey, vz + g * ez
+        vel_mis = math.sqrt(mx * mx + my * my + mz * mz)
+        g = c[K.K_Q]
+        if g * theta > c[K.W_MAX]:
+            g = c[K.W_MAX] / theta
+        mx, my, mz = wx + g * px, wy + g * py, wz + g * pz
+        rate_mis = math.sqrt(mx * mx + my * my + mz * mz)
+        # reward terms
+        t_pos = -c[K.W_POS] * d / c[K.S_POS]
+        t_att = -c[K.W_ATT] * theta / math.pi
+        t_vel = -c[K.W_VEL] * vel_mis / c[K.S_VEL]
+        t_rate = -c[K.W_RATE] * rate_mis / c[K.S_RATE]
+        t_pk = c[K.KP1] * math.exp(-d / c[K.SP1]) + c[K.KP2] * math.exp(-d / c[K.SP2])
+        t_ak = c[K.KA1] * math.exp(-theta / c[K.SA1]) + c[K.KA2] * math.exp(-theta / c[K.SA2])
+        af = math.sqrt(A[i, 0] ** 2 + A[i, 1] ** 2 + A[i, 2] ** 2)
+        at = math.sqrt(A[i, 3] ** 2 + A[i, 4] ** 2 + A[i, 5] ** 2)
+        t_ctrl = -(c[K.W_FORCE] * af + c[K.W_TORQUE] * at)
+        dense = t_pos + t_att + t_vel + t_rate + t_pk + t_ak + t_ctrl
+        # episode end
+        dl = math.sqrt(x[13] * x[13] + x[14] * x[14] + x[15] * x[15])
+        code = 0
+        if dl < c[K.KEEP_OUT]:
+            code |= COLLISION
+        if d > c[K.ESCAPE]:
+            code |= ESCAPE
+        if rate > c[K.MAX_RATE]:
+            code |= TUMBLING
+        if not finite:
+            code |= NONFINITE
+        t_term = 0.0
+        if code != 0 and not first:
+            # never pays: worse than receiving min(r, 0) forever, by the largest reward forever
+            t_term = (min(dense, 0.0) - c[K.R_MAX]) / (1.0 - c[K.GAMMA])
+        reason[i] = code
+        # success counter, delta-v
+        within = (d <= c[K.TOL_P] and speed <= c[K.TOL_V] and theta <= c[K.TOL_A]
+                  and rate <= c[K.TOL_W])
+        if first:
+            h = 0
+            dvi = 0.0
+        else:
+            h = held0[i] + 1 if within else 0
+            dvi = dv0[i] + c[K.F_SCALE] * af * c[K.DT] / c[K.M_F]
+        held[i] = h
+        dv[i] = dvi
+        success[i] = h >= c[K.HOLD_STEPS] and code == 0
+        r = rec[i]
+        r[0] = dense + t_term
+        r[1], r[2], r[3], r[4] = t_pos, t_att, t_vel, t_rate
+        r[5], r[6], r[7], r[8] = t_pk, t_ak, t_ctrl, t_term
+        r[R_POS_ERR] = d
+        r[R_VEL_ERR] = speed
+        r[R_ATT_ERR] = theta * (180.0 / math.pi)
+        r[R_RATE_ERR] = rate * (180.0 / math.pi)
+        r[R_DIST_LEADER] = dl
+        # orbital phase from the leader's osculating orbit
+        rx, ry, rz, ux, uy, uz = x[0], x[1], x[2], x[3], x[4], x[5]
+        hx, hy, hz = ry * uz - rz * uy, rz * ux - rx * uz, rx * uy - ry * ux
+        rn = math.sqrt(rx * rx + ry * ry + rz * rz)
+        mu = c[K.MU]
+        qx = (uy * hz - uz * hy) / mu - rx / rn
+        qy = (uz * hx - ux * hz) / mu - ry / rn
+        qz = (ux * hy - uy * hx) / mu - rz / rn
+        ecc = math.sqrt(qx * qx + qy * qy + qz * qz)
+        if ecc > 1e-9:
+            hn = math.sqrt(hx * hx + hy * hy + hz * hz)
+            cos_nu = (qx * rx + qy * ry + qz * rz) / (ecc * rn)
+            cx, cy, cz = qy * rz - qz * ry, qz * rx - qx * rz, qx * ry - qy * rx
+            sin_nu = (hx * cx + hy * cy + hz * cz) / (hn * ecc * rn)
+        else:
+            cos_nu, sin_nu = 1.0, 0.0
+        o = obs[i]
+        o[0] = _clip(ex / c[K.O_POS], clip)
+        o[1] = _clip(ey / c[K.O_POS], clip)
+        o[2] = _clip(ez / c[K.O_POS], clip)
+        o[3] = _clip(vx / c[K.O_VEL], clip)
+        o[4] = _clip(vy / c[K.O_VEL], clip)
+        o[5] = _clip(vz / c[K.O_VEL], clip)
+        o[6], o[7], o[8], o[9] = e0, e1, e2, e3
+        o[10] = _clip(wx / c[K.O_RATE], clip)
+        o[11] = _clip(wy / c[K.O_RATE], clip)
+        o[12] = _clip(wz / c[K.O_RATE], clip)
+        o[13] = _clip(cos_nu, 1.0)
+        o[14] = _clip(sin_nu, 1.0)
+        o[15] = math.tanh(ex / c[K.F_POS])
+        o[16] = math.tanh(ey / c[K.F_POS])
+        o[17] = math.tanh(ez / c[K.F_POS])
+        o[18] = math.tanh(vx / c[K.F_VEL])
+        o[19] = math.tanh(vy / c[K.F_VEL])
+        o[20] = math.tanh(vz / c[K.F_VEL])
+        o[21] = math.tanh(px / c[K.F_ANG])
+        o[22] = math.tanh(py / c[K.F_ANG])
+        o[23] = math.tanh(pz / c[K.F_ANG])
+        o[24] = math.tanh(wx / c[K.F_RATE])
+        o[25] = math.tanh(wy / c[K.F_RATE])
+        o[26] = math.tanh(wz / c[K.F_RATE])
+        if c[K.RANDOMIZE] != 0.0:
+            o[27] = _clip(T[i, 0] / c[K.O_TARGET], clip)
+            o[28] = _clip(T[i, 1] / c[K.O_TARGET], clip)
+            o[29] = _clip(T[i, 2] / c[K.O_TARGET], clip)
+            t0, t1, t2, t3 = T[i, 3], T[i, 4], T[i, 5], T[i, 6]
+            if t0 < 0.0 or (t0 == 0.0 and (t1 < 0.0 or (t1 == 0.0 and (
+                    t2 < 0.0 or (t2 == 0.0 and t3 < 0.0))))):
+                t0, t1, t2, t3 = -t0, -t1, -t2, -t3
+            o[30], o[31], o[32], o[33] = t0, t1, t2, t3
+
+
+def _run(x0, x, clipped, state: State, params: Params, first):
+    n = x.shape[0]
+    obs = np.empty((n, params.obs_dim), dtype=np.float32)
+    rec = np.empty((n, RECORD_SIZE))
+    reason = np.empty(n, dtype=np.int64)
+    success = np.empty(n, dtype=np.bool_)
+    held = np.empty(n, dtype=np.int64)
+    dv = np.empty(n)
+    _evaluate(x0, x, clipped, state.target, state.held, state.delta_v, params.coef, first,
+              obs, rec, reason, success, held, dv)
+    new = State(x, state.target, held, dv)
+    return Step(new, obs, rec[:, R_REWARD], rec[:, R_TERMS0:R_TERMS0 + N_TERMS], reason != 0,
+                reason, success, rec, clipped)
+
+
+def check_action(action, n):
+    """The action as a float64 (n, 6) array, or ValueError for a wrong shape or type."""
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"action must be numeric with shape ({n}, 6), got {action!r}") from None
+    if a.shape != (n, 6):
+        if n == 1 and a.shape == (6,):
+            return a.reshape(1, 6)
+        raise ValueError(f"action must have shape ({n}, 6), got {a.shape}")
+    return a
+
+
+def step(state: State, action, params: Params) -> Step:
+    """One control step of every env.
+
+    ``action`` (n, 6) in [-1, 1] (force per axis then torque per axis, in units of the actuator
+    limits); finite values outside [-1, 1] are clipped, a non-finite value is a ValueError.
+    The force is in the axes of ``scenario.actuators.force_frame``, the torque in body axes.
+    """
+    n = state.x.shape[0]
+    a = check_action(action, n)
+    clipped = np.empty((n, 6))
+    u = np.empty((n, 6))
+    bad = _prepare_action(a, params.action_scale, clipped, u)
+    if bad:
+        raise ValueError(f"action must be finite, got {a.tolist()}")
+    model = params.model
+    if model.ndim == 1 or model.shape[0] != n:
+        model = np.ascontiguousarray(np.broadcast_to(model, (n, L.PARAM_SIZE)))
+    x = np.empty_like(state.x)
+    kernel.rk4_batch(state.x, u, model, params.dt, params.substeps, x)
+    return _run(state.x, x, clipped, state, params, False)
+
+
+def evaluate_initial(state: State, params: Params) -> Step:
+    """Observation and reward terms of start states (zero action, no termination reward)."""
+    n = state.x.shape[0]
+    x = state.x.copy()
+    z = np.zeros((n, 6))
+    return _run(state.x, x, z, state, params, True)
+
+
+def observation(state: State, params: Params) -> np.ndarray:
+    """The observation (n, obs_dim) float32 of states."""
+    return evaluate_initial(state, params).observation
+
+
+def reward(state: State, action, next_state: State, params: Params):
+    """``(reward (n,), terms (n, N_TERMS))`` of the transition state -> next_state under action
+    (the termination reward included when next_state is terminal)."""
+    n = state.x.shape[0]
+    clipped = np.empty((n, 6))
+    if _prepare_action(check_action(action, n), params.action_scale, clipped, np.empty((n, 6))):
+        raise ValueError("action must be finite")
+    st = State(next_state.x, next_state.target, state.held, state.delta_v)
+    res = _run(state.x, next_state.x.copy(), clipped, st, params, False)
+    return res.reward, res.terms
+
+
+def terminal(state: State, params: Params):
+    """``(terminated (n,) bool, reason (n,) int64 bit flags)`` of states."""
+    res = evaluate_initial(state, params)
+    return res.reason != 0, res.reason
+
+
+def _reason_names(code: int) -> str:
+    return "+".join(name for bit, name in REASONS.items() if code & bit)
+
+
+_REASON_NAMES = tuple(_reason_names(c) for c in range(16))
+
+
+def reason_names(code: int) -> str:
+    """``"collision"``, ``"escape"``, ... joined with ``"+"``; ``""`` for 0."""
+    return _REASON_NAMES[code]

@@ -1,0 +1,12 @@
+"""Gymnasium and Stable-Baselines3 adapters of the functional core (:mod:`formation_env.core`).
+
+* :class:`~formation_env.envs.formation.Formation6DOFEnv` -- ``gym.make("Formation6DOF-v0")``;
+* :class:`~formation_env.envs.vector.Formation6DOFVectorEnv` -- its ``vector_entry_point``;
+* :class:`~formation_env.envs.sb3.FormationSB3VecEnv` -- an SB3 ``VecEnv`` (import
+  ``formation_env.envs.sb3``; it imports stable-baselines3).
+"""
+
+from formation_env.envs.formation import Formation6DOFEnv
+from formation_env.envs.vector import Formation6DOFVectorEnv
+
+__all__ = ["Formation6DOFEnv", "Formation6DOFVectorEnv"]

@@ -1,0 +1,305 @@
+"""Formation6DOF-v0: the single-env Gymnasium adapter over :mod:`formation_env.core`."""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from formation_env import core
+from formation_env.config import EnvConfig, make_config
+
+_TERM_KEYS = tuple("reward_" + name for name in core.TERM_NAMES)
+
+
+def make_infos(res: core.Step, rows=None) -> list[dict[str, Any]]:
+    """One info dict per env (row) of a :class:`core.Step`, with Python scalars."""
+    st = res.state
+    if rows is None:
+        R, X, T = res.record.tolist(), st.x.copy(), st.target.copy()
+        S, C, D = res.is_success.tolist(), res.reason.tolist(), st.delta_v.tolist()
+    else:
+        rows = list(rows)
+        R = res.record[rows].tolist()
+        X, T = st.x[rows], st.target[rows]  # fancy indexing: fresh copies; infos hold row views
+        S, C = res.is_success[rows].tolist(), res.reason[rows].tolist()
+        D = st.delta_v[rows].tolist()
+    t0, t1 = core.R_TERMS0, core.R_TERMS0 + core.N_TERMS
+    out = []
+    for k, r in enumerate(R):
+        info = dict(zip(_TERM_KEYS, r[t0:t1]))
+        info["position_error"] = r[core.R_POS_ERR]
+        info["velocity_error"] = r[core.R_VEL_ERR]
+        info["attitude_error"] = r[core.R_ATT_ERR]
+        info["rate_error"] = r[core.R_RATE_ERR]
+        info["distance_to_leader"] = r[core.R_DIST_LEADER]
+        info["delta_v"] = D[k]
+        info["is_success"] = S[k]
+        info["termination"] = core.reason_names(C[k])
+        info["state"] = X[k]
+        info["target"] = T[k]
+        out.append(info)
+    return out
+
+
+class Formation6DOFEnv(gym.Env):
+    r"""Leader-follower spacecraft formation flying, full 6-DOF: fly the follower to a pose.
+
+    ## Description
+    Two spacecraft fly in formation on an eccentric Earth orbit. The *leader* follows its orbit
+    (perturbed by J2 and drag in the default ``free`` mode) with its body held on its LVLH frame
+    (x radial, y along-track, z orbit normal). The agent commands the *follower*'s force and
+    torque: it must bring the follower from 10 m behind the leader to the desired relative
+    pose -- position p_d = [100, 70, 50] m in LVLH and relative attitude q_d = [0, 1, 0, 0]
+    (180 deg about x) -- and hold it, against the time-varying relative dynamics of an e = 0.2
+    orbit and the perturbations. The physics is the nonlinear Euler-Lagrange model of
+    :mod:`formation_env.dynamics` (shared/ERRATA.md), integrated with RK4 (``substeps`` per
+    control step) under a zero-order-hold input.
+
+    ## Action Space
+    ``Box(-1, 1, (6,), float32)``, scaled inside by the actuator limits. Finite actions outside
+    [-1, 1] are clipped (documented, not an error); NaN or infinite actions, or a wrong shape,
+    raise ``ValueError``.
+
+    | Num | Action                               | Unit at 1.0 (default)   |
+    |-----|--------------------------------------|-------------------------|
+    | 0-2 | follower force F_x, F_y, F_z         | ``max_force`` = 0.5 N   |
+    | 3-5 | follower torque tau_x, tau_y, tau_z  | ``max_torque`` = 1e-4 N m |
+
+    The force is in the leader's LVLH axes (``actuators.force_frame = "lvlh"``) or the
+    follower's body axes (``"body"``); the torque is in the follower's body axes.
+
+    ## Observation Space
+    ``Box(low, high, (27,), float32)``; 34 with ``task.randomize_target``. Notation:
+    e_p = p - p_d [m] (LVLH), v = p_dot [m/s] (rate of the LVLH components), q_e = conj(q_d)
+    (x) q_r (follower body relative to the desired body, scalar part made >= 0), phi its rotation
+    vector [rad], w_r the relative angular velocity [rad/s] (follower body axes), nu the leader's
+    true anomaly. Coarse features are clipped to +-``observation.clip`` (10).
+
+    | Num   | Observation                        | Scaling (defaults)        | Bound |
+    |-------|------------------------------------|---------------------------|-------|
+    | 0-2   | position error e_p                 | e_p / 100 m               | 10    |
+    | 3-5   | relative velocity v                | v / 0.3 m/s               | 10    |
+    | 6-9   | error quaternion q_e (eta >= 0)    | unit                      | 1     |
+    | 10-12 | relative angular velocity w_r      | w_r / 0.1 rad/s           | 10    |
+    | 13-14 | orbital phase cos nu, sin nu       | unit                      | 1     |
+    | 15-17 | fine position                      | tanh(e_p / 3 m)           | 1     |
+    | 18-20 | fine velocity                      | tanh(v / 0.03 m/s)        | 1     |
+    | 21-23 | fine attitude                      | tanh(phi / 0.05 rad)      | 1     |
+    | 24-26 | fine rate                          | tanh(w_r / 0.003 rad/s)   | 1     |
+    | 27-29 | target position (randomised only)  | p_d / 100 m               | 10    |
+    | 30-33 | target attitude (randomised only)  | q_d, eta >= 0             | 1     |
+
+    The attitude enters only through q_e, so the observation (and the reward) are the same for
+    q_r and -q_r. With ``force_frame = "body"`` and a leader not held on LVLH the policy does
+    not observe the leader's attitude in LVLH.
+
+    ## Rewards
+    Dense, per step, on the state after the step. **It builds a guidance law into the reward**
+    ("v4" of shared/CALIBRATION.md): the velocity and rate terms reward matching a guidance
+    field, the commanded velocity v_c = -sat(0.04 e_p, 0.3 m/s) and rate
+    w_c = -sat(0.08 phi, 0.03 rad/s) (sat limits the norm). This is strong prior knowledge; say
+    so when reporting results. theta = 2 acos(|eta_e|) is the attitude error, a_F and a_T the
+    force and torque parts of the clipped action. Weights (``reward.*``, defaults):
+
+    | Term (``info`` key)       | Formula                                             |
+    |---------------------------|-----------------------------------------------------|
+    | ``reward_position``       | -0.1 abs(e_p) / 100 m                               |
+    | ``reward_attitude``       | -0.1 theta / pi                                     |
+    | ``reward_velocity``       | -1.0 abs(v - v_c) / 0.3 m/s  (linear, uncapped)     |
+    | ``reward_rate``           | -1.0 abs(w_r - w_c) / 0.03 rad/s  (linear, uncapped)|
+    | ``reward_position_fine``  | 0.5 exp(-abs(e_p) / 1 m) + 0.5 exp(-abs(e_p) / 0.1 m)|
+    | ``reward_attitude_fine``  | 0.5 exp(-theta / 1 deg) + 0.5 exp(-theta / 0.1 deg) |
+    | ``reward_ctrl``           | -(0.05 abs(a_F) + 0.01 abs(a_T))  (fuel and effort) |
+    | ``reward_terminal``       | on termination: (min(r, 0) - r_max) / (1 - 0.99)    |
+
+    r is the sum of the other terms and r_max = 2 the largest per-step reward, so ending an
+    episode is always worse than staying at the terminal state's reward forever (and by the
+    discounted value of the best reward): ending never pays. The start is worth about -2 per
+    step, a held target about +2. Every term is in ``info`` from ``reset`` too (with zero
+    action and no terminal term).
+
+    ## Starting State
+    The seed's start: the follower 10 m behind the leader along-track with the leader's
+    inertial velocity (``co_moving_velocity``) and attitude (q_r = identity, w_r = 0), plus
+    uniform noise per axis: position +-1 m, velocity +-0.01 m/s, attitude a rotation vector
+    +-5 deg, rate +-0.3 deg/s (``task.start_*``). The leader starts at a true anomaly drawn
+    uniformly in [0, 360) deg (``orbit.true_anomaly_deg``) on the seed's orbit: perigee radius
+    6621 km, e = 0.2, i = 10 deg, RAAN = argument of perigee = 0. With
+    ``task.randomize_target`` the target is p_d + uniform +-50 m per axis and q_d times a rotation
+    of uniform angle in [0, 180] deg about a random axis.
+
+    ## Episode End
+    Terminated (a physical outcome): collision (within ``keep_out_radius`` = 2 m of the
+    leader), escape (farther than ``escape_radius`` = 1 km from the target), tumbling
+    (abs(w_r) > ``max_rate`` = 1 rad/s) or a non-finite state (the last finite state is kept).
+    ``info["termination"]`` names the cause. Truncated by the time limit: 2000 steps of 1 s
+    (``max_episode_steps`` at registration). ``info["is_success"]``: position error <= 1 m,
+    speed <= 1 cm/s, attitude error <= 1 deg and rate <= 0.1 deg/s, all held over the last
+    300 s (``task.success_*``); read it at the episode's end.
+
+    ``info`` also carries the physical state ``info["state"]`` (26,) in SI units
+    (:mod:`formation_env.dynamics.layout`), ``position_error`` [m], ``velocity_error``
+    (abs(v)) [m/s], ``attitude_error`` [deg], ``rate_error`` (abs(w_r)) [deg/s],
+    ``distance_to_leader`` [m], ``delta_v`` used so far [m/s] (sum of abs(F) dt / m_f) and
+    ``target`` (7,).
+
+    ## Arguments
+    ``gym.make("Formation6DOF-v0", scenario="default", render_mode=None, **overrides)``
+
+    | Argument            | Default        | Meaning                                        |
+    |---------------------|----------------|------------------------------------------------|
+    | ``scenario``        | ``"default"``  | name in configs/envs (default, seed, hard), a  |
+    |                     |                | .yml path, a mapping or an ``EnvConfig``       |
+    | ``render_mode``     | ``None``       | ``"rgb_array"`` (frame) or ``"human"`` (window)|
+    | ``orbit``           | seed orbit     | mapping merged into ``OrbitConfig``            |
+    | ``leader``          | seed craft     | mapping merged into ``SpacecraftConfig``       |
+    | ``follower``        | seed craft     | (100 kg, J = diag(0.06, 0.06, 0.003) kg m^2,   |
+    |                     |                | drag area 1 m^2, C_d 2.2)                      |
+    | ``perturbations``   | J2, drag, GG   | mapping merged into ``PerturbationConfig``     |
+    | ``actuators``       | 0.5 N, 1e-4 N m| mapping merged into ``ActuatorConfig`` (also   |
+    |                     |                | ``force_frame``: ``"lvlh"`` or ``"body"``)     |
+    | ``leader_mode``     | ``"free"``     | ``"free"`` or ``"controlled"`` (the seed's)    |
+    | ``leader_attitude`` | ``"lvlh"``     | ``"lvlh"``, ``"inertial"`` or ``"rigid"``      |
+    | ``dt``              | 1.0 s          | control step (zero-order hold)                 |
+    | ``substeps``        | 2              | RK4 substeps per control step                  |
+    | ``task``            | see above      | mapping merged into ``TaskConfig``             |
+    | ``reward``          | see Rewards    | mapping merged into ``RewardConfig``           |
+    | ``observation``     | see the table  | mapping merged into ``ObservationConfig``      |
+
+    Example: ``gym.make("Formation6DOF-v0", scenario="hard", task={"randomize_target": True})``.
+    Every field, its unit and allowed range: :mod:`formation_env.config`. A bad value raises
+    ``ValueError`` naming the field; an unknown scenario name lists the available ones.
+    ``reset(options={"state": x0})`` starts from a given physical state (26,).
+
+    Attributes other code relies on: ``config`` (EnvConfig), ``model_params`` (ModelParams),
+    ``params`` (packed parameter vector), ``state`` (26,), ``target_p`` (3,), ``target_q`` (4,),
+    ``action_scale`` (6,) physical units per unit action, ``dt`` [s].
+
+    ## Version History
+    * v0: initial version (physics core of the seed paper with ERRATA; reward "v4").
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
+
+    def __init__(
+        self,
+        scenario: str | EnvConfig | dict = "default",
+        render_mode: str | None = None,
+        **overrides,
+    ):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, "
+                f"got {render_mode!r}"
+            )
+        self.config: EnvConfig = make_config(scenario, **overrides)
+        self.render_mode = render_mode
+        self._p = core.make_params(self.config)
+        self.model_params = self.config.scenario.model_params()
+        self.params = self._p.model
+        self.action_scale = self._p.action_scale.copy()
+        self.dt = self._p.dt
+        low, high = core.observation_bounds(self._p)
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (6,), dtype=np.float32)
+        self._state: core.State | None = None
+        self._model_1 = np.ascontiguousarray(self._p.model[None, :])
+        self._p1 = self._p._replace(model=self._model_1)
+        self._history: list | None = None
+        self._renderer = None
+
+    # --- public state ----------------------------------------------------------------------
+    def _need_reset(self):
+        if self._state is None:
+            raise RuntimeError("call reset() before using the environment's state")
+        return self._state
+
+    @property
+    def state(self) -> np.ndarray:
+        """The physical state (26,) in SI units (a copy)."""
+        return self._need_reset().x[0].copy()
+
+    @property
+    def target_p(self) -> np.ndarray:
+        """Desired relative position p_d (3,) [m], LVLH."""
+        return self._need_reset().target[0, :3].copy()
+
+    @property
+    def target_q(self) -> np.ndarray:
+        """Desired relative attitude q_d (4,), follower body relative to leader body."""
+        return self._need_reset().target[0, 3:].copy()
+
+    # --- Gymnasium API ---------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = {} if options is None else dict(options)
+        x0 = options.pop("state", None)
+        if options:
+            raise ValueError(f"unknown reset option(s) {sorted(options)}; allowed: ['state']")
+        st = core.initial(self.np_random, self._p, 1)
+        if x0 is not None:
+            st = core.from_physical(np.asarray(x0, dtype=float).reshape(1, -1), self._p,
+                                    st.target)
+        res = core.evaluate_initial(st, self._p1)
+        self._state = res.state
+        if self.render_mode is not None:
+            self._history = []
+            self._record(res)
+        return res.observation[0], self._info(res)
+
+    def step(self, action):
+        if self._state is None:
+            raise RuntimeError("call reset() before step()")
+        if not (isinstance(action, np.ndarray) and action.shape == (6,)):
+            try:
+                action = np.asarray(action, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"action must be numeric with shape (6,), got {action!r}"
+                ) from None
+            if action.shape != (6,):
+                raise ValueError(f"action must have shape (6,), got {action.shape}")
+        res = core.step(self._state, action, self._p1)
+        self._state = res.state
+        if self._history is not None:
+            self._record(res)
+        if self.render_mode == "human":
+            self.render()
+        return (res.observation[0], float(res.reward[0]), bool(res.terminated[0]), False,
+                self._info(res))
+
+    def _info(self, res: core.Step):
+        return make_infos(res)[0]
+
+    # --- rendering -------------------------------------------------------------------------
+    def _record(self, res: core.Step):
+        rec = res.record[0]
+        self._history.append((res.state.x[0].copy(), res.state.target[0].copy(),
+                              rec[core.R_POS_ERR], rec[core.R_ATT_ERR]))
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn(
+                "You are calling render method without specifying any render mode. "
+                'Set it at creation, e.g. gym.make("Formation6DOF-v0", render_mode="rgb_array")'
+            )
+            return None
+        if self._renderer is None:
+            from formation_env.render import FormationRenderer
+
+            self._renderer = FormationRenderer(self.config, human=self.render_mode == "human")
+        frame = self._renderer.draw(self._history or [], self.dt)
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self):
+        d = self.__dict__.copy()
+        d["_renderer"] = None
+        return d

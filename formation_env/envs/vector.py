@@ -1,0 +1,216 @@
+"""Formation6DOF-v0 as a hand-batched ``gymnasium.vector.VectorEnv`` (the registered
+``vector_entry_point``): all envs advance in one call of the compiled kernel."""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from formation_env.config import EnvConfig, make_config
+from formation_env.envs.batch import FormationBatch, batch_info, take
+from formation_env.envs.formation import Formation6DOFEnv
+
+
+class Formation6DOFVectorEnv(VectorEnv):
+    """``num_envs`` copies of :class:`~formation_env.envs.formation.Formation6DOFEnv` (whose
+    docstring is the spec) stepped together.
+
+    ``gym.make_vec("Formation6DOF-v0", num_envs=256, vectorization_mode="vector_entry_point")``
+    builds it. Env i reset with ``seed`` gets ``seed + i`` and then produces exactly (bit for bit)
+    what ``gym.make("Formation6DOF-v0")`` reset with ``seed + i`` produces -- observations,
+    rewards, terminations, truncations and infos, in ``SyncVectorEnv``'s batched-info layout
+    (each key an array with a ``_key`` mask).
+
+    Auto-reset follows Gymnasium 1.x (``autoreset_mode``, as ``SyncVectorEnv`` and
+    ``CartPoleVectorEnv`` do):
+
+    * ``NEXT_STEP`` (default): the step after an env ends resets it, ignoring its action and
+      returning its start observation with reward 0, ``terminated = truncated = False``.
+    * ``SAME_STEP``: an ending env is reset within the step; its last observation and info are
+      in ``info["final_obs"]`` and ``info["final_info"]`` (masks ``_final_obs``, ``_final_info``).
+    * ``DISABLED``: the caller resets ended envs with ``reset(options={"reset_mask": mask})``.
+
+    Args:
+        num_envs: number of envs.
+        max_episode_steps: time limit (``make_vec`` passes the registered 2000).
+        render_mode: must be ``None`` (render a single env instead).
+        autoreset_mode: an :class:`~gymnasium.vector.AutoresetMode` or its value string.
+        scenario, **overrides: as for the single env.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "render_modes": [],
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+    }
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        max_episode_steps: int | None = 2000,
+        render_mode: str | None = None,
+        autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
+        scenario: str | EnvConfig | dict = "default",
+        **overrides,
+    ):
+        if render_mode is not None:
+            raise ValueError("Formation6DOFVectorEnv does not render (render_mode must be None); "
+                             "render a single env from gym.make instead")
+        try:
+            self.autoreset_mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, "
+                             f"got {autoreset_mode!r}") from None
+        self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
+        self.config = make_config(scenario, **overrides)
+        self.render_mode = None
+        self._batch = FormationBatch(self.config, num_envs, max_episode_steps)
+        self.num_envs = self._batch.num_envs
+        self.max_episode_steps = self._batch.max_episode_steps
+        single = Formation6DOFEnv(self.config)
+        self.single_observation_space = single.observation_space
+        self.single_action_space = single.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.action_scale = single.action_scale
+        self.dt = single.dt
+        self.model_params = single.model_params
+        self.params = single.params
+        self._prev_done = np.zeros(self.num_envs, dtype=np.bool_)
+        self._obs: np.ndarray | None = None
+
+    @property
+    def np_random_seed(self) -> tuple[int | None, ...]:
+        """The seed of each env's generator."""
+        return tuple(self._batch.seeds)
+
+    @property
+    def state(self) -> np.ndarray:
+        """Physical states (num_envs, 26) [SI] (a copy)."""
+        return self._batch.state.x.copy()
+
+    @property
+    def target_p(self) -> np.ndarray:
+        return self._batch.state.target[:, :3].copy()
+
+    @property
+    def target_q(self) -> np.ndarray:
+        return self._batch.state.target[:, 3:].copy()
+
+    @property
+    def steps(self) -> np.ndarray:
+        """Steps taken in each env's current episode."""
+        return self._batch.steps.copy()
+
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ):
+        options = {} if options is None else dict(options)
+        mask = options.pop("reset_mask", None)
+        if options:
+            raise ValueError(f"unknown reset option(s) {sorted(options)}; allowed: ['reset_mask']")
+        b = self._batch
+        if mask is None or b.state is None:
+            b.seed_envs(seed)
+            res = b.reset_all()
+            self._prev_done[:] = False
+            self._obs = res.observation
+            return self._obs.copy(), batch_info(self.num_envs, None, res)
+        if not isinstance(mask, np.ndarray) or mask.shape != (self.num_envs,) or (
+            mask.dtype != np.bool_
+        ):
+            raise ValueError(f"options['reset_mask'] must be a bool array of shape "
+                             f"({self.num_envs},), got {mask!r}")
+        if not mask.any():
+            raise ValueError("options['reset_mask'] must contain at least one True value")
+        idx = np.flatnonzero(mask)
+        if seed is not None:
+            given = ([seed + i for i in range(self.num_envs)] if isinstance(seed, int)
+                     else list(seed))
+            if len(given) != self.num_envs:
+                raise ValueError(f"a list of seeds must have num_envs = {self.num_envs} "
+                                 f"entries, got {len(given)}")
+            b.seed_envs([given[i] if mask[i] else None for i in range(self.num_envs)])
+        res = b.reset_rows(idx)
+        self._prev_done[idx] = False
+        obs = self._obs.copy()
+        obs[idx] = res.observation
+        self._obs = obs
+        return obs.copy(), batch_info(self.num_envs, idx, res)
+
+    def step(self, actions):
+        b = self._batch
+        mode = self.autoreset_mode
+        n = self.num_envs
+        if mode == AutoresetMode.NEXT_STEP:
+            skip = self._prev_done
+            res, trunc = b.step(actions, skip)
+            term = res.terminated
+            reward = res.reward.copy()
+            obs = res.observation
+            if skip.any():
+                idx = np.flatnonzero(skip)
+                sub = b.reset_rows(idx)
+                res = _merge(res, idx, sub)
+                obs = res.observation
+                reward[idx] = 0.0
+                term = term.copy()
+                term[idx] = False
+                trunc[idx] = False
+            info = batch_info(n, None, res)
+            self._prev_done = term | trunc
+        elif mode == AutoresetMode.SAME_STEP:
+            res, trunc = b.step(actions)
+            term = res.terminated
+            reward = res.reward.copy()
+            done = term | trunc
+            info = {}
+            if done.any():
+                idx = np.flatnonzero(done)
+                final_obs = np.full(n, None, dtype=object)
+                for i in idx:
+                    final_obs[i] = res.observation[i]
+                fmask = np.zeros(n, dtype=np.bool_)
+                fmask[idx] = True
+                info["final_obs"], info["_final_obs"] = final_obs, fmask.copy()
+                info["final_info"] = batch_info(n, idx, take(res, idx))
+                info["_final_info"] = fmask.copy()
+                sub = b.reset_rows(idx)
+                res = _merge(res, idx, sub)
+            info.update(batch_info(n, None, res))
+            obs = res.observation
+        else:
+            if self._prev_done.any():
+                raise RuntimeError(
+                    f"envs {np.flatnonzero(self._prev_done).tolist()} have ended; with "
+                    "autoreset_mode DISABLED reset them with reset(options={'reset_mask': mask})"
+                )
+            res, trunc = b.step(actions)
+            term = res.terminated
+            reward = res.reward.copy()
+            obs = res.observation
+            info = batch_info(n, None, res)
+            self._prev_done = term | trunc
+        self._obs = obs
+        return obs.copy(), reward, term.copy(), trunc.copy(), info
+
+    def render(self):
+        return None
+
+
+def _merge(res, idx, sub):
+    """``res`` with rows ``idx`` replaced by those of ``sub`` (a Step of len(idx) rows)."""
+    out = []
+    for a, s in zip(res[1:], sub[1:]):
+        a = a.copy()
+        a[idx] = s
+        out.append(a)
+    st, ss = res.state, sub.state
+    fields = []
+    for a, s in zip(st, ss):
+        a = a.copy()
+        a[idx] = s
+        fields.append(a)
+    return type(res)(type(st)(*fields), *out)

@@ -1,0 +1,95 @@
+"""The functional core: purity, consistency of the piecewise functions, bounds, q ~ -q."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from formation_env import core
+from formation_env.config import make_config
+from formation_env.dynamics import layout as L
+
+PARAMS = core.make_params(make_config())
+PARAMS_RT = core.make_params(make_config(task={"randomize_target": True}))
+
+
+def test_step_is_pure_and_consistent():
+    s0 = core.initial(np.random.default_rng(0), PARAMS, 5)
+    copies = [a.copy() for a in s0]
+    a = np.random.default_rng(1).uniform(-1, 1, (5, 6))
+    res = core.step(s0, a, PARAMS)
+    for before, after in zip(copies, s0):
+        np.testing.assert_array_equal(before, after)
+    r, terms = core.reward(s0, a, res.state, PARAMS)
+    np.testing.assert_array_equal(r, res.reward)
+    np.testing.assert_array_equal(terms, res.terms)
+    np.testing.assert_array_equal(core.observation(res.state, PARAMS), res.observation)
+    term, _ = core.terminal(res.state, PARAMS)
+    np.testing.assert_array_equal(term, res.terminated)
+    assert res.observation.dtype == np.float32 and res.observation.shape == (5, 27)
+
+
+def test_batched_rows_equal_single_rows():
+    s0 = core.initial(np.random.default_rng(0), PARAMS, 4)
+    a = np.random.default_rng(1).uniform(-1, 1, (4, 6))
+    res = core.step(s0, a, PARAMS)
+    for i in range(4):
+        si = core.State(*(f[i:i + 1] for f in s0))
+        ri = core.step(si, a[i:i + 1], PARAMS)
+        np.testing.assert_array_equal(ri.observation[0], res.observation[i])
+        np.testing.assert_array_equal(ri.record[0], res.record[i])
+        np.testing.assert_array_equal(ri.state.x[0], res.state.x[i])
+
+
+def test_initial_follows_the_config():
+    rng = np.random.default_rng(3)
+    s = core.initial(rng, PARAMS_RT, 50)
+    p = s.x[:, L.P]
+    assert np.all(np.abs(p - [0.0, -10.0, 0.0]) <= 1.0)
+    assert np.all(np.abs(s.target[:, :3] - [100.0, 70.0, 50.0]) <= 50.0)
+    np.testing.assert_allclose(np.linalg.norm(s.target[:, 3:], axis=1), 1.0)
+    np.testing.assert_allclose(np.linalg.norm(s.x[:, L.Q_R], axis=1), 1.0)
+    assert np.all(np.abs(s.x[:, L.W_R]) <= np.deg2rad(0.3))
+    nu = np.arctan2(*core.observation(s, PARAMS_RT)[:, [14, 13]].T)
+    assert np.ptp(nu) > 3.0  # the start true anomaly is spread over the orbit
+
+
+@st.composite
+def states(draw):
+    rng = np.random.default_rng(draw(st.integers(0, 2**31)))
+    s = core.initial(rng, PARAMS_RT, 1)
+    x = s.x.copy()
+    x[0, L.P] = rng.uniform(-1500, 1500, 3)
+    x[0, L.V] = rng.normal(0, 10.0 ** rng.uniform(-4, 1), 3)
+    q = rng.normal(size=4)
+    x[0, L.Q_R] = q / np.linalg.norm(q)
+    x[0, L.W_R] = rng.normal(0, 10.0 ** rng.uniform(-4, 0.5), 3)
+    return core.State(x, s.target, s.held, s.delta_v), rng.uniform(-1.5, 1.5, (1, 6))
+
+
+@settings(max_examples=60, deadline=None)
+@given(states())
+def test_observation_in_bounds_and_sign_invariant(sa):
+    s, a = sa
+    lo, hi = core.observation_bounds(PARAMS_RT)
+    res = core.step(s, a, PARAMS_RT)
+    o = res.observation[0]
+    assert np.all(np.isfinite(o)) and np.all(o >= lo) and np.all(o <= hi)
+    assert np.isfinite(res.reward[0])
+    flipped = s.x.copy()
+    flipped[:, L.Q_R] *= -1.0
+    tgt = s.target.copy()
+    tgt[:, 3:] *= -1.0
+    res2 = core.step(core.State(flipped, tgt, s.held, s.delta_v), a, PARAMS_RT)
+    np.testing.assert_array_equal(res.observation, res2.observation)
+    np.testing.assert_array_equal(res.record, res2.record)
+
+
+def test_batched_start_rows_equal_single_draws():
+    for overrides in ({}, {"task": {"randomize_target": True}, "leader_attitude": "rigid",
+                           "leader_mode": "controlled"}):
+        p = core.make_params(make_config(**overrides))
+        batch = core.initial_from([np.random.default_rng(s) for s in range(40)], p)
+        for s in range(40):
+            one = core.initial(np.random.default_rng(s), p, 1)
+            for a, b in zip(batch, one):
+                np.testing.assert_array_equal(a[s], b[0])

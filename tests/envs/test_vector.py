@@ -1,0 +1,169 @@
+"""The vector adapters equal N single envs with seeds seed + i, bit for bit."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import data_equivalence
+from gymnasium.vector import AutoresetMode
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from formation_env.dynamics import kernel
+from formation_env.envs.sb3 import FormationSB3VecEnv
+from formation_env.envs.vector import Formation6DOFVectorEnv
+
+from .conftest import TUMBLE_AFTER, mixed_actions
+
+N, STEPS, LIMIT = 4, 110, TUMBLE_AFTER + 10  # env 1 tumbles, the others are truncated
+
+
+def _pair(mode, **kwargs):
+    ours = gym.make_vec("Formation6DOF-v0", num_envs=N, vectorization_mode="vector_entry_point",
+                        max_episode_steps=LIMIT, autoreset_mode=mode, **kwargs)
+    ref = gym.make_vec("Formation6DOF-v0", num_envs=N, vectorization_mode="sync",
+                       max_episode_steps=LIMIT, vector_kwargs={"autoreset_mode": mode}, **kwargs)
+    return ours, ref
+
+
+def _same(a, b, what):
+    assert data_equivalence(a, b, exact=True), what
+
+
+@pytest.mark.parametrize("mode", list(AutoresetMode))
+def test_vector_env_equals_sync_vector_env_of_single_envs(mode):
+    ours, ref = _pair(mode)
+    assert isinstance(ours.unwrapped, Formation6DOFVectorEnv)
+    assert ours.metadata["autoreset_mode"] == mode
+    _same(ours.reset(seed=42), ref.reset(seed=42), "reset")
+    actions = mixed_actions(np.random.default_rng(0), N, STEPS)
+    ends = 0
+    for t in range(STEPS):
+        out_o, out_r = ours.step(actions[t]), ref.step(actions[t])
+        _same(out_o, out_r, f"step {t}")
+        done = out_o[2] | out_o[3]
+        ends += int(done.sum())
+        if mode == AutoresetMode.DISABLED and done.any():
+            opts = {"reset_mask": done}
+            _same(ours.reset(options=opts), ref.reset(options=dict(opts)), f"masked reset {t}")
+    assert ends >= 6  # tumbles and truncations both happened
+    ours.close()
+    ref.close()
+
+
+def test_vector_env_randomised_target_body_force():
+    ours, ref = _pair(AutoresetMode.NEXT_STEP, task={"randomize_target": True},
+                      actuators={"force_frame": "body"})
+    _same(ours.reset(seed=[5, 9, 1, 3]), ref.reset(seed=[5, 9, 1, 3]), "reset")
+    actions = mixed_actions(np.random.default_rng(1), N, 50)
+    for t in range(50):
+        _same(ours.step(actions[t]), ref.step(actions[t]), f"step {t}")
+
+
+def test_next_step_autoreset_semantics():
+    env = Formation6DOFVectorEnv(num_envs=3, max_episode_steps=5)
+    obs0, _ = env.reset(seed=0)
+    a = np.zeros((3, 6), dtype=np.float32)
+    for _ in range(4):
+        _, _, term, trunc, _ = env.step(a)
+        assert not (term | trunc).any()
+    _, _, term, trunc, _ = env.step(a)
+    assert trunc.all() and not term.any()
+    assert list(env.steps) == [5, 5, 5]
+    obs, reward, term, trunc, info = env.step(np.full((3, 6), np.float32(0.7)))
+    assert not (term | trunc).any() and np.all(reward == 0.0)
+    assert list(env.steps) == [0, 0, 0]
+    assert np.all(info["reward_ctrl"] == 0.0)  # the reset info, not a step's
+    # the start states come from the continued generators, not the first ones
+    assert not np.array_equal(obs, obs0)
+
+
+def test_one_kernel_call_per_step(monkeypatch):
+    env = Formation6DOFVectorEnv(num_envs=64)
+    env.reset(seed=0)
+    calls = []
+    real = kernel.rk4_batch
+
+    def counting(X, *args):
+        calls.append(X.shape[0])
+        return real(X, *args)
+
+    monkeypatch.setattr(kernel, "rk4_batch", counting)
+    for _ in range(3):
+        env.step(env.action_space.sample())
+    assert calls == [64, 64, 64]
+
+
+def test_vector_env_bad_input():
+    env = Formation6DOFVectorEnv(num_envs=2)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros((3, 6), dtype=np.float32))
+    bad = np.zeros((2, 6), dtype=np.float32)
+    bad[1, 2] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        env.step(bad)
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        Formation6DOFVectorEnv(num_envs=2, autoreset_mode="sometimes")
+    with pytest.raises(ValueError, match="num_envs"):
+        Formation6DOFVectorEnv(num_envs=0)
+    with pytest.raises(ValueError, match="reset_mask"):
+        env.reset(options={"reset_mask": np.array([1, 0])})
+
+
+def _sb3_pair(seed):
+    ours = FormationSB3VecEnv(N, seed=seed, max_episode_steps=LIMIT)
+    ref = DummyVecEnv([lambda: Monitor(gym.make("Formation6DOF-v0", max_episode_steps=LIMIT))]
+                      * N)
+    ref.seed(seed)
+    return ours, ref
+
+
+def _strip_time(infos):
+    out = []
+    for info in infos:
+        info = dict(info)
+        if "episode" in info:
+            info["episode"] = {k: v for k, v in info["episode"].items() if k != "t"}
+        out.append(info)
+    return out
+
+
+def test_sb3_vecenv_equals_dummy_vec_env_of_monitored_single_envs():
+    ours, ref = _sb3_pair(13)
+    _same(ours.reset(), ref.reset(), "reset")
+    _same(ours.reset_infos, ref.reset_infos, "reset infos")
+    actions = mixed_actions(np.random.default_rng(2), N, STEPS)
+    episodes = 0
+    for t in range(STEPS):
+        o1, r1, d1, i1 = ours.step(actions[t])
+        o2, r2, d2, i2 = ref.step(actions[t])
+        _same((o1, r1, d1), (o2, r2, d2), f"step {t}")
+        _same(_strip_time(i1), _strip_time(i2), f"infos {t}")
+        episodes += sum("episode" in i for i in i1)
+    assert episodes >= 6
+    _same(ours.reset_infos, ref.reset_infos, "reset infos at the end")
+    assert any(i.get("TimeLimit.truncated") for i in i1) or episodes
+
+
+def test_sb3_vecenv_terminal_observation_and_truncation_flag():
+    env = FormationSB3VecEnv(2, seed=0, max_episode_steps=LIMIT)
+    env.reset()
+    actions = mixed_actions(np.random.default_rng(0), 2, LIMIT, tumble=(0,))
+    for t in range(LIMIT):
+        obs, _, dones, infos = env.step(actions[t])
+        if dones[0] and "terminal_observation" in infos[0] and t < LIMIT - 1:
+            assert infos[0]["termination"] == "tumbling"
+            assert infos[0]["TimeLimit.truncated"] is False
+            assert not np.array_equal(obs[0], infos[0]["terminal_observation"])
+    assert dones[1] and infos[1]["TimeLimit.truncated"] is True
+    assert infos[1]["episode"]["l"] == LIMIT
+
+
+def test_sb3_algorithm_runs_on_it():
+    from stable_baselines3 import PPO
+
+    venv = FormationSB3VecEnv(4, seed=0, full_info=False)
+    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0, device="cpu")
+    model.learn(64)
+    assert venv.get_attr("state", [0])[0].shape == (26,)
+    assert venv.env_is_wrapped(Monitor) == [False] * 4
