@@ -1,0 +1,606 @@
+"""Evaluate a trained run or a model-based controller: ``python -m agents.evaluate TARGET``.
+
+``TARGET`` is a run folder written by ``train.py`` (``logs/sac/Formation6DOF-v0_1``) or a
+controller name (``pd``, ``smc``; see :data:`agents.CONTROLLERS`). One evaluation serves both:
+any object with SB3's ``predict(obs, state, episode_start, deterministic)`` runs ``N`` episodes
+in parallel in one vector env, each env playing exactly one episode.
+
+Printed and written to ``<out>/evaluation.yml``: success rate (the env's ``is_success`` at the
+episode end), final and time-averaged position [m] and attitude [deg] errors (over the whole
+episode and over the last ``--tail`` seconds), settling time (from when on the errors stay
+inside the success tolerances), delta-v [m/s] and return. Figures (PNG, in ``<out>``):
+
+* ``trajectory_fig3.png`` -- relative position and velocity vs time (like the seed's Fig. 3);
+* ``trajectory_fig4.png`` -- relative attitude quaternion and angular velocity (seed Fig. 4);
+* ``errors.png`` -- position and attitude errors of every episode (log scale);
+* ``learning_curve.png`` -- for runs: Monitor CSV returns and success, evaluations.npz;
+* ``frames/frame_XXXX.png`` -- with ``--frames K``: K frames of the env's ``rgb_array`` render.
+
+Examples::
+
+    python -m agents.evaluate logs/sac/Formation6DOF-v0_1 --episodes 20
+    python -m agents.evaluate pd --episodes 50 --no-plots
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from agents.envs import DEFAULT_ENV, VEC_ENVS, make_venv, quiet_load
+
+#: info keys for the pose errors and delta-v; the first one an info has is used.
+POSITION_ERROR_KEYS = ("position_error", "pos_error", "position_error_m")
+ATTITUDE_ERROR_KEYS = ("attitude_error", "attitude_error_deg", "att_error")
+DELTA_V_KEYS = ("delta_v",)
+
+
+def _first(info, keys):
+    for key in keys:
+        if key in info and np.ndim(info[key]) == 0:
+            return float(info[key])
+    return math.nan
+
+
+@dataclass
+class Episode:
+    """One recorded episode: per-step arrays, time first."""
+
+    t: np.ndarray  # (T,) [s], time at the end of each step
+    states: np.ndarray  # (T + 1, 26) physical states incl. the start (empty if the env has none)
+    position_error: np.ndarray  # (T,) [m]
+    attitude_error: np.ndarray  # (T,) [deg]
+    actions: np.ndarray  # (T, act_dim) normalised
+    rewards: np.ndarray  # (T,)
+    success: bool
+    terminated: bool
+    delta_v: float  # [m/s]
+    target_p: np.ndarray | None = None
+    target_q: np.ndarray | None = None
+    final_info: dict = field(default_factory=dict)
+
+
+def run_episodes(policy, venv, deterministic: bool = True, dt: float = 1.0) -> list[Episode]:
+    """Play one episode in each env of the SB3 VecEnv ``venv`` with ``policy.predict``."""
+    n = venv.num_envs
+    obs = venv.reset()
+    reset_infos = list(getattr(venv, "reset_infos", None) or [{} for _ in range(n)])
+    targets = _targets(venv)
+    rec = [{"s": [], "pe": [], "ae": [], "a": [], "r": []} for _ in range(n)]
+    for i in range(n):
+        s = reset_infos[i].get("state") if i < len(reset_infos) else None
+        if s is not None:
+            rec[i]["s"].append(np.asarray(s, dtype=float))
+    done_info: list[dict | None] = [None] * n
+    active = np.ones(n, dtype=bool)
+    lstm_state, episode_start = None, np.ones(n, dtype=bool)
+    while active.any():
+        actions, lstm_state = policy.predict(
+            obs, state=lstm_state, episode_start=episode_start, deterministic=deterministic
+        )
+        obs, rewards, dones, infos = venv.step(actions)
+        episode_start = dones
+        for i in np.flatnonzero(active):
+            info = infos[i]
+            r = rec[i]
+            if "state" in info:
+                r["s"].append(np.asarray(info["state"], dtype=float))
+            r["pe"].append(_first(info, POSITION_ERROR_KEYS))
+            r["ae"].append(_first(info, ATTITUDE_ERROR_KEYS))
+            r["a"].append(np.asarray(actions[i], dtype=float))
+            r["r"].append(float(rewards[i]))
+            if dones[i]:
+                active[i] = False
+                done_info[i] = info
+    episodes = []
+    for i in range(n):
+        r, info = rec[i], done_info[i] or {}
+        steps = len(r["r"])
+        terminated = bool(info.get("terminated", not info.get("TimeLimit.truncated", False)))
+        episodes.append(
+            Episode(
+                t=dt * np.arange(1, steps + 1),
+                states=np.array(r["s"]) if r["s"] else np.zeros((0, 26)),
+                position_error=np.array(r["pe"]),
+                attitude_error=np.array(r["ae"]),
+                actions=np.array(r["a"]),
+                rewards=np.array(r["r"]),
+                success=bool(info.get("is_success", False)),
+                terminated=terminated,
+                delta_v=_first(info, DELTA_V_KEYS),
+                target_p=None if targets is None else targets[0][i],
+                target_q=None if targets is None else targets[1][i],
+                final_info={k: v for k, v in info.items() if np.ndim(v) == 0},
+            )
+        )
+    return episodes
+
+
+def _targets(venv):
+    """(target_p (n, 3), target_q (n, 4)) of a Formation venv right after reset, or None."""
+    try:
+        from agents.controllers import read_plant
+
+        plant = read_plant(venv)
+    except (AttributeError, KeyError, TypeError, ValueError):
+        return None
+    return plant.target_p, plant.target_q
+
+
+def settling_time(ep: Episode, tol_position: float, tol_attitude: float) -> float:
+    """Time [s] from which both errors stay inside the tolerances to the end (NaN: never)."""
+    inside = (ep.position_error <= tol_position) & (ep.attitude_error <= tol_attitude)
+    if not len(inside) or not inside[-1]:
+        return math.nan
+    outside = np.flatnonzero(~inside)
+    return float(ep.t[outside[-1]]) if len(outside) else 0.0
+
+
+def episode_metrics(ep: Episode, tol_position=1.0, tol_attitude=1.0, tail=300.0) -> dict:
+    """The scalar figures of one episode."""
+    k_tail = max(0, len(ep.t) - round(tail / max(ep.t[0], 1e-9))) if len(ep.t) else 0
+    tail_p = ep.position_error[k_tail:]
+    tail_a = ep.attitude_error[k_tail:]
+    return {
+        "success": float(ep.success),
+        "terminated": float(ep.terminated),
+        "length": float(len(ep.t)),
+        "return": float(np.sum(ep.rewards)),
+        "final_position_error": float(ep.position_error[-1]) if len(ep.t) else math.nan,
+        "final_attitude_error": float(ep.attitude_error[-1]) if len(ep.t) else math.nan,
+        "mean_position_error": float(np.mean(ep.position_error)) if len(ep.t) else math.nan,
+        "mean_attitude_error": float(np.mean(ep.attitude_error)) if len(ep.t) else math.nan,
+        "tail_position_error": float(np.mean(tail_p)) if len(tail_p) else math.nan,
+        "tail_attitude_error": float(np.mean(tail_a)) if len(tail_a) else math.nan,
+        "settling_time": settling_time(ep, tol_position, tol_attitude),
+        "delta_v": ep.delta_v,
+    }
+
+
+def summarize(metrics: list[dict]) -> dict:
+    """Aggregate episode metrics: mean (and median for errors), settled fraction."""
+    out: dict[str, Any] = {"episodes": len(metrics)}
+    if not metrics:
+        return out
+    for key in metrics[0]:
+        values = np.array([m[key] for m in metrics], dtype=float)
+        finite = values[np.isfinite(values)]
+        out[key] = float(np.mean(finite)) if len(finite) else math.nan
+        if key.endswith("error") or key in ("delta_v", "settling_time"):
+            out[f"{key}_median"] = float(np.median(finite)) if len(finite) else math.nan
+    out["success_rate"] = out.pop("success")
+    out["settled_fraction"] = float(
+        np.mean([np.isfinite(m["settling_time"]) for m in metrics])
+    )
+    return out
+
+
+def success_tolerances(venv) -> tuple[float, float]:
+    """(position [m], attitude [deg]) success tolerances of a Formation env (1 m, 1 deg else)."""
+    try:
+        config = venv.get_attr("config")[0]
+        return float(config.task.success_position), float(config.task.success_attitude_deg)
+    except (AttributeError, KeyError, TypeError, ValueError):
+        return 1.0, 1.0
+
+
+def evaluate(policy, venv, deterministic=True, tail=300.0):
+    """Run one episode per env of ``venv``; return (summary dict, episodes, per-episode list)."""
+    dt = 1.0
+    try:
+        dt = float(venv.get_attr("dt")[0])
+    except (AttributeError, KeyError, TypeError, ValueError):
+        pass
+    t0 = time.perf_counter()
+    episodes = run_episodes(policy, venv, deterministic=deterministic, dt=dt)
+    wall = time.perf_counter() - t0
+    tol_p, tol_a = success_tolerances(venv)
+    metrics = [episode_metrics(ep, tol_p, tol_a, tail) for ep in episodes]
+    summary = summarize(metrics)
+    summary.update(
+        {"tolerance_position": tol_p, "tolerance_attitude": tol_a, "wall_time_s": wall}
+    )
+    return summary, episodes, metrics
+
+
+# --- loading a run ----------------------------------------------------------------------------
+def read_run(run_dir: Path | str) -> tuple[dict, dict]:
+    """(args, hyperparams) saved by train.py in ``run_dir``."""
+    run_dir = Path(run_dir)
+    with open(run_dir / "args.yml") as f:
+        args = yaml.safe_load(f)
+    hp = {}
+    if (run_dir / "config.yml").is_file():
+        with open(run_dir / "config.yml") as f:
+            hp = yaml.safe_load(f) or {}
+    return args, hp
+
+
+def model_file(run_dir: Path, which: str = "best") -> tuple[Path, Path | None]:
+    """(model zip, matching VecNormalize file or None) for ``which``: best, final or a step."""
+    run_dir = Path(run_dir)
+    args, _ = read_run(run_dir)
+    final = run_dir / f"{args['env']}.zip"
+    if which == "best" and (run_dir / "best_model.zip").is_file():
+        return run_dir / "best_model.zip", _existing(run_dir / "best_model_vecnormalize.pkl")
+    if which in ("best", "final", "last"):
+        if final.is_file():
+            return final, _existing(run_dir / "vecnormalize.pkl")
+        checkpoints = sorted(run_dir.glob("rl_model_*_steps.zip"), key=_steps)
+        if checkpoints:
+            return checkpoints[-1], _existing(_checkpoint_vecnorm(checkpoints[-1]))
+        raise FileNotFoundError(f"no model in {run_dir}")
+    path = run_dir / f"rl_model_{int(which)}_steps.zip"
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint {path}")
+    return path, _existing(_checkpoint_vecnorm(path))
+
+
+def _steps(path: Path) -> int:
+    return int(path.stem.split("_")[-2])
+
+
+def _checkpoint_vecnorm(path: Path) -> Path:
+    return path.with_name(f"rl_model_vecnormalize_{_steps(path)}_steps.pkl")
+
+
+def _existing(path: Path) -> Path | None:
+    return path if path.is_file() else None
+
+
+def load_policy(run_dir: Path | str, venv_factory, which: str = "best", device: str = "cpu"):
+    """(model, venv) for a run: the venv from ``venv_factory(normalize_path)``."""
+    from agents import ALGOS
+
+    run_dir = Path(run_dir)
+    args, hp = read_run(run_dir)
+    path, vecnorm = model_file(run_dir, which)
+    if hp.get("normalize") and vecnorm is None:
+        raise FileNotFoundError(f"{path.name} was trained with VecNormalize but its statistics "
+                                f"file is missing in {run_dir}")
+    venv = venv_factory(vecnorm if hp.get("normalize") else None)
+    with quiet_load():
+        model = ALGOS[args["algo"]].load(str(path), device=device)
+    return model, venv, path
+
+
+# --- figures ----------------------------------------------------------------------------------
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_trajectory(ep: Episode, out: Path, title: str) -> list[Path]:
+    """The seed's Figures 3 and 4 for one episode (needs ``info['state']``)."""
+    if not len(ep.states):
+        return []
+    from formation_env.dynamics import layout as L
+
+    plt = _plt()
+    x = ep.states
+    t = np.arange(len(x)) * (ep.t[0] if len(ep.t) else 1.0)
+    paths = []
+    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for k, name in enumerate("xyz"):
+        line = ax[0].plot(t, x[:, L.P][:, k], label=name)[0]
+        if ep.target_p is not None:
+            ax[0].axhline(ep.target_p[k], color=line.get_color(), ls="--", lw=0.8)
+        ax[1].plot(t, x[:, L.V][:, k], label=f"d{name}/dt")
+    ax[0].set_ylabel("relative position [m]")
+    ax[1].set_ylabel("relative velocity [m/s]")
+    ax[1].set_xlabel("time [s]")
+    for a in ax:
+        a.grid(True, alpha=0.3)
+        a.legend(loc="best")
+    fig.suptitle(f"Relative position and velocity (cf. seed Fig. 3): {title}")
+    fig.tight_layout()
+    paths.append(out / "trajectory_fig3.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for k, name in enumerate(["eta", "eps1", "eps2", "eps3"]):
+        line = ax[0].plot(t, x[:, L.Q_R][:, k], label=name)[0]
+        if ep.target_q is not None:
+            ax[0].axhline(ep.target_q[k], color=line.get_color(), ls="--", lw=0.8)
+    for k, name in enumerate("xyz"):
+        ax[1].plot(t, x[:, L.W_R][:, k], label=f"w_{name}")
+    ax[0].set_ylabel("relative quaternion [-]")
+    ax[1].set_ylabel("relative angular velocity [rad/s]")
+    ax[1].set_xlabel("time [s]")
+    for a in ax:
+        a.grid(True, alpha=0.3)
+        a.legend(loc="best")
+    fig.suptitle(f"Relative attitude and angular velocity (cf. seed Fig. 4): {title}")
+    fig.tight_layout()
+    paths.append(out / "trajectory_fig4.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    return paths
+
+
+def plot_errors(episodes: list[Episode], out: Path, title: str, tol=(1.0, 1.0)) -> Path | None:
+    if not episodes or not np.isfinite(episodes[0].position_error).any():
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for ep in episodes:
+        color = "tab:green" if ep.success else "tab:red"
+        ax[0].semilogy(ep.t, np.maximum(ep.position_error, 1e-4), color=color, lw=0.7, alpha=0.6)
+        ax[1].semilogy(ep.t, np.maximum(ep.attitude_error, 1e-4), color=color, lw=0.7, alpha=0.6)
+    ax[0].axhline(tol[0], color="k", ls="--", lw=0.8)
+    ax[1].axhline(tol[1], color="k", ls="--", lw=0.8)
+    ax[0].set_ylabel("position error [m]")
+    ax[1].set_ylabel("attitude error [deg]")
+    ax[1].set_xlabel("time [s]")
+    for a in ax:
+        a.grid(True, which="both", alpha=0.3)
+    fig.suptitle(f"Errors of {len(episodes)} episodes (green: success): {title}")
+    fig.tight_layout()
+    path = out / "errors.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def read_monitor(run_dir: Path | str) -> dict[str, np.ndarray]:
+    """All ``*monitor.csv`` files of a run (one per session), in time order, as arrays
+    (``r``, ``l``, ``t`` and the info columns; ``t`` in seconds since the first file started).
+    A small reader, so that plotting needs no pandas."""
+    import csv
+    import json
+
+    rows, starts = [], []
+    for path in sorted(Path(run_dir).glob("*monitor.csv")):
+        with open(path) as f:
+            header = f.readline()
+            t_start = json.loads(header[1:])["t_start"] if header.startswith("#") else 0.0
+            for row in csv.DictReader(f):
+                rows.append((t_start + float(row["t"]), row))
+        starts.append(t_start)
+    rows.sort(key=lambda item: item[0])
+    if not rows:
+        return {}
+    t0 = min(starts)
+    out = {"t": np.array([t - t0 for t, _ in rows])}
+    for key in rows[0][1]:
+        if key == "t":
+            continue
+        values = []
+        for _, row in rows:
+            v = row.get(key, "")
+            values.append(float(v == "True") if v in ("True", "False") else float(v or "nan"))
+        out[key] = np.array(values)
+    return out
+
+
+def _rolling_mean(x: np.ndarray, window: int) -> np.ndarray:
+    c = np.cumsum(np.insert(np.nan_to_num(x), 0, 0.0))
+    k = np.arange(1, len(x) + 1)
+    lo = np.maximum(0, k - window)
+    return (c[k] - c[lo]) / (k - lo)
+
+
+def plot_learning_curve(run_dir: Path, out: Path) -> Path | None:
+    """Training returns and success (Monitor CSVs) and evaluations (evaluations.npz)."""
+    mon = read_monitor(run_dir)
+    npz = run_dir / "evaluations.npz"
+    if not mon and not npz.is_file():
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    if mon:
+        steps = np.cumsum(mon["l"])
+        window = max(1, len(steps) // 20)
+        ax[0].plot(steps, mon["r"], ".", ms=2, alpha=0.3, color="tab:blue")
+        ax[0].plot(steps, _rolling_mean(mon["r"], window), color="tab:blue",
+                   label=f"training (mean of {window})")
+        if "is_success" in mon and np.isfinite(mon["is_success"]).any():
+            ax[1].plot(steps, _rolling_mean(mon["is_success"], window), color="tab:blue",
+                       label="training")
+    if npz.is_file():
+        data = np.load(npz)
+        ts = data["timesteps"]
+        mean, std = data["results"].mean(1), data["results"].std(1)
+        ax[0].errorbar(ts, mean, std, color="tab:orange", marker="o", ms=3, label="evaluation")
+        if "successes" in data.files and len(data["successes"]):
+            ax[1].plot(ts, data["successes"].mean(1), "o-", color="tab:orange", ms=3,
+                       label="evaluation")
+    ax[0].set_ylabel("episode return")
+    ax[1].set_ylabel("success rate")
+    ax[1].set_xlabel("environment steps")
+    for a in ax:
+        a.grid(True, alpha=0.3)
+        a.legend(loc="best")
+    fig.suptitle(f"Learning curve: {run_dir}")
+    fig.tight_layout()
+    path = out / "learning_curve.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def render_frames(policy_factory, env_id, env_kwargs, seed, n_frames, out: Path, obs_fn=None):
+    """Play one episode in a single ``rgb_array`` env and save ``n_frames`` evenly spaced frames.
+
+    ``policy_factory(env)`` gives the policy for that env; ``obs_fn`` maps raw observations to
+    the policy's (the run's VecNormalize).
+    """
+    import gymnasium as gym
+
+    plt = _plt()
+    env = gym.make(env_id, render_mode="rgb_array", **(env_kwargs or {}))
+    policy = policy_factory(env)
+    obs, _ = env.reset(seed=seed)
+    horizon = env.spec.max_episode_steps or 2000
+    keep = set(np.linspace(0, horizon - 1, n_frames).round().astype(int).tolist())
+    folder = out / "frames"
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for k in range(horizon):
+        if k in keep:
+            frame = env.render()
+            if frame is not None:
+                paths.append(folder / f"frame_{k:04d}.png")
+                plt.imsave(paths[-1], np.asarray(frame))
+        o = obs_fn(obs) if obs_fn else obs
+        action, _ = policy.predict(o, deterministic=True)
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            if k + 1 >= horizon:
+                break
+            frame = env.render()
+            if frame is not None:
+                paths.append(folder / f"frame_{k + 1:04d}_end.png")
+                plt.imsave(paths[-1], np.asarray(frame))
+            break
+    env.close()
+    return paths
+
+
+# --- report -----------------------------------------------------------------------------------
+def format_summary(name: str, s: dict) -> str:
+    """A few lines of the main figures."""
+
+    def f(key, fmt="{:.3g}"):
+        v = s.get(key, math.nan)
+        return "n/a" if v is None or not np.isfinite(v) else fmt.format(v)
+
+    return "\n".join(
+        [
+            f"{name}: {s.get('episodes', 0)} episodes, success {f('success_rate', '{:.0%}')} "
+            f"(the env's is_success), terminated early {f('terminated', '{:.0%}')}",
+            f"  final error   position {f('final_position_error')} m "
+            f"(median {f('final_position_error_median')}), attitude "
+            f"{f('final_attitude_error')} deg (median {f('final_attitude_error_median')})",
+            f"  mean error    position {f('mean_position_error')} m, attitude "
+            f"{f('mean_attitude_error')} deg; last 300 s: {f('tail_position_error')} m, "
+            f"{f('tail_attitude_error')} deg",
+            f"  settling time {f('settling_time', '{:.0f}')} s (pose held within "
+            f"{f('tolerance_position')} m / {f('tolerance_attitude')} deg to the end: "
+            f"{f('settled_fraction', '{:.0%}')}), delta-v {f('delta_v')} m/s "
+            f"(median {f('delta_v_median')}), return {f('return', '{:.1f}')}",
+        ]
+    )
+
+
+def _clean(d):
+    return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in d.items()}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m agents.evaluate", description=__doc__.split("\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("target", help="a run folder of train.py, or a controller name (pd, smc)")
+    p.add_argument("--env", default=None, help=f"env id (default: the run's, or {DEFAULT_ENV})")
+    p.add_argument("--env-kwargs", nargs="*", default=None, metavar="KEY:VALUE",
+                   help="env keyword arguments (YAML values); default: the run's")
+    p.add_argument("-n", "--episodes", type=int, default=20, help="episodes (default 20)")
+    p.add_argument("--seed", type=int, default=1000, help="seed of the first episode")
+    p.add_argument("--vec-env", choices=VEC_ENVS, default="auto")
+    p.add_argument("--load", default="best", help="best (default), final, or a checkpoint step")
+    p.add_argument("--stochastic", action="store_true", help="sample the policy's actions")
+    p.add_argument("--tail", type=float, default=300.0, help="window of the tail averages [s]")
+    p.add_argument("-o", "--out", type=Path, default=None,
+                   help="output folder (default: <run>/eval or logs/eval/<controller>)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--frames", type=int, default=0, help="save K rgb_array render frames")
+    p.add_argument("--device", default="cpu")
+    return p
+
+
+def main(argv=None) -> dict:
+    from agents import CONTROLLERS
+    from agents.hyperparams import parse_key_values
+
+    args = build_parser().parse_args(argv)
+    cli_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
+    target = args.target
+    obs_fn = None
+    if target in CONTROLLERS:
+        env_id = args.env or DEFAULT_ENV
+        env_kwargs = cli_kwargs
+        venv = make_venv(env_id, args.episodes, args.vec_env, args.seed, env_kwargs)
+        policy = CONTROLLERS[target](venv)
+        name, run_dir = target, None
+        out = args.out or Path("logs") / "eval" / target
+
+        def policy_factory(env):
+            return CONTROLLERS[target](env)
+
+    else:
+        run_dir = Path(target)
+        if not (run_dir / "args.yml").is_file():
+            raise SystemExit(
+                f"{target!r} is neither a controller ({', '.join(CONTROLLERS)}) nor a run folder "
+                "(no args.yml)"
+            )
+        run_args, _ = read_run(run_dir)
+        env_id = args.env or run_args["env"]
+        env_kwargs = cli_kwargs if args.env_kwargs is not None else run_args.get("env_kwargs", {})
+
+        def factory(vecnorm_path):
+            return make_venv(
+                env_id, args.episodes, args.vec_env, args.seed, env_kwargs,
+                normalize={} if vecnorm_path else None, normalize_path=vecnorm_path,
+                training=False,
+            )
+
+        policy, venv, path = load_policy(run_dir, factory, args.load, args.device)
+        name = f"{run_args['algo']} {path.name}"
+        out = args.out or run_dir / "eval"
+        model = policy
+        vecnorm = getattr(venv, "obs_rms", None) and venv
+
+        def policy_factory(env):
+            return model
+
+        if vecnorm:
+            obs_fn = vecnorm.normalize_obs
+    out.mkdir(parents=True, exist_ok=True)
+    summary, episodes, metrics = evaluate(policy, venv, deterministic=not args.stochastic,
+                                          tail=args.tail)
+    venv.close()
+    summary["target"] = str(target)
+    summary["env"] = env_id
+    print(format_summary(name, summary))
+    with open(out / "evaluation.yml", "w") as f:
+        yaml.safe_dump({"summary": _clean(summary), "episodes": [_clean(m) for m in metrics]}, f,
+                       sort_keys=False)
+    written = [out / "evaluation.yml"]
+    if not args.no_plots:
+        best = int(np.argmax([m["return"] for m in metrics])) if metrics else 0
+        if episodes:
+            written += plot_trajectory(episodes[best], out, f"{name}, episode {best}")
+        p = plot_errors(episodes, out, name,
+                        (summary["tolerance_position"], summary["tolerance_attitude"]))
+        written += [p] if p else []
+        if run_dir is not None:
+            p = plot_learning_curve(run_dir, out)
+            written += [p] if p else []
+    if args.frames > 0:
+        try:
+            written += render_frames(policy_factory, env_id, env_kwargs, args.seed, args.frames,
+                                     out, obs_fn)
+        except Exception as err:  # rendering is optional: report and go on
+            print(f"  no frames: {type(err).__name__}: {err}")
+    print("  wrote " + ", ".join(str(p) for p in written[:4])
+          + (f" and {len(written) - 4} more" if len(written) > 4 else ""))
+    return summary
+
+
+if __name__ == "__main__":
+    main()

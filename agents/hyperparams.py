@@ -1,0 +1,224 @@
+"""Hyperparameters: ``configs/<algo>.yml`` keyed by env id (rl-baselines3-zoo's schema).
+
+A config file holds one mapping per env id and an optional ``default`` mapping; the env's own
+block is laid over ``default`` (YAML anchors and ``<<: *default`` merges work as well)::
+
+    default:
+      n_timesteps: 100000
+      policy: MlpPolicy
+      policy_kwargs: {net_arch: [64, 64]}     # a real YAML mapping: nothing is eval'ed
+    Formation6DOF-v0:
+      learning_rate: 1.0e-3
+
+Keys are the zoo's training keys (:data:`ZOO_KEYS`) and the keyword arguments of the algorithm's
+constructor; any other key raises a ``ValueError`` that names it. Values the zoo writes as
+Python code are written as data here:
+
+* ``learning_rate``, ``clip_range``: a number or ``lin_<number>`` (linear decay to 0);
+* ``policy_kwargs``: a mapping; ``activation_fn`` and ``optimizer_class`` by name (``relu``,
+  ``tanh``, ``nn.ReLU``, ``Adam``, ...), ``net_arch`` a list or a ``{pi: [...], qf: [...]}``
+  mapping;
+* ``train_freq``: an integer or ``[n, step|episode]``;
+* ``normalize``: ``true``/``false`` or a mapping of ``VecNormalize`` keyword arguments;
+* ``noise_type`` (``normal`` or ``ornstein-uhlenbeck``) with ``noise_std`` for off-policy
+  exploration noise.
+"""
+
+from __future__ import annotations
+
+import inspect
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+#: Keys of the zoo's schema that are not constructor arguments of the algorithm.
+ZOO_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "noise_type", "noise_std")
+
+#: Keys the zoo knows that this trainer does not implement (a clear error instead of silence).
+UNSUPPORTED_ZOO_KEYS = ("frame_stack", "env_wrapper", "vec_env_wrapper", "callback")
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+_ACTIVATIONS = {
+    "relu": "ReLU",
+    "tanh": "Tanh",
+    "elu": "ELU",
+    "leaky_relu": "LeakyReLU",
+    "gelu": "GELU",
+    "silu": "SiLU",
+    "sigmoid": "Sigmoid",
+}
+
+
+def parse_key_values(pairs: list[str] | None, what: str = "argument") -> dict[str, Any]:
+    """``["key:value", ...]`` -> ``{key: yaml.safe_load(value)}`` (split at the first colon).
+
+    ``policy_kwargs:"{net_arch: [32, 32]}"`` gives a nested mapping; nothing is eval'ed.
+    """
+    out: dict[str, Any] = {}
+    for pair in pairs or []:
+        key, sep, value = pair.partition(":")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"{what} {pair!r} must be written key:value")
+        try:
+            out[key] = yaml.safe_load(value) if value.strip() else None
+        except yaml.YAMLError as err:
+            raise ValueError(f"{what} {key}: cannot parse value {value!r} as YAML: {err}") from err
+    return out
+
+
+def config_path(algo: str, config_dir: Path | str | None = None) -> Path:
+    return Path(config_dir or CONFIG_DIR) / f"{algo}.yml"
+
+
+def load_hyperparams(
+    algo: str, env_id: str, config_dir: Path | str | None = None, path: Path | str | None = None
+) -> dict[str, Any]:
+    """The hyperparameters of ``algo`` for ``env_id``: the env's block over ``default``."""
+    path = Path(path) if path else config_path(algo, config_dir)
+    if not path.is_file():
+        raise FileNotFoundError(f"no hyperparameter file for algo {algo!r}: {path} is missing")
+    with open(path) as f:
+        blocks = yaml.safe_load(f) or {}
+    if not isinstance(blocks, dict):
+        raise ValueError(f"{path}: the top level must map env ids to hyperparameters")
+    if env_id not in blocks and "default" not in blocks:
+        raise ValueError(
+            f"{path}: no block for env {env_id!r} and no 'default' block "
+            f"(blocks: {sorted(blocks)})"
+        )
+    merged = dict(blocks.get("default") or {})
+    merged.update(blocks.get(env_id) or {})
+    return merged
+
+
+def allowed_keys(algo_class) -> set[str]:
+    """The keys a config may set for ``algo_class``: the zoo's keys and the constructor's."""
+    params = inspect.signature(algo_class.__init__).parameters
+    ctor = {k for k in params if k not in ("self", "env", "policy", "args", "kwargs")}
+    return ctor | set(ZOO_KEYS)
+
+
+def validate(hyperparams: dict[str, Any], algo: str, algo_class, source: str = "config") -> None:
+    """Raise ``ValueError`` naming every key ``algo_class`` cannot take."""
+    allowed = allowed_keys(algo_class)
+    for key in hyperparams:
+        if key in UNSUPPORTED_ZOO_KEYS:
+            raise ValueError(f"{source}: hyperparameter {key!r} (a zoo key) is not supported here")
+        if key not in allowed:
+            raise ValueError(
+                f"{source}: unknown hyperparameter {key!r} for {algo}; allowed: "
+                f"{', '.join(sorted(allowed))}"
+            )
+    if "policy_kwargs" in hyperparams and not isinstance(
+        hyperparams["policy_kwargs"], dict | type(None)
+    ):
+        raise ValueError(
+            f"{source}: policy_kwargs must be a YAML mapping (strings are not eval'ed), "
+            f"got {hyperparams['policy_kwargs']!r}"
+        )
+
+
+def linear_schedule(initial: float):
+    """Linear decay from ``initial`` to 0 over training (SB3's progress_remaining 1 -> 0)."""
+
+    def schedule(progress_remaining: float) -> float:
+        return progress_remaining * initial
+
+    schedule.initial = initial  # readable in saved models
+    return schedule
+
+
+def _schedule(value, key):
+    if isinstance(value, str):
+        if value.startswith("lin_"):
+            return linear_schedule(float(value[4:]))
+        try:
+            return float(value)
+        except ValueError:
+            raise ValueError(f"{key} must be a number or 'lin_<number>', got {value!r}") from None
+    return value
+
+
+def _torch_class(name, key, module_name):
+    import torch
+
+    module = torch.nn if module_name == "nn" else torch.optim
+    if not isinstance(name, str):
+        raise ValueError(f"policy_kwargs.{key} must be a class name string, got {name!r}")
+    short = name.split(".")[-1]
+    short = _ACTIVATIONS.get(short.lower(), short) if module_name == "nn" else short
+    cls = getattr(module, short, None)
+    if not inspect.isclass(cls):
+        raise ValueError(f"policy_kwargs.{key}: {name!r} is not a torch.{module_name} class")
+    return cls
+
+
+def build_policy_kwargs(policy_kwargs: dict | None) -> dict:
+    """Turn the YAML ``policy_kwargs`` mapping into SB3's (class names -> torch classes)."""
+    out = dict(policy_kwargs or {})
+    if "activation_fn" in out:
+        out["activation_fn"] = _torch_class(out["activation_fn"], "activation_fn", "nn")
+    if "optimizer_class" in out:
+        out["optimizer_class"] = _torch_class(out["optimizer_class"], "optimizer_class", "optim")
+    if isinstance(out.get("net_arch"), dict):
+        out["net_arch"] = {k: list(v) for k, v in out["net_arch"].items()}
+    return out
+
+
+def _action_noise(noise_type, noise_std, n_actions, n_envs):
+    from stable_baselines3.common.noise import (
+        NormalActionNoise,
+        OrnsteinUhlenbeckActionNoise,
+        VectorizedActionNoise,
+    )
+
+    mean, sigma = np.zeros(n_actions), float(noise_std) * np.ones(n_actions)
+    if noise_type == "normal":
+        noise = NormalActionNoise(mean, sigma)
+    elif noise_type == "ornstein-uhlenbeck":
+        noise = OrnsteinUhlenbeckActionNoise(mean, sigma)
+    else:
+        raise ValueError(f"noise_type must be 'normal' or 'ornstein-uhlenbeck', got {noise_type!r}")
+    return VectorizedActionNoise(noise, n_envs) if n_envs > 1 else noise
+
+
+def split(hyperparams: dict[str, Any], n_actions: int | None = None):
+    """Split validated hyperparameters into (zoo settings, algorithm keyword arguments).
+
+    The zoo settings are ``n_timesteps``, ``policy``, ``n_envs``, ``normalize`` (as a dict of
+    VecNormalize kwargs or None); the algorithm kwargs are ready for the constructor
+    (schedules, torch classes, action noise built).
+    """
+    hp = dict(hyperparams)
+    settings = {
+        "n_timesteps": int(float(hp.pop("n_timesteps", 100_000))),
+        "policy": hp.pop("policy", "MlpPolicy"),
+        "n_envs": int(hp.pop("n_envs", 1)),
+        "normalize": hp.pop("normalize", False),
+    }
+    norm = settings["normalize"]
+    if norm is True:
+        settings["normalize"] = {}
+    elif norm is False or norm is None:
+        settings["normalize"] = None
+    elif not isinstance(norm, dict):
+        raise ValueError(f"normalize must be true, false or a mapping, got {norm!r}")
+    noise_type, noise_std = hp.pop("noise_type", None), hp.pop("noise_std", None)
+    if noise_type is not None:
+        if n_actions is None:
+            raise ValueError("noise_type needs the action dimension")
+        hp["action_noise"] = _action_noise(
+            noise_type, noise_std or 0.1, n_actions, settings["n_envs"]
+        )
+    for key in ("learning_rate", "clip_range", "clip_range_vf"):
+        if key in hp:
+            hp[key] = _schedule(hp[key], key)
+    if isinstance(hp.get("train_freq"), list):
+        hp["train_freq"] = tuple(hp["train_freq"])
+    if "policy_kwargs" in hp:
+        hp["policy_kwargs"] = build_policy_kwargs(hp["policy_kwargs"])
+    return settings, hp

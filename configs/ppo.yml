@@ -1,0 +1,24 @@
+# PPO: 16 batched envs in one process, observation and return normalisation. The recipe that
+# learned the prototype of this task in 6-8 minutes (shared/CALIBRATION.md): gamma 0.97,
+# n_steps 256 x 16 envs per update, batch 512, 10 epochs, lr 3e-4, initial log-std -0.5.
+default: &default
+  policy: MlpPolicy
+  n_timesteps: 1000000
+
+Formation6DOF-v0:
+  <<: *default
+  n_timesteps: 1500000      # 3.5 min on one core here (~7,000 env-steps/s): 100 % success
+  n_envs: 16
+  normalize: {norm_obs: true, norm_reward: true}
+  n_steps: 256
+  batch_size: 512
+  n_epochs: 10
+  gamma: 0.97
+  gae_lambda: 0.95
+  learning_rate: 3.0e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  max_grad_norm: 0.5
+  policy_kwargs:
+    log_std_init: -0.5
+    net_arch: {pi: [64, 64], vf: [64, 64]}

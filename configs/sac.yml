@@ -1,0 +1,38 @@
+# SAC hyperparameters, keyed by env id (rl-baselines3-zoo schema; see agents/hyperparams.py).
+# On one CPU core SAC's wall time is its gradient steps (about 120/s with [64, 64] nets, about
+# 80/s with [128, 128], 30-40/s with SB3's default [256, 256]; the batch size matters little),
+# while the batched env makes ~50k env-steps/s. So the defaults buy data, not updates: 32 envs,
+# one gradient step (batch 1024) per 32 env steps, 8-step returns, normalised observations and
+# rewards. Measured on this task (one core, seed 1): 1.5 M steps in 625 s reached 0.08 m /
+# 0.25 deg held, but 0 % success (the z torque chatters: rate ~0.9 deg/s > 0.1 deg/s), delta-v
+# 6.8 m/s. With 8 envs, 2 gradient steps per vector step and batch 256 (the first design) SAC was
+# still 126 m / 133 deg off after 240 k steps (6.5 min).
+default: &default
+  policy: MlpPolicy
+  n_timesteps: 100000
+
+Formation6DOF-v0:
+  <<: *default
+  n_timesteps: 1250000      # the main job's budget: ~9 min on one core (~2,400 steps/s)
+  n_envs: 32                # env data is cheap (batched core: ~50k env-steps/s) ...
+  normalize: {norm_obs: true, norm_reward: true}
+  learning_rate: 1.0e-3
+  buffer_size: 500000
+  learning_starts: 20000
+  batch_size: 1024          # ... and a larger batch costs little per gradient step
+  tau: 0.01
+  gamma: 0.98
+  n_steps: 8                # 8-step returns: the actuators need tens of steps to show effect
+  train_freq: 1             # one gradient step per vector step of 32 env steps
+  gradient_steps: 1
+  ent_coef: auto_0.1        # start the entropy weight at 0.1, not 1: exploration noise on the
+                            # z torque (J_z = 0.003 kg m^2) costs reward at every step
+  policy_kwargs:
+    net_arch: [64, 64]
+
+Pendulum-v1:
+  <<: *default
+  n_timesteps: 20000
+  learning_rate: 1.0e-3
+  policy_kwargs:
+    net_arch: [64, 64]

@@ -1,0 +1,41 @@
+"""Evaluation of a saved run and of the controllers: metrics, files, figures."""
+
+from __future__ import annotations
+
+import math
+
+import yaml
+
+from agents.evaluate import main
+
+from .conftest import SHORT
+
+
+def test_evaluate_saved_run(sac_run, tmp_path):
+    out = tmp_path / "eval"
+    summary = main([str(sac_run), "--episodes", "2", "-o", str(out), *SHORT])
+    assert summary["episodes"] == 2
+    assert 0.0 <= summary["success_rate"] <= 1.0
+    assert math.isfinite(summary["final_position_error"])
+    assert math.isfinite(summary["delta_v"])
+    data = yaml.safe_load((out / "evaluation.yml").read_text())
+    assert len(data["episodes"]) == 2
+    for name in ("trajectory_fig3.png", "trajectory_fig4.png", "errors.png",
+                 "learning_curve.png"):
+        assert (out / name).stat().st_size > 1000, name
+
+
+def test_evaluate_final_and_checkpoint(sac_run, tmp_path):
+    for which in ("final", "200"):
+        s = main([str(sac_run), "--episodes", "1", "--load", which, "--no-plots",
+                  "-o", str(tmp_path / which), *SHORT])
+        assert s["episodes"] == 1
+
+
+def test_evaluate_controller_with_frames(tmp_path):
+    out = tmp_path / "pd"
+    summary = main(["pd", "--episodes", "2", "-o", str(out), "--frames", "2",
+                    "--env-kwargs", "max_episode_steps:300"])
+    assert summary["episodes"] == 2 and summary["length"] == 300
+    assert summary["final_position_error"] < summary["mean_position_error"]
+    assert (out / "trajectory_fig3.png").is_file()
