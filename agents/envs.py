@@ -127,10 +127,7 @@ def make_raw_venv(
     if kind == "batched":
         from formation_env.envs.sb3 import FormationSB3VecEnv
 
-        with warnings.catch_warnings():
-            # it sets render_mode = None just after VecEnv.__init__ looks for it
-            warnings.filterwarnings("ignore", "The `render_mode` attribute is not defined")
-            venv = FormationSB3VecEnv(n_envs, seed=seed, **env_kwargs)
+        venv = FormationSB3VecEnv(n_envs, seed=seed, **env_kwargs)
     else:
         thunks = [_make_thunk(env_id, env_kwargs) for _ in range(n_envs)]
         venv = SubprocVecEnv(thunks) if kind == "subproc" else DummyVecEnv(thunks)
