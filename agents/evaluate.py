@@ -176,9 +176,7 @@ def summarize(metrics: list[dict]) -> dict:
         if key.endswith("error") or key in ("delta_v", "settling_time"):
             out[f"{key}_median"] = float(np.median(finite)) if len(finite) else math.nan
     out["success_rate"] = out.pop("success")
-    out["settled_fraction"] = float(
-        np.mean([np.isfinite(m["settling_time"]) for m in metrics])
-    )
+    out["settled_fraction"] = float(np.mean([np.isfinite(m["settling_time"]) for m in metrics]))
     return out
 
 
@@ -204,9 +202,7 @@ def evaluate(policy, venv, deterministic=True, tail=300.0):
     tol_p, tol_a = success_tolerances(venv)
     metrics = [episode_metrics(ep, tol_p, tol_a, tail) for ep in episodes]
     summary = summarize(metrics)
-    summary.update(
-        {"tolerance_position": tol_p, "tolerance_attitude": tol_a, "wall_time_s": wall}
-    )
+    summary.update({"tolerance_position": tol_p, "tolerance_attitude": tol_a, "wall_time_s": wall})
     return summary, episodes, metrics
 
 
@@ -263,8 +259,10 @@ def load_policy(run_dir: Path | str, venv_factory, which: str = "best", device: 
     args, hp = read_run(run_dir)
     path, vecnorm = model_file(run_dir, which)
     if hp.get("normalize") and vecnorm is None:
-        raise FileNotFoundError(f"{path.name} was trained with VecNormalize but its statistics "
-                                f"file is missing in {run_dir}")
+        raise FileNotFoundError(
+            f"{path.name} was trained with VecNormalize but its statistics "
+            f"file is missing in {run_dir}"
+        )
     venv = venv_factory(vecnorm if hp.get("normalize") else None)
     with quiet_load():
         model = ALGOS[args["algo"]].load(str(path), device=device)
@@ -286,48 +284,14 @@ def plot_trajectory(ep: Episode, out: Path, title: str) -> list[Path]:
     if not len(ep.states):
         return []
     from formation_env.dynamics import layout as L
+    from formation_env.render import seed_figures
 
-    plt = _plt()
     x = ep.states
     t = np.arange(len(x)) * (ep.t[0] if len(ep.t) else 1.0)
-    paths = []
-    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    for k, name in enumerate("xyz"):
-        line = ax[0].plot(t, x[:, L.P][:, k], label=name)[0]
-        if ep.target_p is not None:
-            ax[0].axhline(ep.target_p[k], color=line.get_color(), ls="--", lw=0.8)
-        ax[1].plot(t, x[:, L.V][:, k], label=f"d{name}/dt")
-    ax[0].set_ylabel("relative position [m]")
-    ax[1].set_ylabel("relative velocity [m/s]")
-    ax[1].set_xlabel("time [s]")
-    for a in ax:
-        a.grid(True, alpha=0.3)
-        a.legend(loc="best")
-    fig.suptitle(f"Relative position and velocity (cf. seed Fig. 3): {title}")
-    fig.tight_layout()
-    paths.append(out / "trajectory_fig3.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    for k, name in enumerate(["eta", "eps1", "eps2", "eps3"]):
-        line = ax[0].plot(t, x[:, L.Q_R][:, k], label=name)[0]
-        if ep.target_q is not None:
-            ax[0].axhline(ep.target_q[k], color=line.get_color(), ls="--", lw=0.8)
-    for k, name in enumerate("xyz"):
-        ax[1].plot(t, x[:, L.W_R][:, k], label=f"w_{name}")
-    ax[0].set_ylabel("relative quaternion [-]")
-    ax[1].set_ylabel("relative angular velocity [rad/s]")
-    ax[1].set_xlabel("time [s]")
-    for a in ax:
-        a.grid(True, alpha=0.3)
-        a.legend(loc="best")
-    fig.suptitle(f"Relative attitude and angular velocity (cf. seed Fig. 4): {title}")
-    fig.tight_layout()
-    paths.append(out / "trajectory_fig4.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
-    return paths
+    paths = [out / "trajectory_fig3.png", out / "trajectory_fig4.png"]
+    return seed_figures(
+        t, x[:, L.P], x[:, L.V], x[:, L.Q_R], x[:, L.W_R], title, paths, ep.target_p, ep.target_q
+    )
 
 
 def plot_errors(episodes: list[Episode], out: Path, title: str, tol=(1.0, 1.0)) -> Path | None:
@@ -404,19 +368,25 @@ def plot_learning_curve(run_dir: Path, out: Path) -> Path | None:
         steps = np.cumsum(mon["l"])
         window = max(1, len(steps) // 20)
         ax[0].plot(steps, mon["r"], ".", ms=2, alpha=0.3, color="tab:blue")
-        ax[0].plot(steps, _rolling_mean(mon["r"], window), color="tab:blue",
-                   label=f"training (mean of {window})")
+        ax[0].plot(
+            steps,
+            _rolling_mean(mon["r"], window),
+            color="tab:blue",
+            label=f"training (mean of {window})",
+        )
         if "is_success" in mon and np.isfinite(mon["is_success"]).any():
-            ax[1].plot(steps, _rolling_mean(mon["is_success"], window), color="tab:blue",
-                       label="training")
+            ax[1].plot(
+                steps, _rolling_mean(mon["is_success"], window), color="tab:blue", label="training"
+            )
     if npz.is_file():
         data = np.load(npz)
         ts = data["timesteps"]
         mean, std = data["results"].mean(1), data["results"].std(1)
         ax[0].errorbar(ts, mean, std, color="tab:orange", marker="o", ms=3, label="evaluation")
         if "successes" in data.files and len(data["successes"]):
-            ax[1].plot(ts, data["successes"].mean(1), "o-", color="tab:orange", ms=3,
-                       label="evaluation")
+            ax[1].plot(
+                ts, data["successes"].mean(1), "o-", color="tab:orange", ms=3, label="evaluation"
+            )
     ax[0].set_ylabel("episode return")
     ax[1].set_ylabel("success rate")
     ax[1].set_xlabel("environment steps")
@@ -501,21 +471,32 @@ def _clean(d):
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="python -m agents.evaluate", description=__doc__.split("\n")[0],
+        prog="python -m agents.evaluate",
+        description=__doc__.split("\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("target", help="a run folder of train.py, or a controller name (pd, smc)")
     p.add_argument("--env", default=None, help=f"env id (default: the run's, or {DEFAULT_ENV})")
-    p.add_argument("--env-kwargs", nargs="*", default=None, metavar="KEY:VALUE",
-                   help="env keyword arguments (YAML values); default: the run's")
+    p.add_argument(
+        "--env-kwargs",
+        nargs="*",
+        default=None,
+        metavar="KEY:VALUE",
+        help="env keyword arguments (YAML values); default: the run's",
+    )
     p.add_argument("-n", "--episodes", type=int, default=20, help="episodes (default 20)")
     p.add_argument("--seed", type=int, default=1000, help="seed of the first episode")
     p.add_argument("--vec-env", choices=VEC_ENVS, default="auto")
     p.add_argument("--load", default="best", help="best (default), final, or a checkpoint step")
     p.add_argument("--stochastic", action="store_true", help="sample the policy's actions")
     p.add_argument("--tail", type=float, default=300.0, help="window of the tail averages [s]")
-    p.add_argument("-o", "--out", type=Path, default=None,
-                   help="output folder (default: <run>/eval or logs/eval/<controller>)")
+    p.add_argument(
+        "-o",
+        "--out",
+        type=Path,
+        default=None,
+        help="output folder (default: <run>/eval or logs/eval/<controller>)",
+    )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--frames", type=int, default=0, help="save K rgb_array render frames")
     p.add_argument("--device", default="cpu")
@@ -554,8 +535,13 @@ def main(argv=None) -> dict:
 
         def factory(vecnorm_path):
             return make_venv(
-                env_id, args.episodes, args.vec_env, args.seed, env_kwargs,
-                normalize={} if vecnorm_path else None, normalize_path=vecnorm_path,
+                env_id,
+                args.episodes,
+                args.vec_env,
+                args.seed,
+                env_kwargs,
+                normalize={} if vecnorm_path else None,
+                normalize_path=vecnorm_path,
                 training=False,
             )
 
@@ -571,34 +557,43 @@ def main(argv=None) -> dict:
         if vecnorm:
             obs_fn = vecnorm.normalize_obs
     out.mkdir(parents=True, exist_ok=True)
-    summary, episodes, metrics = evaluate(policy, venv, deterministic=not args.stochastic,
-                                          tail=args.tail)
+    summary, episodes, metrics = evaluate(
+        policy, venv, deterministic=not args.stochastic, tail=args.tail
+    )
     venv.close()
     summary["target"] = str(target)
     summary["env"] = env_id
     print(format_summary(name, summary))
     with open(out / "evaluation.yml", "w") as f:
-        yaml.safe_dump({"summary": _clean(summary), "episodes": [_clean(m) for m in metrics]}, f,
-                       sort_keys=False)
+        yaml.safe_dump(
+            {"summary": _clean(summary), "episodes": [_clean(m) for m in metrics]},
+            f,
+            sort_keys=False,
+        )
     written = [out / "evaluation.yml"]
     if not args.no_plots:
         best = int(np.argmax([m["return"] for m in metrics])) if metrics else 0
         if episodes:
             written += plot_trajectory(episodes[best], out, f"{name}, episode {best}")
-        p = plot_errors(episodes, out, name,
-                        (summary["tolerance_position"], summary["tolerance_attitude"]))
+        p = plot_errors(
+            episodes, out, name, (summary["tolerance_position"], summary["tolerance_attitude"])
+        )
         written += [p] if p else []
         if run_dir is not None:
             p = plot_learning_curve(run_dir, out)
             written += [p] if p else []
     if args.frames > 0:
         try:
-            written += render_frames(policy_factory, env_id, env_kwargs, args.seed, args.frames,
-                                     out, obs_fn)
+            written += render_frames(
+                policy_factory, env_id, env_kwargs, args.seed, args.frames, out, obs_fn
+            )
         except Exception as err:  # rendering is optional: report and go on
             print(f"  no frames: {type(err).__name__}: {err}")
-    print("  wrote " + ", ".join(str(p) for p in written[:4])
-          + (f" and {len(written) - 4} more" if len(written) > 4 else ""))
+    print(
+        "  wrote "
+        + ", ".join(str(p) for p in written[:4])
+        + (f" and {len(written) - 4} more" if len(written) > 4 else "")
+    )
     return summary
 
 

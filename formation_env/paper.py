@@ -39,47 +39,12 @@ def run(leader_mode, t, perturbed=True):
 
 
 def _figures(traj, leader_mode, out):
-    import matplotlib
+    from formation_env.render import seed_figures
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    t = traj.t
-    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    for k, name in enumerate("xyz"):
-        ax[0].plot(t, traj.p[:, k], label=name)
-        ax[1].plot(t, traj.v[:, k], label=f"d{name}/dt")
-    ax[0].set_ylabel("relative position [m]")
-    ax[1].set_ylabel("relative velocity [m/s]")
-    ax[1].set_xlabel("time [s]")
-    for a in ax:
-        a.grid(True, alpha=0.3)
-        a.legend(loc="best")
-    fig.suptitle(f"Relative position and velocity (seed Fig. 3), leader mode '{leader_mode}'")
-    fig.tight_layout()
-    paths = [out / f"paper_{leader_mode}_fig3.png"]
-    fig.savefig(paths[0], dpi=110)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    for k, name in enumerate(["eta", "eps1", "eps2", "eps3"]):
-        ax[0].plot(t, traj.q[:, k], label=name)
-    for k, name in enumerate("xyz"):
-        ax[1].plot(t, traj.w[:, k], label=f"w_{name}")
-    ax[0].set_ylabel("relative quaternion [-]")
-    ax[1].set_ylabel("relative angular velocity [rad/s]")
-    ax[1].set_xlabel("time [s]")
-    for a in ax:
-        a.grid(True, alpha=0.3)
-        a.legend(loc="best")
-    fig.suptitle(
-        f"Relative attitude and angular velocity (seed Fig. 4), leader mode '{leader_mode}'"
+    paths = [out / f"paper_{leader_mode}_fig3.png", out / f"paper_{leader_mode}_fig4.png"]
+    return seed_figures(
+        traj.t, traj.p, traj.v, traj.q, traj.w, f"leader mode '{leader_mode}'", paths
     )
-    fig.tight_layout()
-    paths.append(out / f"paper_{leader_mode}_fig4.png")
-    fig.savefig(paths[1], dpi=110)
-    plt.close(fig)
-    return paths
 
 
 def _row(traj, k):

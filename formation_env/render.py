@@ -66,8 +66,17 @@ class FormationRenderer:
         attitude error [deg]) -- and return the frame, (height, width, 3) uint8."""
         fig = self._figure()
         fig.clear()
-        gs = fig.add_gridspec(2, 2, width_ratios=(1.25, 1.0), left=0.02, right=0.98,
-                              bottom=0.11, top=0.92, wspace=0.28, hspace=0.12)
+        gs = fig.add_gridspec(
+            2,
+            2,
+            width_ratios=(1.25, 1.0),
+            left=0.02,
+            right=0.98,
+            bottom=0.11,
+            top=0.92,
+            wspace=0.28,
+            hspace=0.12,
+        )
         ax3 = fig.add_subplot(gs[:, 0], projection="3d")
         ax_p = fig.add_subplot(gs[0, 1])
         ax_a = fig.add_subplot(gs[1, 1], sharex=ax_p)
@@ -86,8 +95,9 @@ class FormationRenderer:
             Rd = quat_to_dcm(tgt[3:])
             for k in range(3):
                 ax3.quiver(*P[-1], *(arm * R[:, k]), color=_AXIS_COLORS[k], lw=1.5)
-                ax3.quiver(*tgt[:3], *(arm * Rd[:, k]), color=_AXIS_COLORS[k], lw=0.8,
-                           linestyle="--")
+                ax3.quiver(
+                    *tgt[:3], *(arm * Rd[:, k]), color=_AXIS_COLORS[k], lw=0.8, linestyle="--"
+                )
             ax3.scatter(*tgt[:3], marker="*", s=80, color="tab:orange", label="target")
             for a, c in zip((ax3.set_xlim, ax3.set_ylim, ax3.set_zlim), center):
                 a(c - 0.55 * span, c + 0.55 * span)
@@ -96,14 +106,18 @@ class FormationRenderer:
             e_a = np.maximum([h[3] for h in history], 1e-6)
             ax_p.semilogy(t, e_p, color="tab:blue")
             ax_a.semilogy(t, e_a, color="tab:purple")
-            fig.suptitle(f"t = {t[-1]:.0f} s    position error {history[-1][2]:.3g} m    "
-                         f"attitude error {history[-1][3]:.3g} deg", fontsize=9)
+            fig.suptitle(
+                f"t = {t[-1]:.0f} s    position error {history[-1][2]:.3g} m    "
+                f"attitude error {history[-1][3]:.3g} deg",
+                fontsize=9,
+            )
             ax_p.tick_params(labelbottom=False)
         ax3.scatter(0, 0, 0, marker="o", s=30, color="k", label="leader")
-        u, v = np.mgrid[0:2 * np.pi:12j, 0:np.pi:7j]
+        u, v = np.mgrid[0 : 2 * np.pi : 12j, 0 : np.pi : 7j]
         r = task.keep_out_radius
-        ax3.plot_wireframe(r * np.cos(u) * np.sin(v), r * np.sin(u) * np.sin(v), r * np.cos(v),
-                           color="0.7", lw=0.4)
+        ax3.plot_wireframe(
+            r * np.cos(u) * np.sin(v), r * np.sin(u) * np.sin(v), r * np.cos(v), color="0.7", lw=0.4
+        )
         ax3.set_xlabel("x radial [m]")
         ax3.set_ylabel("y along-track [m]")
         ax3.set_zlabel("z normal [m]")
@@ -126,3 +140,50 @@ class FormationRenderer:
         if self._fig is not None and self._plt is not None:
             self._plt.close(self._fig)
         self._fig = None
+
+
+def seed_figures(t, p, v, q, w, title, paths, target_p=None, target_q=None):
+    """Write the seed's Figures 3 and 4 for one trajectory as PNG files.
+
+    Args:
+        t: (m,) times [s]; p, v: (m, 3) relative position [m] and velocity [m/s] (LVLH);
+            q: (m, 4) relative quaternion; w: (m, 3) relative angular velocity [rad/s].
+        title: appended to both figure titles.
+        paths: the two output files (Figure 3: translation, Figure 4: rotation).
+        target_p, target_q: drawn as dashed lines when given.
+    Returns:
+        ``paths``.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = (
+        (
+            (p, "xyz", target_p, "relative position [m]"),
+            (v, [f"d{c}/dt" for c in "xyz"], None, "relative velocity [m/s]"),
+            "Relative position and velocity (cf. seed Fig. 3)",
+        ),
+        (
+            (q, ["eta", "eps1", "eps2", "eps3"], target_q, "relative quaternion [-]"),
+            (w, [f"w_{c}" for c in "xyz"], None, "relative angular velocity [rad/s]"),
+            "Relative attitude and angular velocity (cf. seed Fig. 4)",
+        ),
+    )
+    for (top, bottom, heading), path in zip(panels, paths):
+        fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+        for a, (data, names, target, label) in zip(ax, (top, bottom)):
+            for k, name in enumerate(names):
+                line = a.plot(t, data[:, k], label=name)[0]
+                if target is not None:
+                    a.axhline(target[k], color=line.get_color(), ls="--", lw=0.8)
+            a.set_ylabel(label)
+            a.grid(True, alpha=0.3)
+            a.legend(loc="best")
+        ax[1].set_xlabel("time [s]")
+        fig.suptitle(f"{heading}: {title}")
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+    return list(paths)
