@@ -26,21 +26,11 @@ import time
 
 import gymnasium as gym
 import numpy as np
+from machine import cpu_model  # benchmarks/machine.py, beside this script
 
 import formation_env  # noqa: F401  (registers Formation6DOF-v0)
 from formation_env.dynamics import kernel
 from formation_env.envs.sb3 import FormationSB3VecEnv
-
-
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def machine() -> str:
@@ -76,10 +66,16 @@ def vector_runner(make, n, n_steps):
     for a in actions[:3]:
         env.step(a)
 
+    return _stepping_runner(env.step, actions, n)
+
+
+def _stepping_runner(step, actions, n):
+    """A timer of ``step`` over pre-sampled ``actions``: env-steps per second for n envs."""
+
     def run():
         t0 = time.perf_counter()
         for a in actions:
-            env.step(a)
+            step(a)
         return n * len(actions) / (time.perf_counter() - t0)
 
     return run
@@ -91,14 +87,7 @@ def sb3_runner(n, n_steps):
     env.reset()
     actions = [np.stack([env.action_space.sample() for _ in range(n)]) for _ in range(n_steps)]
     env.step(actions[0])
-
-    def run():
-        t0 = time.perf_counter()
-        for a in actions:
-            env.step(a)
-        return n * len(actions) / (time.perf_counter() - t0)
-
-    return run
+    return _stepping_runner(env.step, actions, n)
 
 
 def kernel_runner(n, n_steps):
