@@ -5,7 +5,8 @@ Both controllers compute the input from the Euler-Lagrange terms of the physics 
     M x2_dot + C x2 + D [p; 0] + n = U + W,       x1 = [p; q_r],  x2 = [v; w_r],
 
 (:func:`formation_env.dynamics.model.system_matrices`) and saturate it at the actuator limits
-(the env's ``action_scale``), returning the env's normalised action in [-1, 1]:
+(the env's ``action_scale``), returning the env's normalised action in [-1, 1] (through the
+inverse of the env's action map ``sign(a) |a|^k``):
 
 * :class:`PDPlusController` -- PD+ (computed torque) with *saturated* outer loops: the
   position error commands a velocity ``v_c = -sat(k_p e_p, v_max)``, the attitude error a rate
@@ -38,8 +39,9 @@ from formation_env.dynamics import layout as L
 from formation_env.dynamics.frames import quat_conj, quat_mul, quat_to_rotvec
 from formation_env.dynamics.model import system_matrices
 
-_FIELDS = ("state", "params", "target_p", "target_q", "action_scale")
-_NDIM = {"state": 1, "params": 1, "target_p": 1, "target_q": 1, "action_scale": 1}
+_FIELDS = ("state", "params", "target_p", "target_q", "action_scale", "action_exponent")
+_NDIM = {"state": 1, "params": 1, "target_p": 1, "target_q": 1, "action_scale": 1,
+         "action_exponent": 0}
 
 
 def _mv(A, x):
@@ -69,7 +71,8 @@ class Plant:
     params: np.ndarray  # (n, PARAM_SIZE)
     target_p: np.ndarray  # (n, 3) [m]
     target_q: np.ndarray  # (n, 4)
-    action_scale: np.ndarray  # (n, 6) [N, N m] per unit action
+    action_scale: np.ndarray  # (n, 6) [N, N m], the limits (action 1)
+    action_exponent: np.ndarray  # (n,) k of the env's action map u = scale sign(a) |a|^k
 
 
 def _stack(values, name):
@@ -92,7 +95,7 @@ def read_plant(env) -> Plant:
         except AttributeError:
             values["target_p"] = np.stack(env.get_attr("target_p"))
             values["target_q"] = np.stack(env.get_attr("target_q"))
-        for name in ("params", "action_scale"):
+        for name in ("params", "action_scale", "action_exponent"):
             values[name] = _stack(np.stack(env.get_attr(name)), name)
     else:
         base = env.unwrapped
@@ -139,7 +142,9 @@ class _ModelBasedController:
             R = self._terms["att"]["R_l_lb"] @ _dcm(plant.state[:, L.Q_R])
             f_body = np.einsum("nji,nj->ni", R, u[:, :3])
             u[:, :3] = np.where(body[:, None], f_body, u[:, :3])
-        return np.clip(u / plant.action_scale, -1.0, 1.0)
+        frac = np.clip(u / plant.action_scale, -1.0, 1.0)
+        k = plant.action_exponent[:, None]
+        return np.where(k == 1.0, frac, np.sign(frac) * np.abs(frac) ** (1.0 / k))
 
     def _model(self, plant: Plant):
         zero = np.zeros((plant.state.shape[0], 6))

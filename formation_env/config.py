@@ -273,12 +273,16 @@ class ActuatorConfig(_Section):
         max_torque: torque limit per axis [N m], in (0, 10].
         force_frame: axes of the force: ``"lvlh"`` (the leader's LVLH axes) or ``"body"``
             (the follower's body axes).
+        action_exponent: the action map, ``u = limit * sign(a) |a|^k`` per axis, k in [1, 5]:
+            1 is linear; 3 (cubic) gives fine resolution near zero (a = 0.37 is 5 % of the limit)
+            with the full authority kept at a = 1.
     """
 
     _path = "scenario.actuators"
     max_force: float = 0.5
     max_torque: float = 1e-4
     force_frame: str = "lvlh"
+    action_exponent: float = 1.0
 
     def __post_init__(self):
         p = self._path
@@ -287,6 +291,8 @@ class ActuatorConfig(_Section):
         _set(self, "max_torque",
              _number(f"{p}.max_torque", self.max_torque, 0.0, 10.0, lo_open=True, unit="N m"))
         _choice(f"{p}.force_frame", self.force_frame, FORCE_FRAMES)
+        _set(self, "action_exponent",
+             _number(f"{p}.action_exponent", self.action_exponent, 1.0, 5.0))
 
 
 @dataclass(frozen=True)

@@ -98,7 +98,8 @@ class Params(NamedTuple):
         config: the source configuration.
         model: (PARAM_SIZE,) packed physics parameters (:meth:`ModelParams.pack`).
         coef: packed task, reward and observation constants.
-        action_scale: (6,) physical units per unit action [N, N, N, N m, N m, N m].
+        action_scale: (6,) the actuator limits [N, N, N, N m, N m, N m] (action 1 maps to them).
+        action_exponent: k of the action map ``u = action_scale * sign(a) |a|^k``.
         dt: control step [s]; substeps: RK4 substeps per step.
         obs_dim: observation length (27, or 34 with a randomised target).
     """
@@ -107,6 +108,7 @@ class Params(NamedTuple):
     model: np.ndarray
     coef: np.ndarray
     action_scale: np.ndarray
+    action_exponent: float
     dt: float
     substeps: int
     obs_dim: int
@@ -134,7 +136,8 @@ class Step(NamedTuple):
         is_success: (n,) bool: the success tolerances have held for the hold time.
         record: (n, RECORD_SIZE) float64: reward, terms, position error [m], speed |v| [m/s],
             attitude error [deg], rate |w_r| [deg/s], distance to the leader [m].
-        action: (n, 6) float64, the clipped action that was applied.
+        action: (n, 6) float64, the command that was applied in units of the actuator limits
+            (the action clipped to [-1, 1], then mapped by ``sign(a) |a|^k``).
     """
 
     state: State
@@ -185,7 +188,8 @@ def make_params(config: EnvConfig) -> Params:
     for name, v in values.items():
         c[K[name]] = v
     obs_dim = OBS_BASE + (OBS_TARGET if task.randomize_target else 0)
-    return Params(config, model, c, scale, float(sc.dt), int(sc.substeps), obs_dim)
+    return Params(config, model, c, scale, float(act.action_exponent), float(sc.dt),
+                  int(sc.substeps), obs_dim)
 
 
 def observation_bounds(params: Params):
@@ -303,8 +307,9 @@ def from_physical(x, params: Params, target=None) -> State:
 
 # --- the compiled pass ---------------------------------------------------------------------------
 @njit(cache=True)
-def _prepare_action(A, scale, clipped, U):
-    """Clip A (n, 6) to [-1, 1] into ``clipped`` and scale into U; return the non-finite count."""
+def _prepare_action(A, scale, k, clipped, U):
+    """Clip A (n, 6) to [-1, 1], map by ``sign(a) |a|^k`` into ``clipped`` (the applied fraction
+    of the limits) and scale into U; return the non-finite count."""
     bad = 0
     for i in range(A.shape[0]):
         for j in range(6):
@@ -316,6 +321,8 @@ def _prepare_action(A, scale, clipped, U):
                 a = 1.0
             elif a < -1.0:
                 a = -1.0
+            if k != 1.0:
+                a = math.copysign(abs(a) ** k, a)
             clipped[i, j] = a
             U[i, j] = a * scale[j]
     return bad
@@ -514,14 +521,15 @@ def step(state: State, action, params: Params) -> Step:
     """One control step of every env.
 
     ``action`` (n, 6) in [-1, 1] (force per axis then torque per axis, in units of the actuator
-    limits); finite values outside [-1, 1] are clipped, a non-finite value is a ValueError.
+    limits, through the action map ``sign(a) |a|^k``, k = ``scenario.actuators.action_exponent``);
+    finite values outside [-1, 1] are clipped, a non-finite value is a ValueError.
     The force is in the axes of ``scenario.actuators.force_frame``, the torque in body axes.
     """
     n = state.x.shape[0]
     a = check_action(action, n)
     clipped = np.empty((n, 6))
     u = np.empty((n, 6))
-    bad = _prepare_action(a, params.action_scale, clipped, u)
+    bad = _prepare_action(a, params.action_scale, params.action_exponent, clipped, u)
     if bad:
         raise ValueError(f"action must be finite, got {a.tolist()}")
     model = params.model
@@ -550,7 +558,8 @@ def reward(state: State, action, next_state: State, params: Params):
     (the termination reward included when next_state is terminal)."""
     n = state.x.shape[0]
     clipped = np.empty((n, 6))
-    if _prepare_action(check_action(action, n), params.action_scale, clipped, np.empty((n, 6))):
+    if _prepare_action(check_action(action, n), params.action_scale, params.action_exponent,
+                       clipped, np.empty((n, 6))):
         raise ValueError("action must be finite")
     st = State(next_state.x, next_state.target, state.held, state.delta_v)
     res = _run(state.x, next_state.x.copy(), clipped, st, params, False)

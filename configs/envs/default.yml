@@ -35,6 +35,7 @@ scenario:
     max_force: 0.5                  # N per axis (action 1.0)
     max_torque: 1.0e-4              # N m per axis
     force_frame: lvlh               # lvlh | body
+    action_exponent: 1.0            # u = limit sign(a) |a|^k: 1 linear, 3 cubic (fine near 0)
   leader_mode: free                 # free (both perturbed) | controlled (the seed's)
   leader_attitude: lvlh             # lvlh | inertial | rigid
   dt: 1.0                           # s, control step (zero-order hold)

@@ -176,7 +176,8 @@ class Formation6DOFEnv(gym.Env):
 
     Attributes other code relies on: ``config`` (EnvConfig), ``model_params`` (ModelParams),
     ``params`` (packed parameter vector), ``state`` (26,), ``target_p`` (3,), ``target_q`` (4,),
-    ``action_scale`` (6,) physical units per unit action, ``dt`` [s].
+    ``action_scale`` (6,) the actuator limits (action 1), ``action_exponent`` (the action map
+    ``u = action_scale * sign(a) |a|^k``), ``dt`` [s].
 
     ## Version History
     * v0: initial version (physics core of the seed paper with ERRATA; reward "v4").
@@ -201,6 +202,7 @@ class Formation6DOFEnv(gym.Env):
         self.model_params = self.config.scenario.model_params()
         self.params = self._p.model
         self.action_scale = self._p.action_scale.copy()
+        self.action_exponent = self._p.action_exponent
         self.dt = self._p.dt
         low, high = core.observation_bounds(self._p)
         self.observation_space = spaces.Box(low, high, dtype=np.float32)

@@ -67,6 +67,7 @@ class FormationSB3VecEnv(VecEnv):
         self.render_mode = None
         super().__init__(self._batch.num_envs, single.observation_space, single.action_space)
         self.action_scale = single.action_scale
+        self.action_exponent = single.action_exponent
         self.dt = single.dt
         self.model_params = single.model_params
         self.params = single.params

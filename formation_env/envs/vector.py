@@ -75,6 +75,7 @@ class Formation6DOFVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.action_scale = single.action_scale
+        self.action_exponent = single.action_exponent
         self.dt = single.dt
         self.model_params = single.model_params
         self.params = single.params

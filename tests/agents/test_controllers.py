@@ -43,6 +43,21 @@ def test_pd_error_shrinks_fast():
     assert info["attitude_error"] < 30.0
 
 
+def test_controller_inverts_the_action_map():
+    """Under the cubic action map the PD+ action, mapped by the env, is the linear env's one."""
+    envs = {k: gym.make("Formation6DOF-v0", actuators={"action_exponent": k}) for k in (1.0, 3.0)}
+    acts = {}
+    for k, env in envs.items():
+        obs, _ = env.reset(seed=5)
+        for _ in range(20):
+            action, _ = PDPlusController(env).predict(obs)
+            obs, *_ = env.step(action)
+        acts[k] = action.astype(np.float64)
+    np.testing.assert_allclose(np.sign(acts[3.0]) * np.abs(acts[3.0]) ** 3, acts[1.0],
+                               rtol=1e-4, atol=1e-6)
+    assert envs[3.0].unwrapped.state.tolist() == pytest.approx(envs[1.0].unwrapped.state.tolist())
+
+
 def test_batched_equals_single():
     n, seed = 3, 11
     venv = FormationSB3VecEnv(n, seed=seed)

@@ -64,6 +64,7 @@ def test_gym_make_kwargs_reach_the_env():
     [
         ({"actuators": {"max_force": -1.0}}, "scenario.actuators.max_force"),
         ({"actuators": {"max_force": float("nan")}}, "scenario.actuators.max_force"),
+        ({"actuators": {"action_exponent": 0.5}}, "scenario.actuators.action_exponent"),
         ({"orbit": {"eccentricity": 1.2}}, "scenario.orbit.eccentricity"),
         ({"orbit": {"perigee_radius": 6000e3}}, "scenario.orbit.perigee_radius"),
         ({"orbit": {"true_anomaly_deg": [10.0, 0.0]}}, "scenario.orbit.true_anomaly_deg"),

@@ -1,5 +1,6 @@
 """The single env: API checks, determinism, pickling, bad input, reward, episode end."""
 
+import math
 import pickle
 import subprocess
 import sys
@@ -156,6 +157,24 @@ def test_state_matches_simulate(make):
     traj = simulate(u.model_params, states[0], np.arange(51) * u.dt, force=applied[:, :3],
                     torque=applied[:, 3:], substeps=2)
     np.testing.assert_array_equal(np.array(states), traj.states)
+
+
+def test_action_exponent_maps_the_action(make):
+    """k = 3: action a applies sign(a) |a|^3 of the limits -- the same trajectory, bit for bit,
+    as the linear env given the mapped action; delta-v and the effort terms see the mapping."""
+    cubic, linear = make(actuators={"action_exponent": 3.0}), make()
+    actions = np.random.default_rng(4).uniform(-1.3, 1.3, (40, 6)).astype(np.float32)
+    mapped = np.array([[math.copysign(abs(v) ** 3, v) for v in row]  # libm pow, as the kernel
+                       for row in np.clip(actions.astype(np.float64), -1, 1).tolist()])
+    cubic.reset(seed=8)
+    linear.reset(seed=8)
+    for a, m in zip(actions, mapped, strict=True):
+        ic = cubic.step(a)[4]
+        il = linear.step(m)[4]
+        np.testing.assert_array_equal(ic["state"], il["state"])
+        assert ic["delta_v"] == il["delta_v"]
+        assert ic["reward_ctrl"] == il["reward_ctrl"]
+    assert not np.array_equal(mapped, np.clip(actions, -1, 1))
 
 
 def test_seed_scenario_start_is_the_seeds(make):
