@@ -21,7 +21,11 @@ Python code are written as data here:
 * ``train_freq``: an integer or ``[n, step|episode]``;
 * ``normalize``: ``true``/``false`` or a mapping of ``VecNormalize`` keyword arguments;
 * ``noise_type`` (``normal`` or ``ornstein-uhlenbeck``) with ``noise_std`` for off-policy
-  exploration noise.
+  exploration noise;
+* ``env_kwargs`` (an extension of the zoo's schema, which has them on the command line only):
+  keyword arguments of the env that this algorithm's recipe needs, e.g. SAC's cubic action map
+  ``{actuators: {action_exponent: 3}}``; ``--env-kwargs`` on the command line is merged over
+  them section by section.
 """
 
 from __future__ import annotations
@@ -34,7 +38,8 @@ import numpy as np
 import yaml
 
 #: Keys of the zoo's schema that are not constructor arguments of the algorithm.
-ZOO_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "noise_type", "noise_std")
+ZOO_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "noise_type", "noise_std",
+            "env_kwargs")
 
 #: Keys the zoo knows that this trainer does not implement (a clear error instead of silence).
 UNSUPPORTED_ZOO_KEYS = ("frame_stack", "env_wrapper", "vec_env_wrapper", "callback")
@@ -113,6 +118,9 @@ def validate(hyperparams: dict[str, Any], algo: str, algo_class, source: str = "
                 f"{source}: unknown hyperparameter {key!r} for {algo}; allowed: "
                 f"{', '.join(sorted(allowed))}"
             )
+    for key in ("env_kwargs",):
+        if not isinstance(hyperparams.get(key) or {}, dict):
+            raise ValueError(f"{source}: {key} must be a YAML mapping, got {hyperparams[key]!r}")
     if "policy_kwargs" in hyperparams and not isinstance(
         hyperparams["policy_kwargs"], dict | type(None)
     ):
@@ -120,6 +128,17 @@ def validate(hyperparams: dict[str, Any], algo: str, algo_class, source: str = "
             f"{source}: policy_kwargs must be a YAML mapping (strings are not eval'ed), "
             f"got {hyperparams['policy_kwargs']!r}"
         )
+
+
+def merge_env_kwargs(base: dict | None, over: dict | None) -> dict:
+    """``over`` laid over ``base``; a mapping value (a config section) is merged key by key."""
+    out = dict(base or {})
+    for key, value in (over or {}).items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = {**out[key], **value}
+        else:
+            out[key] = value
+    return out
 
 
 def linear_schedule(initial: float):
@@ -207,6 +226,7 @@ def split(hyperparams: dict[str, Any], n_actions: int | None = None):
         settings["normalize"] = None
     elif not isinstance(norm, dict):
         raise ValueError(f"normalize must be true, false or a mapping, got {norm!r}")
+    hp.pop("env_kwargs", None)  # the env's, applied where the env is made (train.prepare)
     noise_type, noise_std = hp.pop("noise_type", None), hp.pop("noise_std", None)
     if noise_type is not None:
         if n_actions is None:

@@ -42,7 +42,13 @@ from agents.envs import (
     quiet_load,
     resolve_vec_env,
 )
-from agents.hyperparams import load_hyperparams, parse_key_values, split, validate
+from agents.hyperparams import (
+    load_hyperparams,
+    merge_env_kwargs,
+    parse_key_values,
+    split,
+    validate,
+)
 
 RESUME_KEEP = ("progress", "device", "threads", "verbose", "max_minutes", "summary_episodes")
 
@@ -195,7 +201,8 @@ def prepare(args: argparse.Namespace) -> dict[str, Any]:
     validate(hp, args.algo, ALGOS[args.algo], f"{source} (with -params)")
     if args.seed < 0:
         args.seed = int(np.random.default_rng().integers(2**31 - 1))
-    args.env_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
+    args.env_kwargs = merge_env_kwargs(hp.get("env_kwargs"),
+                                       parse_key_values(args.env_kwargs, "--env-kwargs"))
     args.vec_env = resolve_vec_env(args.vec_env, args.env)
     args.n_timesteps = int(float(hp.get("n_timesteps", 100_000)))
     args.n_envs = int(hp.get("n_envs", 1))

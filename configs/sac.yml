@@ -14,6 +14,8 @@ default: &default
 Formation6DOF-v0:
   <<: *default
   n_timesteps: 1250000      # the main job's budget: ~9 min on one core (~2,400 steps/s)
+  env_kwargs:               # the cubic action map u = limit a^3 (the env's default is linear):
+    actuators: {action_exponent: 3.0}  # fine torque near zero, where J_z = 0.003 kg m^2
   n_envs: 32                # env data is cheap (batched core: ~50k env-steps/s) ...
   normalize: {norm_obs: true, norm_reward: true}
   learning_rate: 1.0e-3

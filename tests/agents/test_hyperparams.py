@@ -9,6 +9,7 @@ from agents import ALGOS
 from agents.hyperparams import (
     build_policy_kwargs,
     load_hyperparams,
+    merge_env_kwargs,
     parse_key_values,
     split,
     validate,
@@ -55,6 +56,18 @@ def test_unknown_key_is_named():
 def test_policy_kwargs_must_be_a_mapping():
     with pytest.raises(ValueError, match="policy_kwargs must be a YAML mapping"):
         validate({"policy_kwargs": "dict(net_arch=[64])"}, "sac", ALGOS["sac"])
+    with pytest.raises(ValueError, match="env_kwargs must be a YAML mapping"):
+        validate({"env_kwargs": "actuators"}, "sac", ALGOS["sac"])
+
+
+def test_env_kwargs_merge_section_by_section():
+    base = {"actuators": {"action_exponent": 3.0}, "scenario": "default"}
+    over = {"actuators": {"max_torque": 2e-5}, "scenario": "hard", "task": {"max_rate": 0.5}}
+    assert merge_env_kwargs(base, over) == {
+        "actuators": {"action_exponent": 3.0, "max_torque": 2e-5}, "scenario": "hard",
+        "task": {"max_rate": 0.5}}
+    assert base == {"actuators": {"action_exponent": 3.0}, "scenario": "default"}  # unchanged
+    assert merge_env_kwargs(None, None) == {}
 
 
 def test_policy_kwargs_classes_by_name():

@@ -45,6 +45,23 @@ def test_bad_hyperparameter_is_named(tmp_path):
     assert not (tmp_path / "sac").exists()  # nothing written for a bad config
 
 
+def test_config_env_kwargs_reach_the_env_under_the_cli(tmp_path):
+    """A config's env_kwargs apply; --env-kwargs merges over them section by section."""
+    conf = tmp_path / "sac.yml"
+    conf.write_text("Formation6DOF-v0:\n  env_kwargs:\n    actuators: {action_exponent: 3.0}\n"
+                    "    task: {success_position: 2.0}\n")
+    out = run(train_cmd("sac", tmp_path, 100, "--eval-freq", "-1", "--conf-file", str(conf),
+                        "--env-kwargs", "max_episode_steps:100",
+                        'task:{success_hold_time: 50.0}'))
+    assert out.returncode == 0, out.stderr[-3000:]
+    args = yaml.safe_load((tmp_path / "sac" / "Formation6DOF-v0_1" / "args.yml").read_text())
+    assert args["env_kwargs"] == {
+        "actuators": {"action_exponent": 3.0},
+        "task": {"success_position": 2.0, "success_hold_time": 50.0},
+        "max_episode_steps": 100,
+    }
+
+
 def test_tensorboard_has_reward_terms_and_success(tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
