@@ -3,10 +3,11 @@
 # 80/s with [128, 128], 30-40/s with SB3's default [256, 256]; the batch size matters little),
 # while the batched env makes ~50k env-steps/s. So the defaults buy data, not updates: 32 envs,
 # one gradient step (batch 1024) per 32 env steps, 8-step returns, normalised observations and
-# rewards. Measured on this task (one core, seed 1): 1.5 M steps in 625 s reached 0.08 m /
-# 0.25 deg held, but 0 % success (the z torque chatters: rate ~0.9 deg/s > 0.1 deg/s), delta-v
-# 6.8 m/s. With 8 envs, 2 gradient steps per vector step and batch 256 (the first design) SAC was
-# still 126 m / 133 deg off after 240 k steps (6.5 min).
+# rewards. With the env's linear action map SAC held the pose but never succeeded (1.5 M steps,
+# 625 s, seed 1: 0.08 m / 0.25 deg, z rate ~0.9 deg/s > 0.1 deg/s: one full-torque step about z
+# is 1.9 deg/s). With the cubic map below, 1.25 M steps (8.4-10 min, another run on the other
+# core), 10 episodes: seeds 0 and 2 100 % success (0.43 / 0.17 m, delta-v 1.44 / 1.31 m/s),
+# seed 1 0 % (0.68 m, 2.9 deg off, still improving).
 default: &default
   policy: MlpPolicy
   n_timesteps: 100000
