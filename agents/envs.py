@@ -146,14 +146,23 @@ def make_venv(
     normalize: dict | None = None,
     normalize_path: Path | str | None = None,
     training: bool = True,
+    residual: dict | None = None,
 ) -> VecEnv:
-    """The training (or evaluation) env: raw venv -> :class:`EpisodeMonitor` -> VecNormalize.
+    """The training (or evaluation) env: raw venv -> [residual] -> :class:`EpisodeMonitor` ->
+    VecNormalize.
+
+    ``residual`` (``{controller, scale}``, see :mod:`agents.residual`) makes the action a
+    correction to a model-based controller's.
 
     ``normalize`` is a dict of VecNormalize kwargs (None: no normalisation); with
     ``normalize_path`` the statistics are loaded from that file. For evaluation
     (``training=False``) the statistics are frozen and rewards are left raw.
     """
     venv = make_raw_venv(env_id, n_envs, vec_env, seed, env_kwargs)
+    if residual:
+        from agents.residual import ResidualVecEnv
+
+        venv = ResidualVecEnv(venv, **residual)
     venv = EpisodeMonitor(venv, str(monitor_file) if monitor_file else None)
     if normalize is not None or normalize_path is not None:
         if normalize_path is not None and Path(normalize_path).is_file():

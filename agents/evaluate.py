@@ -505,7 +505,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> dict:
     from agents import CONTROLLERS
-    from agents.hyperparams import parse_key_values
+    from agents.hyperparams import merge_env_kwargs, parse_key_values
+    from agents.residual import ResidualPolicy
 
     args = build_parser().parse_args(argv)
     cli_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
@@ -531,7 +532,8 @@ def main(argv=None) -> dict:
             )
         run_args, _ = read_run(run_dir)
         env_id = args.env or run_args["env"]
-        env_kwargs = cli_kwargs if args.env_kwargs is not None else run_args.get("env_kwargs", {})
+        env_kwargs = merge_env_kwargs(run_args.get("env_kwargs"), cli_kwargs)
+        residual = run_args.get("residual")
 
         def factory(vecnorm_path):
             return make_venv(
@@ -543,6 +545,7 @@ def main(argv=None) -> dict:
                 normalize={} if vecnorm_path else None,
                 normalize_path=vecnorm_path,
                 training=False,
+                residual=residual,
             )
 
         policy, venv, path = load_policy(run_dir, factory, args.load, args.device)
@@ -552,7 +555,7 @@ def main(argv=None) -> dict:
         vecnorm = getattr(venv, "obs_rms", None) and venv
 
         def policy_factory(env):
-            return model
+            return ResidualPolicy(model, env, **residual) if residual else model
 
         if vecnorm:
             obs_fn = vecnorm.normalize_obs

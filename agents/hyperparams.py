@@ -25,7 +25,9 @@ Python code are written as data here:
 * ``env_kwargs`` (an extension of the zoo's schema, which has them on the command line only):
   keyword arguments of the env that this algorithm's recipe needs, e.g. SAC's cubic action map
   ``{actuators: {action_exponent: 3}}``; ``--env-kwargs`` on the command line is merged over
-  them section by section.
+  them section by section;
+* ``residual`` (also an extension): ``{controller: pd, scale: 0.2}`` makes the action a
+  correction to a model-based controller's command (:mod:`agents.residual`).
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ import yaml
 
 #: Keys of the zoo's schema that are not constructor arguments of the algorithm.
 ZOO_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "noise_type", "noise_std",
-            "env_kwargs")
+            "env_kwargs", "residual")
 
 #: Keys the zoo knows that this trainer does not implement (a clear error instead of silence).
 UNSUPPORTED_ZOO_KEYS = ("frame_stack", "env_wrapper", "vec_env_wrapper", "callback")
@@ -227,6 +229,7 @@ def split(hyperparams: dict[str, Any], n_actions: int | None = None):
     elif not isinstance(norm, dict):
         raise ValueError(f"normalize must be true, false or a mapping, got {norm!r}")
     hp.pop("env_kwargs", None)  # the env's, applied where the env is made (train.prepare)
+    hp.pop("residual", None)  # likewise (agents.residual)
     noise_type, noise_std = hp.pop("noise_type", None), hp.pop("noise_std", None)
     if noise_type is not None:
         if n_actions is None:

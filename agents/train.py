@@ -49,6 +49,7 @@ from agents.hyperparams import (
     split,
     validate,
 )
+from agents.residual import check_residual
 
 RESUME_KEEP = ("progress", "device", "threads", "verbose", "max_minutes", "summary_episodes")
 
@@ -203,6 +204,7 @@ def prepare(args: argparse.Namespace) -> dict[str, Any]:
         args.seed = int(np.random.default_rng().integers(2**31 - 1))
     args.env_kwargs = merge_env_kwargs(hp.get("env_kwargs"),
                                        parse_key_values(args.env_kwargs, "--env-kwargs"))
+    args.residual = check_residual(hp.get("residual"), f"{source}: residual")
     args.vec_env = resolve_vec_env(args.vec_env, args.env)
     args.n_timesteps = int(float(hp.get("n_timesteps", 100_000)))
     args.n_envs = int(hp.get("n_envs", 1))
@@ -258,8 +260,10 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     if resume:
         model_path, vecnorm_path = latest_model(run_dir, env_id)
     seed = args.seed
+    residual = getattr(args, "residual", None)
     venv = make_venv(env_id, n_envs, args.vec_env, seed + 7919 * session, args.env_kwargs,
-                     monitor_file=monitor, normalize=norm_kwargs, normalize_path=vecnorm_path)
+                     monitor_file=monitor, normalize=norm_kwargs, normalize_path=vecnorm_path,
+                     residual=residual)
     n_actions = int(np.prod(venv.action_space.shape))
     settings, kwargs = split(hp, n_actions)
 
@@ -292,7 +296,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     if args.eval_freq > 0:
         n_eval = max(1, args.eval_episodes)
         eval_env = make_venv(env_id, n_eval, args.vec_env, seed + 10_000 + session, args.env_kwargs,
-                             normalize=norm_kwargs, training=False)
+                             normalize=norm_kwargs, training=False, residual=residual)
         eval_cb = EvalCallback(
             eval_env, n_eval_episodes=n_eval, eval_freq=max(args.eval_freq // n_envs, 1),
             best_model_save_path=str(run_dir), log_path=str(run_dir), deterministic=True,
@@ -391,7 +395,8 @@ def _final_evaluation(model, train_env, args, norm_kwargs) -> dict:
     from agents.evaluate import evaluate
 
     venv = make_venv(args.env, args.summary_episodes, args.vec_env, args.seed + 20_000,
-                     args.env_kwargs, normalize=norm_kwargs, training=False)
+                     args.env_kwargs, normalize=norm_kwargs, training=False,
+                     residual=getattr(args, "residual", None))
     train_norm, eval_norm = find_vecnormalize(train_env), find_vecnormalize(venv)
     if train_norm is not None and eval_norm is not None:
         eval_norm.obs_rms = train_norm.obs_rms

@@ -65,7 +65,7 @@ def evaluate_run(run_dir, which, episodes, env_id):
     def factory(vecnorm):
         return make_venv(env_id, episodes, "auto", EVAL_SEED, args.get("env_kwargs") or {},
                          normalize={} if vecnorm else None, normalize_path=vecnorm,
-                         training=False)
+                         training=False, residual=args.get("residual"))
 
     model, venv, _ = load_policy(run_dir, factory, which)
     summary, _, _ = evaluate(model, venv)
