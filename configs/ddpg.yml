@@ -7,7 +7,10 @@ default: &default
 
 Formation6DOF-v0:
   <<: *default
-  # the recipe of configs/sac.yml (data, not updates); not tuned for ddpg itself
+  # the recipe of configs/sac.yml (data, not updates, the cubic action map); not tuned or
+  # measured for ddpg itself
+  env_kwargs:
+    actuators: {action_exponent: 3.0}
   n_timesteps: 1500000
   n_envs: 32
   normalize: {norm_obs: true, norm_reward: true}

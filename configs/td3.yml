@@ -8,7 +8,10 @@ default: &default
 
 Formation6DOF-v0:
   <<: *default
-  # the recipe of configs/sac.yml (data, not updates); not tuned for td3 itself
+  # the recipe of configs/sac.yml (data, not updates, the cubic action map); not tuned or
+  # measured for td3 itself
+  env_kwargs:
+    actuators: {action_exponent: 3.0}
   n_timesteps: 1500000
   n_envs: 32
   normalize: {norm_obs: true, norm_reward: true}

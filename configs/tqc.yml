@@ -6,7 +6,10 @@ default: &default
 
 Formation6DOF-v0:
   <<: *default
-  # the recipe of configs/sac.yml (data, not updates); not tuned for tqc itself
+  # the recipe of configs/sac.yml (data, not updates, the cubic action map); not tuned or
+  # measured for tqc itself
+  env_kwargs:
+    actuators: {action_exponent: 3.0}
   n_timesteps: 1000000
   n_envs: 32
   normalize: {norm_obs: true, norm_reward: true}
