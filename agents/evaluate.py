@@ -57,7 +57,8 @@ class Episode:
     states: np.ndarray  # (T + 1, 26) physical states incl. the start (empty if the env has none)
     position_error: np.ndarray  # (T,) [m]
     attitude_error: np.ndarray  # (T,) [deg]
-    actions: np.ndarray  # (T, act_dim) normalised
+    actions: np.ndarray  # (T, act_dim) the policy's output (before the env's action map; a
+    #                      residual run's correction alone)
     rewards: np.ndarray  # (T,)
     success: bool
     terminated: bool
@@ -482,7 +483,7 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="*",
         default=None,
         metavar="KEY:VALUE",
-        help="env keyword arguments (YAML values); default: the run's",
+        help="env keyword arguments (YAML values), merged over the run's section by section",
     )
     p.add_argument("-n", "--episodes", type=int, default=20, help="episodes (default 20)")
     p.add_argument("--seed", type=int, default=1000, help="seed of the first episode")

@@ -24,8 +24,8 @@ Python code are written as data here:
   exploration noise;
 * ``env_kwargs`` (an extension of the zoo's schema, which has them on the command line only):
   keyword arguments of the env that this algorithm's recipe needs, e.g. SAC's cubic action map
-  ``{actuators: {action_exponent: 3}}``; ``--env-kwargs`` on the command line is merged over
-  them section by section;
+  ``{actuators: {action_exponent: 3}}``; ``--env-kwargs`` on the command line (and an
+  ``env_kwargs`` given with ``-params``) is merged over them section by section;
 * ``residual`` (also an extension): ``{controller: pd, scale: 0.2}`` makes the action a
   correction to a model-based controller's command (:mod:`agents.residual`).
 """
@@ -121,7 +121,7 @@ def validate(hyperparams: dict[str, Any], algo: str, algo_class, source: str = "
                 f"{', '.join(sorted(allowed))}"
             )
     for key in ("env_kwargs",):
-        if not isinstance(hyperparams.get(key) or {}, dict):
+        if key in hyperparams and not isinstance(hyperparams[key], dict | type(None)):
             raise ValueError(f"{source}: {key} must be a YAML mapping, got {hyperparams[key]!r}")
     if "policy_kwargs" in hyperparams and not isinstance(
         hyperparams["policy_kwargs"], dict | type(None)

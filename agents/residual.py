@@ -1,7 +1,9 @@
 """Residual RL: the agent's action is a correction to a model-based controller's command.
 
-``applied = clip(controller(state) + scale * a, -1, 1)`` with the agent's action ``a`` in
-[-1, 1]: with ``a = 0`` the env is flown by the controller (PD+ by default, 100 % success on the
+``action = clip(controller(state) + scale * a, -1, 1)`` with the agent's action ``a`` in
+[-1, 1], which the env then maps by its ``action_exponent`` (the controller's command is in the
+map's coordinates, so under the cubic map a correction moves a small command by little): with
+``a = 0`` the env is flown by the controller (PD+ by default, 100 % success on the
 default task), and the agent learns what to add. Enable it in a config block or on the command
 line (``-params residual:"{controller: pd, scale: 0.2}"``); the run's ``args.yml`` records it and
 evaluation rebuilds the same env.
@@ -45,7 +47,8 @@ class ResidualVecEnv(VecEnvWrapper):
     """A VecEnv whose actions are corrections to a controller's (see the module docstring).
 
     ``venv`` is the raw formation VecEnv (batched, dummy or subproc): the controller reads the
-    physical state from it before each step.
+    physical state from it before each step (with ``subproc``, a few ``get_attr`` round trips
+    per step: correct, slower than ``batched``).
     """
 
     def __init__(self, venv: VecEnv, controller: str = "pd", scale: float = 0.2):

@@ -193,6 +193,8 @@ def prepare(args: argparse.Namespace) -> dict[str, Any]:
 
     hp = load_hyperparams(args.algo, args.env, path=args.conf_file)
     overrides = parse_key_values(args.hyperparams, "-params")
+    if isinstance(overrides.get("env_kwargs"), dict) and isinstance(hp.get("env_kwargs"), dict):
+        overrides["env_kwargs"] = merge_env_kwargs(hp["env_kwargs"], overrides["env_kwargs"])
     hp.update(overrides)
     if args.n_timesteps > 0:
         hp["n_timesteps"] = args.n_timesteps
@@ -204,7 +206,7 @@ def prepare(args: argparse.Namespace) -> dict[str, Any]:
         args.seed = int(np.random.default_rng().integers(2**31 - 1))
     args.env_kwargs = merge_env_kwargs(hp.get("env_kwargs"),
                                        parse_key_values(args.env_kwargs, "--env-kwargs"))
-    args.residual = check_residual(hp.get("residual"), f"{source}: residual")
+    args.residual = check_residual(hp.get("residual"), f"{source} (with -params): residual")
     args.vec_env = resolve_vec_env(args.vec_env, args.env)
     args.n_timesteps = int(float(hp.get("n_timesteps", 100_000)))
     args.n_envs = int(hp.get("n_envs", 1))

@@ -59,9 +59,10 @@ class Formation6DOFEnv(gym.Env):
     control step) under a zero-order-hold input.
 
     ## Action Space
-    ``Box(-1, 1, (6,), float32)``, scaled inside by the actuator limits. Finite actions outside
-    [-1, 1] are clipped (documented, not an error); NaN or infinite actions, or a wrong shape,
-    raise ``ValueError``.
+    ``Box(-1, 1, (6,), float32)``, mapped inside to ``limit * sign(a) |a|^k`` (the actuator
+    limits; k = ``actuators.action_exponent``, default 1: linear, 3: cubic, fine near zero).
+    Finite actions outside [-1, 1] are clipped first (documented, not an error); NaN or infinite
+    actions, or a wrong shape, raise ``ValueError``.
 
     | Num | Action                               | Unit at 1.0 (default)   |
     |-----|--------------------------------------|-------------------------|
@@ -102,7 +103,8 @@ class Formation6DOFEnv(gym.Env):
     field, the commanded velocity v_c = -sat(0.04 e_p, 0.3 m/s) and rate
     w_c = -sat(0.08 phi, 0.03 rad/s) (sat limits the norm). This is strong prior knowledge; say
     so when reporting results. theta = 2 acos(|eta_e|) is the attitude error, a_F and a_T the
-    force and torque parts of the clipped action. Weights (``reward.*``, defaults):
+    force and torque parts of the applied command in units of the limits (after the map).
+    Weights (``reward.*``, defaults):
 
     | Term (``info`` key)       | Formula                                             |
     |---------------------------|-----------------------------------------------------|

@@ -11,7 +11,7 @@ from agents.envs import make_raw_venv
 from agents.evaluate import main as evaluate_main
 from agents.residual import ResidualVecEnv, check_residual
 
-from .conftest import ENV, SHORT, run, train_cmd
+from .conftest import ENV, run, saved_timesteps, train_cmd
 
 
 def test_zero_correction_is_the_controller():
@@ -58,16 +58,31 @@ def test_residual_action_is_checked():
         res.step(np.full((2, 6), np.nan))
 
 
-def test_train_and_evaluate_a_residual_run(tmp_path):
+def test_train_evaluate_resume_a_residual_run(tmp_path):
+    """The residual survives evaluation, frames and --resume: with a tiny correction scale the
+    run flies like PD+ (its untrained policy alone would not)."""
     out = run(train_cmd("sac", tmp_path, 200, "--eval-freq", "-1",
-                        params=["residual:{controller: pd, scale: 0.1}"]))
+                        params=["residual:{controller: pd, scale: 0.001}"]))
     assert out.returncode == 0, out.stderr[-3000:]
     (run_dir,) = (tmp_path / "sac").iterdir()
     args = yaml.safe_load((run_dir / "args.yml").read_text())
-    assert args["residual"] == {"controller": "pd", "scale": 0.1}
-    summary = evaluate_main([str(run_dir), "--episodes", "2", "--load", "final", "--no-plots",
-                             "-o", str(tmp_path / "eval"), *SHORT])
-    assert summary["episodes"] == 2
-    assert np.isfinite(summary["delta_v"])
+    assert args["residual"] == {"controller": "pd", "scale": 0.001}
+    assert args["env_kwargs"]["actuators"] == {"action_exponent": 3.0}  # sac.yml's
+    common = ["--episodes", "2", "--no-plots", "--env-kwargs", "max_episode_steps:100"]
+    res = evaluate_main([str(run_dir), "--load", "final", "--frames", "1",
+                         "-o", str(tmp_path / "eval"), *common])
+    pd = evaluate_main(["pd", "-o", str(tmp_path / "pd"), *common])
+    assert res["length"] == pd["length"] == 100
+    assert res["delta_v"] == pytest.approx(pd["delta_v"], rel=0.02)
+    assert res["final_position_error"] == pytest.approx(pd["final_position_error"], rel=0.02)
+    assert list((tmp_path / "eval" / "frames").glob("*.png"))
+    more = run([*train_cmd("sac", tmp_path, 0)[:2], "--resume", str(run_dir), "-n", "400",
+                "--eval-freq", "-1", "--no-progress", "--verbose", "0", "--summary-episodes", "0"])
+    assert more.returncode == 0, more.stderr[-3000:]
+    assert yaml.safe_load((run_dir / "args.yml").read_text())["residual"]["scale"] == 0.001
+    assert saved_timesteps(run_dir / "Formation6DOF-v0.zip") >= 400
+
+
+def test_bad_residual_in_params_is_named(tmp_path):
     bad = run(train_cmd("sac", tmp_path, 100, params=["residual:{scale: 5}"]))
-    assert bad.returncode != 0 and "residual.scale" in bad.stderr
+    assert bad.returncode != 0 and "residual.scale" in bad.stderr and "-params" in bad.stderr
