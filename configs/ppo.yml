@@ -8,8 +8,9 @@ default: &default
 Formation6DOF-v0:
   <<: *default
   n_timesteps: 1500000      # 3.5 min on one core here (~7,000 env-steps/s): 100 % success
-  env_kwargs:               # the recipe's reward: fuel weighted 0.2 (the env's default 0.05);
-    reward: {force_weight: 0.2}   # seed 0: delta-v 1.14x PD+'s, against 1.4x at 0.05
+  env_kwargs:               # the recipe's reward: fuel weighted 0.1 (the env's default 0.05).
+    reward: {force_weight: 0.1}   # 10 min, 3 seeds: 0.05 -> 100 % success, delta-v 1.41x PD+;
+                                  # 0.2 -> 2 of 3 seeds (one held 3 m off), 1.13x
   n_envs: 16
   normalize: {norm_obs: true, norm_reward: true}
   n_steps: 256
