@@ -16,6 +16,9 @@ inside the success tolerances), delta-v [m/s] and return. Figures (PNG, in ``<ou
 * ``learning_curve.png`` -- for runs: Monitor CSV returns and success, evaluations.npz;
 * ``frames/frame_XXXX.png`` -- with ``--frames K``: K frames of the env's ``rgb_array`` render.
 
+``--prefix P`` puts ``P`` before each file name (``-o docs/figures --prefix sac_`` makes the
+README's figures).
+
 Examples::
 
     python -m agents.evaluate logs/sac/Formation6DOF-v0_1 --episodes 20
@@ -280,7 +283,7 @@ def _plt():
     return plt
 
 
-def plot_trajectory(ep: Episode, out: Path, title: str) -> list[Path]:
+def plot_trajectory(ep: Episode, out: Path, title: str, prefix: str = "") -> list[Path]:
     """The seed's Figures 3 and 4 for one episode (needs ``info['state']``)."""
     if not len(ep.states):
         return []
@@ -289,13 +292,15 @@ def plot_trajectory(ep: Episode, out: Path, title: str) -> list[Path]:
 
     x = ep.states
     t = np.arange(len(x)) * (ep.t[0] if len(ep.t) else 1.0)
-    paths = [out / "trajectory_fig3.png", out / "trajectory_fig4.png"]
+    paths = [out / f"{prefix}trajectory_fig3.png", out / f"{prefix}trajectory_fig4.png"]
     return seed_figures(
         t, x[:, L.P], x[:, L.V], x[:, L.Q_R], x[:, L.W_R], title, paths, ep.target_p, ep.target_q
     )
 
 
-def plot_errors(episodes: list[Episode], out: Path, title: str, tol=(1.0, 1.0)) -> Path | None:
+def plot_errors(
+    episodes: list[Episode], out: Path, title: str, tol=(1.0, 1.0), prefix: str = ""
+) -> Path | None:
     if not episodes or not np.isfinite(episodes[0].position_error).any():
         return None
     plt = _plt()
@@ -313,7 +318,7 @@ def plot_errors(episodes: list[Episode], out: Path, title: str, tol=(1.0, 1.0)) 
         a.grid(True, which="both", alpha=0.3)
     fig.suptitle(f"Errors of {len(episodes)} episodes (green: success): {title}")
     fig.tight_layout()
-    path = out / "errors.png"
+    path = out / f"{prefix}errors.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -357,7 +362,7 @@ def _rolling_mean(x: np.ndarray, window: int) -> np.ndarray:
     return (c[k] - c[lo]) / (k - lo)
 
 
-def plot_learning_curve(run_dir: Path, out: Path) -> Path | None:
+def plot_learning_curve(run_dir: Path, out: Path, prefix: str = "") -> Path | None:
     """Training returns and success (Monitor CSVs) and evaluations (evaluations.npz)."""
     mon = read_monitor(run_dir)
     npz = run_dir / "evaluations.npz"
@@ -396,7 +401,7 @@ def plot_learning_curve(run_dir: Path, out: Path) -> Path | None:
         a.legend(loc="best")
     fig.suptitle(f"Learning curve: {run_dir}")
     fig.tight_layout()
-    path = out / "learning_curve.png"
+    path = out / f"{prefix}learning_curve.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -498,6 +503,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="output folder (default: <run>/eval or logs/eval/<controller>)",
     )
+    p.add_argument("--prefix", default="",
+                   help="prefix of the written file names (e.g. sac_ for docs/figures)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--frames", type=int, default=0, help="save K rgb_array render frames")
     p.add_argument("--device", default="cpu")
@@ -568,23 +575,25 @@ def main(argv=None) -> dict:
     summary["target"] = str(target)
     summary["env"] = env_id
     print(format_summary(name, summary))
-    with open(out / "evaluation.yml", "w") as f:
+    with open(out / f"{args.prefix}evaluation.yml", "w") as f:
         yaml.safe_dump(
             {"summary": _clean(summary), "episodes": [_clean(m) for m in metrics]},
             f,
             sort_keys=False,
         )
-    written = [out / "evaluation.yml"]
+    written = [out / f"{args.prefix}evaluation.yml"]
     if not args.no_plots:
         best = int(np.argmax([m["return"] for m in metrics])) if metrics else 0
         if episodes:
-            written += plot_trajectory(episodes[best], out, f"{name}, episode {best}")
+            written += plot_trajectory(episodes[best], out, f"{name}, episode {best}",
+                                       args.prefix)
         p = plot_errors(
-            episodes, out, name, (summary["tolerance_position"], summary["tolerance_attitude"])
+            episodes, out, name, (summary["tolerance_position"], summary["tolerance_attitude"]),
+            args.prefix,
         )
         written += [p] if p else []
         if run_dir is not None:
-            p = plot_learning_curve(run_dir, out)
+            p = plot_learning_curve(run_dir, out, args.prefix)
             written += [p] if p else []
     if args.frames > 0:
         try:

@@ -25,6 +25,14 @@ def test_evaluate_saved_run(sac_run, tmp_path):
         assert (out / name).stat().st_size > 1000, name
 
 
+def test_evaluate_prefix_names_the_files(sac_run, tmp_path):
+    main([str(sac_run), "--episodes", "1", "-o", str(tmp_path), "--prefix", "sac_", *SHORT])
+    for name in ("sac_evaluation.yml", "sac_trajectory_fig3.png", "sac_errors.png",
+                 "sac_learning_curve.png"):
+        assert (tmp_path / name).is_file(), name
+    assert not (tmp_path / "evaluation.yml").exists()
+
+
 def test_evaluate_final_and_checkpoint(sac_run, tmp_path):
     for which in ("final", "200"):
         s = main([str(sac_run), "--episodes", "1", "--load", which, "--no-plots",
