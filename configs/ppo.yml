@@ -8,9 +8,9 @@ default: &default
 Formation6DOF-v0:
   <<: *default
   n_timesteps: 1500000      # 3.5 min on one core here (~7,000 env-steps/s): 100 % success
-  env_kwargs:               # the recipe's reward: fuel weighted 0.1 (the env's default 0.05).
-    reward: {force_weight: 0.1}   # 10 min, 3 seeds: 0.05 -> 100 % success, delta-v 1.41x PD+;
-                                  # 0.2 -> 2 of 3 seeds (one held 3 m off), 1.13x
+  # The env's fuel weight (reward.force_weight 0.05) is kept: over 3 seeds x 10 min it gave
+  # 100 % success with delta-v 1.41x PD+'s; 0.2 gave 1.13x but one seed of three held 3 m off
+  # the target (0 %), and 0.1 failed its first seed (45 m off, attitude learned).
   n_envs: 16
   normalize: {norm_obs: true, norm_reward: true}
   n_steps: 256
