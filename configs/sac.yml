@@ -5,9 +5,10 @@
 # one gradient step (batch 1024) per 32 env steps, 8-step returns, normalised observations and
 # rewards. With the env's linear action map SAC held the pose but never succeeded (1.5 M steps,
 # 625 s, seed 1: 0.08 m / 0.25 deg, z rate ~0.9 deg/s > 0.1 deg/s: one full-torque step about z
-# is 1.9 deg/s). With the cubic map below, 1.25 M steps (8.4-10 min, another run on the other
-# core), 10 episodes: seeds 0 and 2 100 % success (0.43 / 0.17 m, delta-v 1.44 / 1.31 m/s),
-# seed 1 0 % (0.68 m, 2.9 deg off, still improving).
+# is 1.9 deg/s). With the cubic map below, 1.25 M steps (the main job; 10 episodes): seeds 0 and
+# 2 100 % success, seed 1 0 % (0.68 m, 2.9 deg off, still improving). benchmarks/learning.py,
+# 3 seeds x 20 episodes: 10 min -> 2 of 3 seeds 100 %; 20 min (2.6-3.2 M steps) -> 100 % on all
+# three, 2 cm / 0.01 deg, delta-v 1.11x PD+'s.
 default: &default
   policy: MlpPolicy
   n_timesteps: 100000
