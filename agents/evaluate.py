@@ -298,6 +298,14 @@ def plot_trajectory(ep: Episode, out: Path, title: str, prefix: str = "") -> lis
     )
 
 
+def _save(fig, path: Path) -> Path:
+    """Lay out, write (PNG, 110 dpi) and close ``fig``; return ``path``."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    _plt().close(fig)
+    return path
+
+
 def plot_errors(
     episodes: list[Episode], out: Path, title: str, tol=(1.0, 1.0), prefix: str = ""
 ) -> Path | None:
@@ -317,11 +325,7 @@ def plot_errors(
     for a in ax:
         a.grid(True, which="both", alpha=0.3)
     fig.suptitle(f"Errors of {len(episodes)} episodes (green: success): {title}")
-    fig.tight_layout()
-    path = out / f"{prefix}errors.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, out / f"{prefix}errors.png")
 
 
 def read_monitor(run_dir: Path | str) -> dict[str, np.ndarray]:
@@ -400,11 +404,7 @@ def plot_learning_curve(run_dir: Path, out: Path, prefix: str = "") -> Path | No
         a.grid(True, alpha=0.3)
         a.legend(loc="best")
     fig.suptitle(f"Learning curve: {run_dir}")
-    fig.tight_layout()
-    path = out / f"{prefix}learning_curve.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, out / f"{prefix}learning_curve.png")
 
 
 def render_frames(policy_factory, env_id, env_kwargs, seed, n_frames, out: Path, obs_fn=None):
