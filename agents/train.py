@@ -51,7 +51,8 @@ from agents.hyperparams import (
 )
 from agents.residual import check_residual
 
-RESUME_KEEP = ("progress", "device", "threads", "verbose", "max_minutes", "summary_episodes")
+RESUME_KEEP = ("progress", "device", "threads", "verbose", "max_minutes", "summary_episodes",
+               "stop_success", "stop_patience")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -68,9 +69,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="total env steps (-1: the config's n_timesteps)")
     p.add_argument("--seed", type=int, default=-1, help="random seed (-1: drawn at random)")
     p.add_argument("-f", "--log-folder", default="logs", help="root of the run folders")
-    p.add_argument("--eval-freq", type=int, default=25_000,
+    p.add_argument("--eval-freq", type=int, default=50_000,
                    help="evaluate every this many env steps (-1: never)")
-    p.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation")
+    p.add_argument("--eval-episodes", type=int, default=20, help="episodes per evaluation")
+    p.add_argument("--stop-success", type=float, default=0.95,
+                   help="stop once this success rate was reached in --stop-patience "
+                        "consecutive evaluations (0: train for the full -n budget)")
+    p.add_argument("--stop-patience", type=int, default=2,
+                   help="consecutive evaluations at --stop-success that end the run")
     p.add_argument("--save-freq", type=int, default=50_000,
                    help="checkpoint every this many env steps (-1: never)")
     p.add_argument("--n-envs", type=int, default=-1, help="parallel envs (-1: the config's)")
@@ -226,15 +232,10 @@ def _log_interval(algo: str, kwargs: dict, n_envs: int) -> int:
 def train(args: argparse.Namespace) -> dict[str, Any]:
     """Run training from parsed CLI arguments; return the summary dict."""
     import torch
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 
     from agents import ALGOS, OFF_POLICY
-    from agents.callbacks import (
-        EpisodeInfoCallback,
-        SaveVecNormalize,
-        WallTimeLimit,
-        restore_eval_history,
-    )
+    from agents.callbacks import EpisodeInfoCallback, SuccessEvalCallback, WallTimeLimit
 
     torch.set_num_threads(max(1, args.threads))
     try:
@@ -299,14 +300,15 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         n_eval = max(1, args.eval_episodes)
         eval_env = make_venv(env_id, n_eval, args.vec_env, seed + 10_000 + session, args.env_kwargs,
                              normalize=norm_kwargs, training=False, residual=residual)
-        eval_cb = EvalCallback(
+        stop = getattr(args, "stop_success", 0.0) or 0.0
+        eval_cb = SuccessEvalCallback(
             eval_env, n_eval_episodes=n_eval, eval_freq=max(args.eval_freq // n_envs, 1),
             best_model_save_path=str(run_dir), log_path=str(run_dir), deterministic=True,
-            callback_on_new_best=SaveVecNormalize(run_dir / "best_model_vecnormalize.pkl"),
-            verbose=args.verbose, warn=False,
+            stop_success=stop if stop > 0 else None,
+            patience=getattr(args, "stop_patience", 2), verbose=args.verbose, warn=False,
         )
         if resume:
-            restore_eval_history(eval_cb, run_dir / "evaluations.npz")
+            eval_cb.restore(run_dir / "evaluations.npz")
         callbacks.append(eval_cb)
     if args.save_freq > 0:
         callbacks.append(CheckpointCallback(
@@ -351,12 +353,12 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         "steps_per_s": round(steps_done / wall, 1) if wall > 0 else None,
         "interrupted": interrupted,
         "budget_reached": bool(budget and budget.reached),
+        "stopped_by": _stop_reason(interrupted, budget, eval_cb, model, args),
     }
-    if eval_cb is not None and eval_cb.evaluations_results:
-        means = [float(np.mean(r)) for r in eval_cb.evaluations_results]
-        k = int(np.argmax(means))
-        summary["best_eval_return"] = means[k]
-        summary["best_eval_timestep"] = int(eval_cb.evaluations_timesteps[k])
+    if eval_cb is not None and eval_cb.best_timestep is not None:
+        summary["best_eval_success"] = eval_cb.best_key[0]
+        summary["best_eval_return"] = eval_cb.best_key[1]
+        summary["best_eval_timestep"] = eval_cb.best_timestep
         if eval_cb.evaluations_successes:
             summary["last_eval_success"] = float(np.mean(eval_cb.evaluations_successes[-1]))
     if not interrupted and args.summary_episodes > 0:
@@ -370,6 +372,20 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         pass
     print_summary(summary)
     return summary
+
+
+def _stop_reason(interrupted, budget, eval_cb, model, args) -> str:
+    """Which rule ended the session: the one-line answer of the end summary."""
+    if interrupted:
+        return "interrupted (Ctrl-C / SIGTERM)"
+    if eval_cb is not None and eval_cb.stopped_by_success:
+        return (f"solved: success >= {eval_cb.stop_success:.0%} in {eval_cb.patience} "
+                f"consecutive evaluations of {eval_cb.n_eval_episodes} episodes")
+    if budget is not None and budget.reached:
+        return f"time budget (--max-minutes {args.max_minutes:g})"
+    if model.num_timesteps >= args.n_timesteps:
+        return f"step budget (-n {args.n_timesteps})"
+    return "callback"
 
 
 def _finite(d):
@@ -416,14 +432,13 @@ def print_summary(summary: dict) -> None:
         "",
         "=" * 78,
         f"{s['algo']} on {s['env']}: {s['timesteps']} / {s['target_timesteps']} steps"
-        + (" (interrupted)" if s["interrupted"] else "")
-        + (" (time budget reached)" if s["budget_reached"] else ""),
+        + f" -- stopped by {s['stopped_by']}",
         f"  this session: {s['session_steps']} steps in {s['wall_time_s']:.0f} s "
         f"({s['steps_per_s']} steps/s)",
     ]
     if "best_eval_return" in s:
-        line = (f"  best evaluation return {s['best_eval_return']:.1f} at "
-                f"{s['best_eval_timestep']} steps")
+        line = (f"  best model (success, then return): success {s['best_eval_success']:.0%}, "
+                f"return {s['best_eval_return']:.1f} at {s['best_eval_timestep']} steps")
         if s.get("last_eval_success") is not None:
             line += f"; last evaluation success {s['last_eval_success']:.0%}"
         lines.append(line)
