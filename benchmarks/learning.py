@@ -1,27 +1,38 @@
-"""Learning benchmark: train with the shipped configs for a wall-time budget, over seeds, and
-compare with the model-based baselines. ``python benchmarks/learning.py``
+"""Learning benchmark: the shipped recipes over seeds, on held-out episodes, against PD+.
+``python benchmarks/learning.py``
 
-For each algorithm and seed it runs ``train.py --algo A --seed S --max-minutes B`` (one process
-at a time, one torch thread: the budget is wall time on one core), then evaluates the best model
-(by the run's own evaluations) and the final model on the same ``--episodes`` episodes (fixed
-seeds) as the PD+ and sliding-surface controllers. Printed: success rate, final position and
-attitude errors, delta-v (and its ratio to PD+'s), steps trained and wall time, with the
-machine. Results also go to ``<log-folder>/results.yml``. The target of the issue: some
-algorithm reaches >= 90 % success within 60 minutes with delta-v within 1.2x of PD+.
+For each algorithm and seed it runs the README's command, ``train.py --algo A --seed S`` with
+the shipped ``configs/<algo>.yml`` (its step cap and the default stopping rule: success >= 95 %
+in two consecutive 20-episode evaluations), one torch thread per run. Then it evaluates the
+run's best model (by evaluated success, then return) and its final model on ``--episodes``
+held-out episodes (env seeds 100000+, disjoint from every seed training or its evaluations
+use), the same episodes as the PD+ and sliding-surface controllers.
+
+Printed, and written to ``<log-folder>/results.{csv,md,yml}``: per seed the success rate, the
+medians of the final position and attitude errors, delta-v and its ratio to PD+'s on the same
+episodes, settling time, steps trained, wall time and the rule that stopped the run; per
+algorithm the min / median success over seeds and how many seeds reached 95 %. The figure
+``<log-folder>/learning_curves.png`` shows each seed's evaluated success rate against wall
+time and against steps (from the runs' ``evaluations.npz``).
+
+``--jobs 2`` trains two seeds at a time (on a 2-core machine each then has one core but shares
+the memory bus: wall times are then those of a busy machine, noted in the output).
 
 Examples::
 
-    python benchmarks/learning.py                                   # sac and ppo, 60 min x 3
-    python benchmarks/learning.py --algos ppo --budget-minutes 10 --seeds 3 --episodes 20
-    python benchmarks/learning.py --budget-minutes 1 --seeds 1 --episodes 2   # a quick check
+    python benchmarks/learning.py                                  # sac and ppo, seeds 0-4
+    python benchmarks/learning.py --algos ppo --seeds 0 1 2 --episodes 100
+    python benchmarks/learning.py --algos sac --seeds 0 --episodes 4 --train-args -n 30000
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -36,18 +47,18 @@ from agents.envs import DEFAULT_ENV, make_venv  # noqa: E402
 from agents.evaluate import evaluate, load_policy, read_run  # noqa: E402
 
 EVAL_SEED = 100_000
-COLUMNS = ("success_rate", "final_position_error_median", "final_attitude_error_median",
-           "tail_position_error", "delta_v", "settling_time")
+SOLVED = 0.95
+FIELDS = ("policy", "seed", "model", "success_rate", "final_position_error_median",
+          "final_attitude_error_median", "delta_v", "dv_ratio_pd", "settling_time",
+          "timesteps", "wall_s", "stopped_by")
 
 
-def train_one(algo, seed, budget_minutes, log_folder, env_id, extra):
-    """Run train.py under the budget; return (run folder, wall seconds, steps)."""
-    cmd = [
-        sys.executable, str(ROOT / "train.py"), "--algo", algo, "--env", env_id,
-        "--seed", str(seed), "-n", str(10**10), "--max-minutes", str(budget_minutes),
-        "-f", str(log_folder), "--threads", "1", "--summary-episodes", "0",
-        "--no-progress", "--verbose", "0", *extra,
-    ]
+def train_one(algo, seed, log_folder, env_id, extra):
+    """Run train.py; return (run folder, wall seconds, summary dict)."""
+    log = Path(log_folder) / algo / f"seed{seed}"
+    cmd = [sys.executable, str(ROOT / "train.py"), "--algo", algo, "--env", env_id,
+           "--seed", str(seed), "-f", str(log), "--threads", "1", "--summary-episodes", "0",
+           "--no-progress", "--verbose", "0", *extra]
     t0 = time.perf_counter()
     out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     wall = time.perf_counter() - t0
@@ -56,7 +67,7 @@ def train_one(algo, seed, budget_minutes, log_folder, env_id, extra):
     line = next(s for s in out.stdout.splitlines() if s.startswith("run folder: "))
     run_dir = Path(line.split()[2])
     summary = yaml.safe_load((run_dir / "summary.yml").read_text())
-    return run_dir, wall, summary["timesteps"]
+    return run_dir, wall, summary
 
 
 def evaluate_run(run_dir, which, episodes, env_id):
@@ -68,103 +79,188 @@ def evaluate_run(run_dir, which, episodes, env_id):
                          training=False, residual=args.get("residual"))
 
     model, venv, _ = load_policy(run_dir, factory, which)
-    summary, _, _ = evaluate(model, venv)
+    summary, _, metrics = evaluate(model, venv)
     venv.close()
-    return summary
+    return summary, metrics
 
 
 def evaluate_controller(name, episodes, env_id):
     venv = make_venv(env_id, episodes, "auto", EVAL_SEED)
-    summary, _, _ = evaluate(CONTROLLERS[name](venv), venv)
+    summary, _, metrics = evaluate(CONTROLLERS[name](venv), venv)
     venv.close()
-    return summary
+    return summary, metrics
+
+
+def dv_ratio(metrics, pd_metrics):
+    """Mean over episodes of delta-v / PD+'s delta-v on the same episode."""
+    dv = np.array([m["delta_v"] for m in metrics])
+    ref = np.array([m["delta_v"] for m in pd_metrics])
+    return float(np.mean(dv) / np.mean(ref))
 
 
 def _fmt(v, spec):
-    return "n/a" if v is None or not np.isfinite(v) else format(v, spec)
+    if v is None or (isinstance(v, float) and not np.isfinite(v)):
+        return "n/a"
+    return format(v, spec)
 
 
-def row(label, s, pd_dv, steps="", wall=""):
-    ratio = s["delta_v"] / pd_dv if pd_dv else float("nan")
-    return (f"{label:<22} {_fmt(s['success_rate'], '>6.0%')} "
-            f"{_fmt(s['final_position_error_median'], '>10.3g')} "
-            f"{_fmt(s['final_attitude_error_median'], '>10.3g')} "
-            f"{_fmt(s['delta_v'], '>8.3f')} {_fmt(ratio, '>6.2f')} "
-            f"{_fmt(s['settling_time'], '>8.0f')} {steps:>10} {wall:>8}")
+def table_rows(results):
+    rows = []
+    for name, b in results["baselines"].items():
+        rows.append({"policy": f"{name} (controller)", "seed": "-", "model": "-", **b["row"]})
+    for r in results["runs"]:
+        for which in ("best", "final"):
+            rows.append({"policy": r["algo"], "seed": r["seed"], "model": which,
+                         **r[which]["row"], "timesteps": r["timesteps"],
+                         "wall_s": round(r["wall_s"]), "stopped_by": r["stopped_by"]})
+    return rows
 
 
-def mean_summary(summaries):
-    out = {}
-    for k in COLUMNS:
-        v = np.array([np.nan if s[k] is None else s[k] for s in summaries], dtype=float)
-        out[k] = float(np.mean(v[np.isfinite(v)])) if np.isfinite(v).any() else float("nan")
+def _row(summary, ratio):
+    return {k: summary.get(k) for k in FIELDS if k in summary} | {"dv_ratio_pd": ratio}
+
+
+def markdown(rows, aggregates, header_lines):
+    cols = ("policy", "seed", "model", "success", "final pos. err. [m]", "final att. err. [deg]",
+            "delta-v [m/s]", "/ PD+", "settling [s]", "steps", "wall [s]", "stopped by")
+    lines = [*header_lines, "", "| " + " | ".join(cols) + " |",
+             "|" + "---|" * len(cols)]
+    for r in rows:
+        lines.append("| " + " | ".join([
+            str(r["policy"]), str(r["seed"]), str(r["model"]),
+            _fmt(r.get("success_rate"), ".0%"), _fmt(r.get("final_position_error_median"), ".3g"),
+            _fmt(r.get("final_attitude_error_median"), ".3g"), _fmt(r.get("delta_v"), ".3f"),
+            _fmt(r.get("dv_ratio_pd"), ".2f"), _fmt(r.get("settling_time"), ".0f"),
+            str(r.get("timesteps", "")), str(r.get("wall_s", "")),
+            str(r.get("stopped_by", "")).split(":")[0]]) + " |")
+    lines += ["", "| policy | model | seeds | >= 95 % | min success | median success | "
+              "mean delta-v / PD+ | max wall [s] | mean steps |", "|" + "---|" * 9]
+    for a in aggregates:
+        lines.append(f"| {a['algo']} | {a['model']} | {a['seeds']} | {a['solved']} | "
+                     f"{a['min_success']:.0%} | {a['median_success']:.0%} | "
+                     f"{a['mean_dv_ratio']:.2f} | {a['max_wall_s']:.0f} | {a['mean_steps']:.0f} |")
+    return "\n".join(lines) + "\n"
+
+
+def aggregate(results):
+    out = []
+    for algo in dict.fromkeys(r["algo"] for r in results["runs"]):
+        runs = [r for r in results["runs"] if r["algo"] == algo]
+        for which in ("best", "final"):
+            succ = np.array([r[which]["row"]["success_rate"] for r in runs])
+            out.append({
+                "algo": algo, "model": which, "seeds": len(runs),
+                "solved": int(np.sum(succ >= SOLVED)), "min_success": float(succ.min()),
+                "median_success": float(np.median(succ)),
+                "mean_dv_ratio": float(np.mean([r[which]["row"]["dv_ratio_pd"] for r in runs])),
+                "max_wall_s": float(max(r["wall_s"] for r in runs)),
+                "mean_steps": float(np.mean([r["timesteps"] for r in runs])),
+            })
     return out
+
+
+def plot_curves(results, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    algos = list(dict.fromkeys(r["algo"] for r in results["runs"]))
+    fig, axes = plt.subplots(len(algos), 2, figsize=(11, 3.4 * len(algos)), squeeze=False)
+    for row, algo in zip(axes, algos):
+        for r in (r for r in results["runs"] if r["algo"] == algo):
+            npz = Path(r["run_dir"]) / "evaluations.npz"
+            data = np.load(npz) if npz.is_file() else {}
+            if "successes" not in data:
+                continue
+            succ = np.mean(data["successes"], axis=1)
+            steps = data["timesteps"]
+            wall = data["wall_time"] if "wall_time" in data.files else np.full(len(steps), np.nan)
+            row[0].plot(wall / 60.0, succ, marker=".", label=f"seed {r['seed']}")
+            row[1].plot(steps / 1e6, succ, marker=".", label=f"seed {r['seed']}")
+        for ax, xlabel in zip(row, ("wall time [min]", "env steps [millions]")):
+            ax.axhline(SOLVED, color="k", ls="--", lw=0.8, label="95 % (stopping rule)")
+            ax.set_xlabel(xlabel)
+            ax.set_ylabel("evaluation success rate")
+            ax.set_ylim(-0.03, 1.03)
+            ax.set_title(f"{algo.upper()}: success of the 20-episode evaluations during training")
+            ax.grid(alpha=0.3)
+        row[1].legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--algos", nargs="+", default=["sac", "ppo"], choices=sorted(ALGOS))
-    p.add_argument("--budget-minutes", type=float, default=60.0, help="wall time per run")
-    p.add_argument("--seeds", type=int, default=3, help="seeds per algorithm (0, 1, ...)")
-    p.add_argument("--episodes", type=int, default=20, help="evaluation episodes")
+    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4],
+                   help="training seeds")
+    p.add_argument("--episodes", type=int, default=100, help="held-out evaluation episodes")
+    p.add_argument("--jobs", type=int, default=1, help="training runs at a time")
     p.add_argument("--env", default=DEFAULT_ENV)
     p.add_argument("-f", "--log-folder", type=Path, default=Path("logs/benchmark"))
     p.add_argument("--train-args", nargs=argparse.REMAINDER, default=[],
-                   help="passed on to train.py (e.g. --eval-freq 50000)")
+                   help="passed on to train.py (e.g. -n 30000); none: the README command")
     args = p.parse_args(argv)
     args.log_folder.mkdir(parents=True, exist_ok=True)
 
-    print(f"machine: {describe()}")
-    print(f"env {args.env}; budget {args.budget_minutes:g} min per run on one core (one torch "
-          f"thread), {args.seeds} seed(s), {args.episodes} evaluation episodes (seeds "
-          f"{EVAL_SEED}+); configs/<algo>.yml as shipped", flush=True)
-    results = {"machine": describe(), "budget_minutes": args.budget_minutes, "baselines": {},
-               "runs": []}
+    machine = describe()
+    header = [
+        f"machine: {machine}",
+        f"env {args.env}; `train.py --algo A --seed S` with the shipped configs"
+        + (f" and {' '.join(args.train_args)}" if args.train_args else "")
+        + f"; one torch thread per run, {args.jobs} run(s) at a time; {args.episodes} held-out "
+        f"evaluation episodes (env seeds {EVAL_SEED}+), the same for every policy",
+    ]
+    print("\n".join(header), flush=True)
+    results = {"machine": machine, "jobs": args.jobs, "episodes": args.episodes,
+               "train_args": args.train_args, "baselines": {}, "runs": []}
+    pd_metrics = None
     for name in CONTROLLERS:
-        t0 = time.perf_counter()
-        results["baselines"][name] = evaluate_controller(name, args.episodes, args.env)
-        results["baselines"][name]["eval_wall_s"] = time.perf_counter() - t0
-    for algo in args.algos:
-        for seed in range(args.seeds):
-            run_dir, wall, steps = train_one(algo, seed, args.budget_minutes, args.log_folder,
-                                             args.env, args.train_args)
-            entry = {"algo": algo, "seed": seed, "run_dir": str(run_dir), "wall_s": wall,
-                     "timesteps": steps}
-            for which in ("best", "final"):
-                entry[which] = evaluate_run(run_dir, which, args.episodes, args.env)
-            results["runs"].append(entry)
-            print(f"  {algo} seed {seed}: {steps} steps in {wall:.0f} s, success best "
-                  f"{entry['best']['success_rate']:.0%} / final "
-                  f"{entry['final']['success_rate']:.0%}", flush=True)
+        summary, metrics = evaluate_controller(name, args.episodes, args.env)
+        if name == "pd":
+            pd_metrics = metrics
+        results["baselines"][name] = {"summary": summary, "metrics": metrics}
+    for b in results["baselines"].values():
+        b["row"] = _row(b["summary"], dv_ratio(b["metrics"], pd_metrics))
 
-    pd_dv = results["baselines"]["pd"]["delta_v"]
-    header = (f"{'policy':<22} {'succ':>6} {'pos err m':>10} {'att err °':>10} "
-              f"{'dv m/s':>8} {'dv/PD':>6} {'settle s':>8} {'steps':>10} {'wall s':>8}")
-    print("\n" + header + "\n" + "-" * len(header))
-    for name, s in results["baselines"].items():
-        print(row(f"{name} (controller)", s, pd_dv))
-    verdict = []
-    for algo in args.algos:
-        runs = [r for r in results["runs"] if r["algo"] == algo]
+    jobs = [(algo, seed) for algo in args.algos for seed in args.seeds]
+
+    def one(job):
+        algo, seed = job
+        run_dir, wall, summary = train_one(algo, seed, args.log_folder, args.env,
+                                           args.train_args)
+        entry = {"algo": algo, "seed": seed, "run_dir": str(run_dir), "wall_s": wall,
+                 "timesteps": summary["timesteps"], "stopped_by": summary.get("stopped_by", "")}
         for which in ("best", "final"):
-            m = mean_summary([r[which] for r in runs])
-            steps = f"{np.mean([r['timesteps'] for r in runs]):.0f}"
-            wall = f"{np.mean([r['wall_s'] for r in runs]):.0f}"
-            print(row(f"{algo} {which} ({len(runs)} seeds)", m, pd_dv, steps, wall))
-            ok = m["success_rate"] >= 0.9 and m["delta_v"] <= 1.2 * pd_dv
-            verdict.append((f"{algo} {which}", ok))
-        for r in runs:
-            print(row(f"  seed {r['seed']} best", r["best"], pd_dv, str(r["timesteps"]),
-                      f"{r['wall_s']:.0f}"))
-    print("errors: medians of the final errors over episodes (means over seeds); dv: mean "
-          "delta-v; settle: mean settling time of the settled episodes")
-    met = [name for name, ok in verdict if ok]
-    print(f"target (>= 90 % success, delta-v <= 1.2 x PD+ = {1.2 * pd_dv:.3f} m/s, within "
-          f"{args.budget_minutes:g} min): " + (f"met by {', '.join(met)}" if met else "not met"))
-    out = args.log_folder / "results.yml"
-    with open(out, "w") as f:
+            s, m = evaluate_run(run_dir, which, args.episodes, args.env)
+            entry[which] = {"summary": s, "row": _row(s, dv_ratio(m, pd_metrics))}
+        print(f"  {algo} seed {seed}: {entry['timesteps']} steps in {wall:.0f} s "
+              f"({entry['stopped_by']}); success best {entry['best']['row']['success_rate']:.0%}"
+              f" / final {entry['final']['row']['success_rate']:.0%}", flush=True)
+        return entry
+
+    with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        results["runs"] = list(pool.map(one, jobs))
+
+    rows = table_rows(results)
+    aggregates = aggregate(results)
+    md = markdown(rows, aggregates, header)
+    print("\n" + md)
+    with open(args.log_folder / "results.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=FIELDS, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    (args.log_folder / "results.md").write_text(md)
+    for b in results["baselines"].values():
+        b.pop("metrics")
+    results["aggregates"] = aggregates
+    with open(args.log_folder / "results.yml", "w") as f:
         yaml.safe_dump(_plain(results), f, sort_keys=False)
-    print(f"results: {out}")
+    fig = plot_curves(results, args.log_folder / "learning_curves.png")
+    print(f"results: {args.log_folder}/results.{{csv,md,yml}}, {fig}")
     return results
 
 
