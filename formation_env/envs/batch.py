@@ -10,6 +10,7 @@ drawn env by env from that env's own generator.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import numpy as np
@@ -41,15 +42,8 @@ class FormationBatch:
     """
 
     def __init__(self, config: EnvConfig, num_envs: int, max_episode_steps: int | None):
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
-            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
-        if max_episode_steps is not None and (
-            isinstance(max_episode_steps, bool)
-            or not isinstance(max_episode_steps, int | np.integer)
-            or max_episode_steps < 1
-        ):
-            raise ValueError(f"max_episode_steps must be an integer >= 1 or None, "
-                             f"got {max_episode_steps!r}")
+        num_envs = core.check_count(num_envs, "num_envs")
+        max_episode_steps = core.check_count(max_episode_steps, "max_episode_steps", optional=True)
         self.num_envs = n = int(num_envs)
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         self.config = config
@@ -63,19 +57,30 @@ class FormationBatch:
         self.steps = np.zeros(n, dtype=np.int64)
 
     # --- seeding and resets ------------------------------------------------------------------
+    def seed_list(self, seed) -> list[int | None]:
+        """The validated per-env seeds of ``seed``: ``None`` (n Nones), an int >= 0 (env i gets
+        seed + i) or a sequence of n ints >= 0 / Nones; else TypeError / ValueError."""
+        n = self.num_envs
+        allowed = f"an int >= 0, a list of num_envs = {n} ints (or Nones), or None"
+        if seed is None:
+            return [None] * n
+        if isinstance(seed, int | np.integer) and not isinstance(seed, bool | np.bool_):
+            if seed < 0:
+                raise ValueError(f"seed must be {allowed}, got {seed}")
+            return [int(seed) + i for i in range(n)]
+        if isinstance(seed, str | bytes | Mapping) or not isinstance(seed, Iterable):
+            raise TypeError(
+                f"seed must be {allowed}, got {type(seed).__name__} {core._short(seed)}"
+            )
+        seeds = list(seed)
+        if len(seeds) != n:
+            raise ValueError(f"a list of seeds must have num_envs = {n} entries, got {len(seeds)}")
+        return [core.check_seed(s, f"seed[{i}]") for i, s in enumerate(seeds)]
+
     def seed_envs(self, seed) -> None:
         """``None`` (keep each env's generator; seed unseeded ones randomly), an int (env i gets
-        seed + i) or a sequence of n ints / Nones."""
-        n = self.num_envs
-        if seed is None:
-            seeds = [None] * n
-        elif isinstance(seed, int | np.integer) and not isinstance(seed, bool):
-            seeds = [int(seed) + i for i in range(n)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != n:
-                raise ValueError(f"a list of seeds must have num_envs = {n} entries, "
-                                 f"got {len(seeds)}")
+        seed + i) or a sequence of n ints / Nones (see :meth:`seed_list`)."""
+        seeds = self.seed_list(seed)
         for i, s in enumerate(seeds):
             if s is not None or self.rngs[i] is None:
                 self.rngs[i], self.seeds[i] = seeding.np_random(s)

@@ -55,14 +55,19 @@ class Formation6DOFEnv(gym.Env):
     pose -- position p_d = [100, 70, 50] m in LVLH and relative attitude q_d = [0, 1, 0, 0]
     (180 deg about x) -- and hold it, against the time-varying relative dynamics of an e = 0.2
     orbit and the perturbations. The physics is the nonlinear Euler-Lagrange model of
-    :mod:`formation_env.dynamics` (shared/ERRATA.md), integrated with RK4 (``substeps`` per
-    control step) under a zero-order-hold input.
+    :mod:`formation_env.dynamics` (derived, with its corrections to the seed paper, in
+    docs/model.md), integrated with RK4 (``substeps`` per control step) under a zero-order-hold
+    input.
 
     ## Action Space
     ``Box(-1, 1, (6,), float32)``, mapped inside to ``limit * sign(a) |a|^k`` (the actuator
     limits; k = ``actuators.action_exponent``, default 1: linear, 3: cubic, fine near zero).
-    Finite actions outside [-1, 1] are clipped first (documented, not an error); NaN or infinite
-    actions, or a wrong shape, raise ``ValueError``.
+    Finite actions outside [-1, 1] are clipped first (documented, not an error). Any real
+    numeric (bool, int or float) array-like of shape (6,) is accepted, a CPU torch tensor
+    without grad too; anything else raises ``ValueError`` naming what is wrong: NaN or infinite
+    entries (their indices), a wrong shape, complex values (not truncated), strings or objects
+    (not parsed), a torch tensor that requires grad or lives on a GPU (pass
+    ``action.detach().cpu().numpy()``).
 
     | Num | Action                               | Unit at 1.0 (default)   |
     |-----|--------------------------------------|-------------------------|
@@ -99,8 +104,10 @@ class Formation6DOFEnv(gym.Env):
 
     ## Rewards
     Dense, per step, on the state after the step. **It builds a guidance law into the reward**
-    ("v4" of shared/CALIBRATION.md): the velocity and rate terms reward matching a guidance
-    field, the commanded velocity v_c = -sat(0.04 e_p, 0.3 m/s) and rate
+    (reward version "v4": linear position, attitude, velocity and rate terms, two-scale
+    exponential position and attitude kernels, an effort term and a terminal penalty that makes
+    ending never pay, as tabulated below): the velocity and rate terms reward matching a
+    guidance field, the commanded velocity v_c = -sat(0.04 e_p, 0.3 m/s) and rate
     w_c = -sat(0.08 phi, 0.03 rad/s) (sat limits the norm). This is strong prior knowledge; say
     so when reporting results. theta = 2 acos(|eta_e|) is the attitude error, a_F and a_T the
     force and torque parts of the applied command in units of the limits (after the map).
@@ -142,6 +149,14 @@ class Formation6DOFEnv(gym.Env):
     speed <= 1 cm/s, attitude error <= 1 deg and rate <= 0.1 deg/s, all held over the last
     300 s (``task.success_*``); read it at the episode's end.
 
+    Calling ``step()`` again after ``terminated = True`` without ``reset()`` is a caller error
+    that Gymnasium leaves undefined; here it does what Gymnasium's classic-control envs
+    (CartPole) do: it warns once per episode ("You are calling 'step()' even though this
+    environment has already returned terminated = True ..."), the physics keeps going, and it
+    returns reward 0.0 with every ``reward_*`` term 0.0 (the terminal penalty is paid once, on
+    the terminating step), ``terminated = True``, ``info["is_success"] = False`` and
+    ``info["termination"]`` the cause that ended the episode.
+
     ``info`` also carries the physical state ``info["state"]`` (26,) in SI units
     (:mod:`formation_env.dynamics.layout`), ``position_error`` [m], ``velocity_error``
     (abs(v)) [m/s], ``attitude_error`` [deg], ``rate_error`` (abs(w_r)) [deg/s],
@@ -174,7 +189,17 @@ class Formation6DOFEnv(gym.Env):
     Example: ``gym.make("Formation6DOF-v0", scenario="hard", task={"randomize_target": True})``.
     Every field, its unit and allowed range: :mod:`formation_env.config`. A bad value raises
     ``ValueError`` naming the field; an unknown scenario name lists the available ones.
-    ``reset(options={"state": x0})`` starts from a given physical state (26,).
+
+    ``reset(seed=None, options=None)``: ``seed`` an int >= 0 or None; ``options`` None or a
+    dict whose only allowed key is ``"state"``: ``reset(options={"state": x0})`` starts from a
+    given physical state x0 (26,) (:mod:`formation_env.dynamics.layout`; the target is drawn as
+    usual). x0 must be real and finite, with both quaternions (leader q_il [6:10], relative
+    q_r [19:23]) unit to within 1e-6, the leader and the follower outside the Earth (at least
+    R_E from its centre), the leader's velocity not parallel to its position, and
+    positions <= 1e12 m, speeds <= 1e6 m/s, rates <= 1e4 rad/s (``core.check_state``).
+    Anything else raises ``TypeError`` / ``ValueError`` naming the argument (e.g.
+    ``options['state'][19:23] (relative quaternion q_r)``) and what is allowed, before the env
+    changes.
 
     Attributes other code relies on: ``config`` (EnvConfig), ``model_params`` (ModelParams),
     ``params`` (packed parameter vector), ``state`` (26,), ``target_p`` (3,), ``target_q`` (4,),
@@ -182,7 +207,13 @@ class Formation6DOFEnv(gym.Env):
     ``u = action_scale * sign(a) |a|^k``), ``dt`` [s].
 
     ## Version History
-    * v0: initial version (physics core of the seed paper with ERRATA; reward "v4").
+    * v0: initial version (physics core of the seed paper with its corrections, docs/model.md;
+      reward "v4").
+    * v0, later revision (same ID; no effect on episodes that are reset when they end): a
+      ``step()`` after ``terminated = True`` without ``reset()`` returns reward 0.0 and warns
+      once, where it used to pay the terminal penalty again; bad reset options, states, seeds
+      and actions (complex, strings, objects) raise a clear error instead of failing inside the
+      compiled code or being silently converted.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
@@ -214,6 +245,8 @@ class Formation6DOFEnv(gym.Env):
         self._p1 = self._p._replace(model=self._model_1)
         self._history: list | None = None
         self._renderer = None
+        self._ended: str | None = None  # the termination cause once terminated, until reset
+        self._warned_after_end = False
 
     # --- public state ----------------------------------------------------------------------
     def _need_reset(self):
@@ -238,17 +271,20 @@ class Formation6DOFEnv(gym.Env):
 
     # --- Gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        # every argument is checked before anything changes (or any compiled code runs)
+        seed = core.check_seed(seed)
+        options = core.check_options(options, ("state",))
+        x0 = options.get("state")
+        if x0 is not None:
+            x0 = core.check_state(x0, self._p, "options['state']", single=True)
         super().reset(seed=seed)
-        options = {} if options is None else dict(options)
-        x0 = options.pop("state", None)
-        if options:
-            raise ValueError(f"unknown reset option(s) {sorted(options)}; allowed: ['state']")
         st = core.initial(self.np_random, self._p, 1)
         if x0 is not None:
-            st = core.from_physical(np.asarray(x0, dtype=float).reshape(1, -1), self._p,
-                                    st.target)
+            st = core.from_physical(x0, self._p, st.target)
         res = core.evaluate_initial(st, self._p1)
         self._state = res.state
+        self._ended = None
+        self._warned_after_end = False
         if self.render_mode is not None:
             self._history = []
             self._record(res)
@@ -257,23 +293,32 @@ class Formation6DOFEnv(gym.Env):
     def step(self, action):
         if self._state is None:
             raise RuntimeError("call reset() before step()")
-        if not (isinstance(action, np.ndarray) and action.shape == (6,)):
-            try:
-                action = np.asarray(action, dtype=np.float64)
-            except (TypeError, ValueError):
-                raise ValueError(
-                    f"action must be numeric with shape (6,), got {action!r}"
-                ) from None
-            if action.shape != (6,):
-                raise ValueError(f"action must have shape (6,), got {action.shape}")
+        action = core.check_action(action, 1, single=True)
         res = core.step(self._state, action, self._p1)
         self._state = res.state
         if self._history is not None:
             self._record(res)
         if self.render_mode == "human":
             self.render()
-        return (res.observation[0], float(res.reward[0]), bool(res.terminated[0]), False,
-                self._info(res))
+        info = self._info(res)
+        if self._ended is None:
+            terminated = bool(res.terminated[0])
+            if terminated:
+                self._ended = info["termination"]
+            return res.observation[0], float(res.reward[0]), terminated, False, info
+        # stepped past termination without reset: as Gymnasium's classic-control envs do
+        if not self._warned_after_end:
+            gym.logger.warn(
+                "You are calling 'step()' even though this environment has already returned "
+                "terminated = True. You should always call 'reset()' once you receive "
+                "'terminated = True' -- any further steps are undefined behavior."
+            )
+            self._warned_after_end = True
+        for key in _TERM_KEYS:
+            info[key] = 0.0
+        info["is_success"] = False
+        info["termination"] = self._ended
+        return res.observation[0], 0.0, True, False, info
 
     def _info(self, res: core.Step):
         return make_infos(res)[0]

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
+from formation_env import core
 from formation_env.config import make_config
 from formation_env.envs.batch import FormationBatch
 from formation_env.envs.formation import Formation6DOFEnv, make_infos
@@ -39,13 +40,15 @@ class FormationSB3VecEnv(VecEnv):
     """``num_envs`` Formation6DOF envs as one SB3 ``VecEnv``.
 
     Args:
-        num_envs: number of envs.
-        seed: seed of the first reset (env i gets seed + i); ``None``: random. ``seed()`` sets
-            the seeds of the next ``reset()``, as in SB3.
-        max_episode_steps: time limit [steps], default 2000 (the registered one).
-        full_info: every info key of the single env (default); ``False`` keeps only
-            ``is_success``, ``termination``, ``position_error``, ``attitude_error``,
-            ``delta_v`` and the SB3 keys (cheaper with many envs).
+        num_envs: number of envs, an int >= 1.
+        seed: seed of the first reset (env i gets seed + i), an int >= 0; ``None``: random.
+            ``seed()`` sets the seeds of the next ``reset()``, as in SB3.
+        max_episode_steps: time limit [steps], an int >= 1 or ``None`` (no limit); default 2000
+            (the registered one).
+        full_info: a bool (``TypeError`` otherwise): every info key of the single env
+            (default); ``False`` keeps only ``is_success``, ``termination``,
+            ``position_error``, ``attitude_error``, ``delta_v`` and the SB3 keys (cheaper with
+            many envs).
         **env_kwargs: ``scenario`` and overrides, as for ``gym.make``.
     """
 
@@ -57,6 +60,10 @@ class FormationSB3VecEnv(VecEnv):
         full_info: bool = True,
         **env_kwargs,
     ):
+        num_envs = core.check_count(num_envs, "num_envs")
+        seed = core.check_seed(seed)
+        max_episode_steps = core.check_count(max_episode_steps, "max_episode_steps", optional=True)
+        full_info = core.check_bool(full_info, "full_info")
         render_mode = env_kwargs.pop("render_mode", None)
         if render_mode is not None:
             raise ValueError("FormationSB3VecEnv does not render (render_mode must be None)")
@@ -91,6 +98,11 @@ class FormationSB3VecEnv(VecEnv):
         self._returns = [0.0] * self.num_envs
         self.reset_infos = self._infos(res)
         return res.observation.copy()
+
+    def seed(self, seed: int | None = None):
+        """Seeds of the next ``reset()`` (env i gets seed + i), as in SB3; ``seed`` must be an
+        int >= 0 or None (random)."""
+        return super().seed(core.check_seed(seed))
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = actions

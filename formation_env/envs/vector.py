@@ -9,6 +9,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from formation_env import core
 from formation_env.config import EnvConfig, make_config
 from formation_env.envs.batch import FormationBatch, batch_info, take
 from formation_env.envs.formation import Formation6DOFEnv
@@ -33,9 +34,15 @@ class Formation6DOFVectorEnv(VectorEnv):
       in ``info["final_obs"]`` and ``info["final_info"]`` (masks ``_final_obs``, ``_final_info``).
     * ``DISABLED``: the caller resets ended envs with ``reset(options={"reset_mask": mask})``.
 
+    ``reset(seed=..., options=...)``: ``seed`` an int >= 0 (env i gets seed + i), a list of
+    ``num_envs`` ints >= 0 or Nones, or None; ``options`` None or a dict with the one key
+    ``"reset_mask"`` (a bool array (num_envs,)). Anything else is a ``TypeError`` or
+    ``ValueError`` that names the argument.
+
     Args:
-        num_envs: number of envs.
-        max_episode_steps: time limit (``make_vec`` passes the registered 2000).
+        num_envs: number of envs, an int >= 1.
+        max_episode_steps: time limit, an int >= 1 or None (``make_vec`` passes the registered
+            2000).
         render_mode: must be ``None`` (render a single env instead).
         autoreset_mode: an :class:`~gymnasium.vector.AutoresetMode` or its value string.
         scenario, **overrides: as for the single env.
@@ -108,32 +115,32 @@ class Formation6DOFVectorEnv(VectorEnv):
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
     ):
-        options = {} if options is None else dict(options)
-        mask = options.pop("reset_mask", None)
-        if options:
-            raise ValueError(f"unknown reset option(s) {sorted(options)}; allowed: ['reset_mask']")
+        options = core.check_options(options, ("reset_mask",))
+        mask = options.get("reset_mask")
+        n = self.num_envs
+        if mask is not None and not (
+            isinstance(mask, np.ndarray) and mask.shape == (n,) and mask.dtype == np.bool_
+        ):
+            if isinstance(mask, np.ndarray):
+                got = f"an array of dtype {mask.dtype} and shape {mask.shape}"
+            else:
+                got = f"{type(mask).__name__} {core._short(mask)}"
+            raise ValueError(
+                f"options['reset_mask'] must be a bool array of shape ({n},), got {got}"
+            )
         b = self._batch
+        seeds = b.seed_list(seed)  # validated before anything changes
         if mask is None or b.state is None:
-            b.seed_envs(seed)
+            b.seed_envs(seeds)
             res = b.reset_all()
             self._prev_done[:] = False
             self._obs = res.observation
             return self._obs.copy(), batch_info(self.num_envs, None, res)
-        if not isinstance(mask, np.ndarray) or mask.shape != (self.num_envs,) or (
-            mask.dtype != np.bool_
-        ):
-            raise ValueError(f"options['reset_mask'] must be a bool array of shape "
-                             f"({self.num_envs},), got {mask!r}")
         if not mask.any():
             raise ValueError("options['reset_mask'] must contain at least one True value")
         idx = np.flatnonzero(mask)
         if seed is not None:
-            given = ([seed + i for i in range(self.num_envs)] if isinstance(seed, int)
-                     else list(seed))
-            if len(given) != self.num_envs:
-                raise ValueError(f"a list of seeds must have num_envs = {self.num_envs} "
-                                 f"entries, got {len(given)}")
-            b.seed_envs([given[i] if mask[i] else None for i in range(self.num_envs)])
+            b.seed_envs([seeds[i] if mask[i] else None for i in range(n)])
         res = b.reset_rows(idx)
         self._prev_done[idx] = False
         obs = self._obs.copy()
