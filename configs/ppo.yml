@@ -1,16 +1,21 @@
-# PPO: 16 batched envs in one process, observation and return normalisation. The recipe that
-# learned the prototype of this task in 6-8 minutes (shared/CALIBRATION.md): gamma 0.97,
-# n_steps 256 x 16 envs per update, batch 512, 10 epochs, lr 3e-4, initial log-std -0.5.
+# PPO: 16 batched envs in one process, observation and return normalisation, gamma 0.97,
+# n_steps 256 x 16 envs per update, batch 512, 10 epochs, lr 3e-4, initial log-std -0.5 (the
+# recipe that learned a prototype of this task in 6-8 minutes). The run stops when solved
+# (train.py's rule: success >= 95 % in two consecutive 20-episode evaluations) or at the cap.
+# Measurements: README, Results (benchmarks/learning.py).
 default: &default
   policy: MlpPolicy
   n_timesteps: 1000000
 
 Formation6DOF-v0:
   <<: *default
-  n_timesteps: 1500000      # 3.5 min on one core here (~7,000 env-steps/s): 100 % success
-  # The env's fuel weight (reward.force_weight 0.05) is kept: over 3 seeds x 10 min it gave
-  # 100 % success with delta-v 1.41x PD+'s; 0.2 gave 1.13x but one seed of three held 3 m off
-  # the target (0 %), and 0.1 failed its first seed (45 m off, attitude learned).
+  n_timesteps: 2000000      # the cap: ~5 min on one core (~7,000 env-steps/s)
+  # The env's fuel weight (reward.force_weight 0.05) is kept: with the env's guidance (0.3 m/s)
+  # it gave 100 % on 3 seeds x 10 min at delta-v 1.41x PD+'s; 0.2 gave 1.13x but one seed of
+  # three held 3 m off the target (0 %), and 0.1 failed its first seed (45 m off).
+  env_kwargs:
+    reward: {guidance_max_speed: 0.15}  # v_c = -sat(0.04 e_p, 0.15 m/s) (env: 0.3): a slower
+                                        # transfer and a later arrival cost less fuel
   n_envs: 16
   normalize: {norm_obs: true, norm_reward: true}
   n_steps: 256
