@@ -46,7 +46,18 @@ ZOO_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "noise_type", "noise
 #: Keys the zoo knows that this trainer does not implement (a clear error instead of silence).
 UNSUPPORTED_ZOO_KEYS = ("frame_stack", "env_wrapper", "vec_env_wrapper", "callback")
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+def _recipe_dir() -> Path:
+    """The packaged ``agents/recipes`` (a wheel install) if present, else the repository's
+    ``configs`` (a source tree or an editable install)."""
+    here = Path(__file__).resolve().parent
+    packaged = here / "recipes"
+    return packaged if packaged.is_dir() else here.parent / "configs"
+
+
+#: Folder of the shipped recipes ``<algo>.yml``: ``configs`` at the repository root, the one copy
+#: that is edited; a wheel carries it as ``agents/recipes`` (pyproject.toml's package-dir).
+CONFIG_DIR = _recipe_dir()
 
 _ACTIVATIONS = {
     "relu": "ReLU",

@@ -1,8 +1,13 @@
 """formation-env: 6-DOF leader-follower spacecraft formation flying, and its Gymnasium env.
 
 Importing the package registers ``Formation6DOF-v0`` (also reachable as
-``gym.make("formation_env:Formation6DOF-v0")`` without a prior import).
+``gym.make("formation_env:Formation6DOF-v0")`` without a prior import). Imported by
+rl-baselines3-zoo (``python -m rl_zoo3.train --gym-packages formation_env``), it also makes the
+zoo's evaluation env use the recipe's ``env_kwargs`` like its training envs
+(:mod:`formation_env.zoo`).
 """
+
+import sys
 
 from gymnasium.envs.registration import register, registry
 
@@ -17,3 +22,8 @@ if ENV_ID not in registry:
         vector_entry_point="formation_env.envs.vector:Formation6DOFVectorEnv",
         max_episode_steps=MAX_EPISODE_STEPS,
     )
+
+if "rl_zoo3.exp_manager" in sys.modules:  # imported by rl_zoo3.train --gym-packages formation_env
+    from formation_env.zoo import patch_rl_zoo3
+
+    patch_rl_zoo3()

@@ -12,9 +12,10 @@ An :class:`EnvConfig` has four sections:
 Every dataclass validates itself on construction: a bad value raises ``ValueError`` naming the
 field by its full path (``task.keep_out_radius``), the value and the allowed range.
 
-Scenario files live in ``configs/envs/<name>.yml`` at the repository root. A file holds any
-subset of the sections; what it leaves out keeps the dataclass default, an unknown key is an
-error. ``load_config("seed")`` loads a named scenario, ``load_config("path/to/file.yml")`` a
+Scenario files live in ``configs/envs/<name>.yml`` at the repository root; a wheel carries the
+same files as package data in ``formation_env/scenarios/`` (see :data:`SCENARIO_DIR`). A file
+holds any subset of the sections; what it leaves out keeps the dataclass default, an unknown key
+is an error. ``load_config("seed")`` loads a named scenario, ``load_config("path/to/file.yml")`` a
 file; :meth:`EnvConfig.replace` applies keyword overrides the way ``gym.make`` does.
 """
 
@@ -32,8 +33,18 @@ import numpy as np
 from formation_env import constants
 from formation_env.dynamics.params import ModelParams, Perturbations, Spacecraft
 
-#: Folder of the named scenarios (``configs/envs`` at the repository root).
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "configs" / "envs"
+
+def _scenario_dir() -> Path:
+    """The packaged ``formation_env/scenarios`` (a wheel install) if present, else the
+    repository's ``configs/envs`` (a source tree or an editable install)."""
+    here = Path(__file__).resolve().parent
+    packaged = here / "scenarios"
+    return packaged if packaged.is_dir() else here.parent / "configs" / "envs"
+
+
+#: Folder of the named scenarios: ``configs/envs`` at the repository root, the one copy that is
+#: edited; a wheel carries it as ``formation_env/scenarios`` (pyproject.toml's package-dir).
+SCENARIO_DIR = _scenario_dir()
 
 LEADER_MODES = ("free", "controlled")
 LEADER_ATTITUDES = ("lvlh", "inertial", "rigid")
@@ -471,8 +482,9 @@ class TaskConfig(_Section):
 class RewardConfig(_Section):
     """Guidance field and reward weights (see the environment's docstring, "Rewards").
 
-    Guidance ("v4" in shared/CALIBRATION.md): commanded velocity
-    v_c = -sat(k_p e_p, v_max) and rate w_c = -sat(k_q phi, w_max), sat() limiting the norm.
+    Guidance (the shaping that worked in calibration: linear, uncapped terms rewarding the match
+    to a guidance field): commanded velocity v_c = -sat(k_p e_p, v_max) and rate
+    w_c = -sat(k_q phi, w_max), sat() limiting the norm.
 
     Attributes:
         guidance_position_gain: k_p [1/s], in (0, 10].
@@ -678,7 +690,7 @@ def _merge(base, new):
 
 # --- scenario files ---------------------------------------------------------------------------
 def available_scenarios():
-    """Names of the scenario files in ``configs/envs`` (sorted)."""
+    """Names of the scenario files in :data:`SCENARIO_DIR` (sorted)."""
     if not SCENARIO_DIR.is_dir():
         return ["default"]
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.yml"))
@@ -687,8 +699,9 @@ def available_scenarios():
 def load_config(scenario: str | os.PathLike | Mapping | EnvConfig = "default") -> EnvConfig:
     """An :class:`EnvConfig` from a scenario name, a YAML path, a mapping or an EnvConfig.
 
-    A name is looked up as ``configs/envs/<name>.yml``; ``"default"`` falls back to the
-    dataclass defaults when the folder is absent (a non-editable install).
+    A name is looked up as ``<name>.yml`` in :data:`SCENARIO_DIR` (``configs/envs``, or the
+    wheel's ``formation_env/scenarios``); ``"default"`` falls back to the dataclass defaults
+    when the file is absent.
     """
     if isinstance(scenario, EnvConfig):
         return scenario
