@@ -1,12 +1,27 @@
 """Frames of a Formation6DOF episode with matplotlib (imported lazily, only when rendering).
 
 Left: the relative trajectory in the leader's LVLH frame (x radial, y along-track, z normal),
-the leader and its keep-out sphere at the origin, the target, and the follower's body axes
-(x red, y green, z blue) beside the desired ones (dashed). Right: position and attitude error
-histories (log scale).
+the leader and its keep-out sphere at the origin, the target, the follower's body axes
+(solid, x red, y green, z blue, labelled x_b y_b z_b) and the desired axes at the target
+(dashed and longer, labelled x_d y_d z_d). Right: position and attitude error histories (log
+scale) with the success tolerances (dotted, in the legends). Top: time and current errors.
+
+Speed (issue 11: a video of a 2000-step episode): the figure and its artists are built once on
+an Agg canvas. Everything that depends only on the axis limits and the configuration (axes,
+ticks, labels, legends, keep-out sphere, target, tolerance lines) is drawn into a cached
+background; a frame restores it, draws the few moving artists (path, axes triads, markers,
+error curves; the 3D ones projected here in one go) and pastes pre-rendered text (axis labels,
+a monospace readout of the numbers), since drawing text is the slow part of matplotlib. The
+axis limits are quantised ("nice" spans, a centre on a grid, whole decades), so the background
+is redrawn only about ten times per episode. A frame is a pure function of the history it is
+given: the same history gives the same pixels, whatever was drawn before.
+``benchmarks/render_speed.py`` measures it (a few ms per frame).
 """
 
 from __future__ import annotations
+
+import math
+import re
 
 import numpy as np
 
@@ -15,6 +30,18 @@ from formation_env.dynamics import layout as L
 from formation_env.dynamics.frames import lvlh_basis, quat_to_dcm
 
 _AXIS_COLORS = ("tab:red", "tab:green", "tab:blue")
+_NICE = (1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0)
+_DPI = 100
+_MIN_ERROR = 1e-6  # floor of the error curves on the log axes
+_CENTRE_STEPS = 5  # the 3D box's centre is on a grid of its span / 5
+
+
+def leader_body_in_lvlh(x, leader_attitude: str) -> np.ndarray:
+    """R^l_lb (3, 3): the leader's body axes as LVLH columns, from a state x (26,)."""
+    if leader_attitude == "lvlh":
+        return np.eye(3)
+    R_il = lvlh_basis(x[L.R_L], x[L.V_L])
+    return R_il.T @ quat_to_dcm(x[L.Q_L])
 
 
 def body_axes_in_lvlh(x, leader_attitude: str) -> np.ndarray:
@@ -22,124 +49,497 @@ def body_axes_in_lvlh(x, leader_attitude: str) -> np.ndarray:
     R_r = quat_to_dcm(x[L.Q_R])
     if leader_attitude == "lvlh":
         return R_r
-    R_il = lvlh_basis(x[L.R_L], x[L.V_L])
-    return R_il.T @ quat_to_dcm(x[L.Q_L]) @ R_r
+    return leader_body_in_lvlh(x, leader_attitude) @ R_r
+
+
+def desired_axes_in_lvlh(x, target, leader_attitude: str) -> np.ndarray:
+    """The desired follower body axes (target attitude q_d, relative to the leader's body) as
+    LVLH columns (3, 3), for the leader's attitude in state x (26,)."""
+    Rd = quat_to_dcm(np.asarray(target)[3:7])
+    if leader_attitude == "lvlh":
+        return Rd
+    return leader_body_in_lvlh(x, leader_attitude) @ Rd
+
+
+def nice_ceil(x: float, series=_NICE) -> float:
+    """The smallest value of ``series`` x 10^k (default {1, 1.5, 2, 3, 4, 5, 6, 8}) that is
+    >= x > 0."""
+    e = math.floor(math.log10(x))
+    for m in (*series, 10.0):
+        v = m * 10.0**e
+        if v >= x * (1 - 1e-12):
+            return float(f"{v:.6g}")
+    return 10.0 ** (e + 1)
+
+
+_TOKEN = re.compile(r"(?:[A-Za-z]:)?[^\s,;:()\[\]'\"]+")
+_ROOTED = re.compile(r"^(?:[A-Za-z]:[\\/]|~?[\\/]|\.{1,2}[\\/])")
+_FILE_EXT = re.compile(
+    r"^(.+)\.(?:zip|pkl|pickle|pt|pth|npz|npy|yml|yaml|json|csv|png|pdf|txt|log|gz)$"
+)
+
+
+def _clean_token(m):
+    tok = m.group(0)
+    if _ROOTED.match(tok) or tok.count("/") + tok.count("\\") >= 2:
+        parts = [p for p in re.split(r"[\\/]", tok) if p]
+        tok = parts[-1] if parts else ""
+    ext = _FILE_EXT.match(tok)
+    return ext.group(1) if ext else tok
+
+
+def clean_title(text: str) -> str:
+    """A figure title without file-system paths or file names: a path (rooted, or with two
+    or more separators) keeps only its last component and a file name loses its extension
+    (``/tmp/x/run3/model.zip`` -> ``model``); units such as ``m/s`` are left alone."""
+    text = _TOKEN.sub(_clean_token, str(text))
+    return re.sub(r"\s+", " ", text).strip()
+
+
+def _decades(values, tol) -> tuple[float, float]:
+    """Log-axis limits that hold the finite ``values``, and ``tol`` with a decade either side: the
+    upper one a whole decade, the lower one a multiple of 3 decades (few changes)."""
+    v = values[np.isfinite(values)]
+    lo = min(float(v.min()) if v.size else tol, 0.1 * tol)
+    hi = max(float(v.max()) if v.size else tol, 10.0 * tol)
+    lo_e = 3 * math.floor(math.floor(math.log10(max(lo, _MIN_ERROR)) + 1e-9) / 3)
+    hi_e = max(math.ceil(math.log10(max(hi, _MIN_ERROR)) - 1e-9), lo_e + 3)
+    return 10.0**lo_e, 10.0**hi_e
+
+
+def _matte(draw_text, size_px):
+    """Render text drawn by ``draw_text(fig)`` on a transparent (w, h) px figure, over black
+    and over white: (premultiplied RGB, transmission), both (h, w, 3) float32. Exact colour
+    and coverage whatever the canvas' alpha convention."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    layers = []
+    for bg in ("black", "white"):
+        f = Figure(figsize=(size_px[0] / _DPI, size_px[1] / _DPI), dpi=_DPI, facecolor=bg)
+        FigureCanvasAgg(f)
+        draw_text(f)
+        f.canvas.draw()
+        layers.append(np.asarray(f.canvas.buffer_rgba())[..., :3].astype(np.float32))
+    on_black, on_white = layers
+    return on_black, (on_white - on_black) / 255.0
+
+
+def _label_sprite(text, color, fontsize, weight="normal"):
+    """A text label with a white halo, rendered once for pasting onto frames:
+    (premultiplied RGB, transmission, anchor row, anchor column), anchored at its centre."""
+    import matplotlib.patheffects as pe
+
+    w, h = 120, 60
+    rgb, trans = _matte(
+        lambda f: f.text(0.5, 0.5, text, color=color, fontsize=fontsize, fontweight=weight,
+                         ha="center", va="center",
+                         path_effects=[pe.withStroke(linewidth=2.0, foreground="white")]),
+        (w, h),
+    )
+    rows, cols = np.nonzero((trans < 1.0 - 1e-6).any(axis=2))
+    r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
+    return rgb[r0:r1, c0:c1], trans[r0:r1, c0:c1], h / 2.0 - r0, w / 2.0 - c0
+
+
+def _paste(frame, sprite, x, y):
+    """Composite ``sprite`` onto ``frame`` (uint8, rows from the top) with its anchor on the
+    display point (x, y) (pixels from the bottom-left), clipped to the frame."""
+    rgb, trans, ar, ac = sprite
+    if not (np.isfinite(x) and np.isfinite(y)):
+        return
+    H, W = frame.shape[:2]
+    r0 = math.floor(H - y - ar + 0.5)
+    c0 = math.floor(x - ac + 0.5)
+    h, w = trans.shape[:2]
+    fr0, fr1 = max(r0, 0), min(r0 + h, H)
+    fc0, fc1 = max(c0, 0), min(c0 + w, W)
+    if fr0 >= fr1 or fc0 >= fc1:
+        return
+    sl = (slice(fr0 - r0, fr1 - r0), slice(fc0 - c0, fc1 - c0))
+    region = frame[fr0:fr1, fc0:fc1]
+    region[...] = np.clip(rgb[sl] + region * trans[sl] + 0.5, 0, 255).astype(np.uint8)
+
+
+class _Readout:
+    """Fast changing text (numbers): a monospace font whose characters are rendered once into
+    cells and pasted side by side. Characters outside ``CHARS`` show as spaces."""
+
+    CHARS = "0123456789abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ.,:;=+-()[]/%"
+
+    def __init__(self, fontsize, color="black"):
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+        from matplotlib.font_manager import FontProperties
+
+        prop = FontProperties(family="DejaVu Sans Mono", size=fontsize)
+        f = Figure(dpi=_DPI)
+        FigureCanvasAgg(f)
+        measure = f.canvas.get_renderer().get_text_width_height_descent
+        adv = (measure("0" * 20, prop, ismath=False)[0]
+               - measure("0" * 10, prop, ismath=False)[0]) / 10.0
+        self.advance = max(math.floor(adv + 0.5), 1)
+        pitch = 2 * self.advance + 4
+        n = len(self.CHARS)
+        w, h = n * pitch, math.ceil(3.0 * fontsize * _DPI / 72.0)
+        base = h // 3  # baseline, pixels from the bottom
+
+        def draw(fig):
+            for i, c in enumerate(self.CHARS):
+                fig.text((i + 0.5) * pitch / w, base / h, c, fontproperties=prop, color=color,
+                         ha="center", va="baseline")
+
+        rgb, trans = _matte(draw, (w, h))
+        self.cells = {
+            c: (rgb[:, i * pitch : (i + 1) * pitch], trans[:, i * pitch : (i + 1) * pitch],
+                h - base, pitch / 2.0)
+            for i, c in enumerate(self.CHARS)
+        }
+
+    def paste(self, frame, text, x, y, ha="left"):
+        """Draw ``text`` with its baseline at display y and its left / right / centre at x."""
+        width = len(text) * self.advance
+        left = x - {"left": 0.0, "right": width, "center": width / 2.0}[ha]
+        left = round(left)
+        for k, c in enumerate(text):
+            cell = self.cells.get(c)
+            if cell is not None:
+                _paste(frame, cell, left + (k + 0.5) * self.advance, y)
+
+
+def _rgb_copy(buffer):
+    """The RGB channels of an (h, w, 4) uint8 buffer as a fresh (h, w, 3) array (three plane
+    copies are much faster than one strided copy)."""
+    out = np.empty((*buffer.shape[:2], 3), np.uint8)
+    for k in range(3):
+        out[..., k] = buffer[..., k]
+    return out
 
 
 class FormationRenderer:
-    """Draws episode histories; ``human=True`` shows them in a pyplot window.
+    """Draws episode histories into fixed-size RGB frames; ``human=True`` also shows each frame
+    in a pyplot window.
 
     Args:
-        config: the env's configuration (keep-out radius, leader attitude mode).
-        human: draw into an interactive pyplot window instead of an off-screen canvas.
-        size: figure size in pixels (width, height).
+        config: the env's configuration (keep-out radius, tolerances, leader attitude mode).
+        human: show the frames in an interactive pyplot window too.
+        size: frame size in pixels (width, height).
     """
 
     def __init__(self, config: EnvConfig, human: bool = False, size=(960, 480)):
         self.config = config
         self.human = human
-        self.size = size
+        self.size = (int(size[0]), int(size[1]))
         self._fig = None
         self._plt = None
+        self._window = None
+        self._base = self._bg = self._bg_key = None
+        self._hist = None
+
+    # --- figure -------------------------------------------------------------------------------
+    def _build(self):
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.collections import LineCollection
+        from matplotlib.figure import Figure
+        from matplotlib.lines import Line2D
+        from matplotlib.ticker import LogLocator, MaxNLocator, NullLocator
+
+        task = self.config.task
+        w, h = self.size
+        fig = Figure(figsize=(w / _DPI, h / _DPI), dpi=_DPI, facecolor="white")
+        FigureCanvasAgg(fig)
+        ax3 = fig.add_axes((-0.02, 0.10, 0.56, 0.84), projection="3d")
+        ax3.set_box_aspect((1, 1, 1), zoom=0.92)
+        ax3.view_init(elev=25, azim=-60)
+        ax3.set_xlabel("x radial [m]", fontsize=8, labelpad=2)
+        ax3.set_ylabel("y along-track [m]", fontsize=8, labelpad=2)
+        ax3.set_zlabel("z normal [m]", fontsize=8, labelpad=2)
+        ax3.tick_params(labelsize=7, pad=0)
+        ax_p = fig.add_axes((0.615, 0.56, 0.37, 0.30))
+        ax_a = fig.add_axes((0.615, 0.11, 0.37, 0.30), sharex=ax_p)
+        ax_p.tick_params(labelbottom=False, labelsize=7)
+        ax_a.tick_params(labelsize=7)
+        for a, label in ((ax_p, "position error [m]"), (ax_a, "attitude error [deg]")):
+            a.set_yscale("log")
+            a.yaxis.set_major_locator(LogLocator(base=10.0, numticks=8))
+            a.yaxis.set_minor_locator(NullLocator())  # dozens of minor ticks: slow to draw
+            a.set_ylabel(label, fontsize=8)
+            a.grid(True, which="major", alpha=0.3)
+        ax_a.xaxis.set_major_locator(MaxNLocator(6))
+        for a in (ax3, ax_p, ax_a):
+            a.patch.set_visible(False)  # white anyway; so that it covers nothing of the base
+        for axis in (ax3.xaxis, ax3.yaxis, ax3.zaxis):
+            axis.set_major_locator(MaxNLocator(5))
+        ax_a.set_xlabel("time [s]", fontsize=8)
+
+        # static artists (drawn into the background)
+        u, v = np.mgrid[0 : 2 * np.pi : 13j, 0 : np.pi : 7j]
+        r = task.keep_out_radius
+        ax3.plot_wireframe(
+            r * np.cos(u) * np.sin(v), r * np.sin(u) * np.sin(v), r * np.cos(v),
+            color="0.6", lw=0.4,
+        )
+        ax3.plot([0], [0], [0], "o", ms=5, color="k")
+        self._target = ax3.plot([0], [0], [0], "*", ms=11, color="tab:orange", mec="k",
+                                mew=0.4)[0]
+        tol_p = ax_p.axhline(task.success_position, color="0.35", ls=":", lw=1.0)
+        tol_a = ax_a.axhline(task.success_attitude_deg, color="0.35", ls=":", lw=1.0)
+        fig.text(0.01, 0.975, "Formation6DOF-v0: follower relative to the leader (LVLH)",
+                 ha="left", va="top", fontsize=9)
+        fig.text(0.99, 0.935, f"success: position error <= {task.success_position:g} m, "
+                 f"attitude error <= {task.success_attitude_deg:g} deg (and rates), held "
+                 f"{task.success_hold_time:g} s", ha="right", va="top", fontsize=7, color="0.3")
+
+        # moving artists, drawn per frame in this order. The 3D ones are 2D artists on points
+        # projected here with the 3D axes' projection (one projection for all, no re-layout).
+        anim = dict(animated=True)
+        on3 = dict(transform=ax3.transData, **anim)
+        self._path = Line2D([], [], color="0.25", lw=1.0, **on3)
+        self._triads = LineCollection(
+            [], colors=list(_AXIS_COLORS) * 2, linewidths=[1.0] * 3 + [2.0] * 3,
+            linestyles=["--"] * 3 + ["-"] * 3, **on3,
+        )
+        self._start = Line2D([], [], ls="none", marker="o", ms=4, mfc="none", mec="0.25",
+                             **on3)
+        self._current = Line2D([], [], ls="none", marker="D", ms=5, color="0.15", **on3)
+        for a in (self._path, self._triads, self._start, self._current):
+            a.set_figure(fig)
+        self._err_p = ax_p.plot([], [], color="tab:blue", lw=1.0, **anim)[0]
+        self._err_a = ax_a.plot([], [], color="tab:purple", lw=1.0, **anim)[0]
+        self._moving = [self._path, self._triads, self._start, self._current, self._err_p,
+                        self._err_a]
+        # changing numbers: monospace readouts pasted onto the frame (Text is slow to draw)
+        self._readout = _Readout(8)
+        # axis labels at the triads' tips: desired x_d y_d z_d, then body x_b y_b z_b
+        self._labels = [
+            _label_sprite(f"${c}_{s}$", _AXIS_COLORS[k], 8 if s == "b" else 7,
+                         "bold" if s == "b" else "normal")
+            for s in "db" for k, c in enumerate("xyz")
+        ]
+
+        # legends (static): outside the data areas, so nothing moving covers them
+        handles = [
+            Line2D([], [], color="0.25", lw=1.0, label="follower path"),
+            Line2D([], [], marker="o", ls="none", ms=4, mfc="none", mec="0.25", label="start"),
+            Line2D([], [], marker="D", ls="none", ms=5, color="0.15", label="follower now"),
+            Line2D([], [], marker="o", ls="none", ms=5, color="k", label="leader"),
+            Line2D([], [], color="0.6", lw=0.8, label=f"keep-out sphere {r:g} m"),
+            Line2D([], [], marker="*", ls="none", ms=10, color="tab:orange", mec="k", mew=0.4,
+                   label="target"),
+            Line2D([], [], color="0.3", lw=2.0, label="body axes $x_b$ $y_b$ $z_b$"),
+            Line2D([], [], color="0.3", lw=1.0, ls="--", label="desired axes $x_d$ $y_d$ $z_d$"),
+        ]
+        fig.legend(handles=handles, loc="lower left", bbox_to_anchor=(0.005, 0.0), ncol=4,
+                   fontsize=7, frameon=False, handlelength=1.8, columnspacing=1.0)
+        fig.text(0.01, 0.085, "axes: x red, y green, z blue", fontsize=7, color="0.3")
+        for a, err, tol, lab, tval, unit in (
+            (ax_p, self._err_p, tol_p, "position error", task.success_position, "m"),
+            (ax_a, self._err_a, tol_a, "attitude error", task.success_attitude_deg, "deg"),
+        ):
+            err.set_label(lab)
+            tol.set_label(f"success tolerance {tval:g} {unit}")
+            a.legend(handles=[err, tol], loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=2,
+                     fontsize=7, frameon=False, borderaxespad=0.2)
+        self._fig, self._ax3, self._ax_p, self._ax_a = fig, ax3, ax_p, ax_a
+        self._base = self._bg = self._bg_key = None
 
     def _figure(self):
-        if self._fig is not None:
-            return self._fig
-        dpi = 100
-        figsize = (self.size[0] / dpi, self.size[1] / dpi)
-        if self.human:
-            import matplotlib.pyplot as plt
-
-            self._plt = plt
-            plt.ion()
-            self._fig = plt.figure(figsize=figsize, dpi=dpi)
-        else:
-            from matplotlib.backends.backend_agg import FigureCanvasAgg
-            from matplotlib.figure import Figure
-
-            self._fig = Figure(figsize=figsize, dpi=dpi)
-            FigureCanvasAgg(self._fig)
+        if self._fig is None:
+            self._build()
         return self._fig
+
+    # --- history --------------------------------------------------------------------------
+    def _arrays(self, history):
+        """Positions (n, 3) and errors (n, 2) of ``history``, appended incrementally while the
+        same list grows (rebuilt when it is another list or its known part changed)."""
+        n = len(history)
+        c = self._hist
+        if (
+            c is None
+            or c["ref"] is not history
+            or n < c["n"]
+            or (c["n"] and history[c["n"] - 1] is not c["last"])
+        ):
+            c = self._hist = {"ref": history, "n": 0, "last": None,
+                              "P": np.empty((max(n, 256), 3)), "E": np.empty((max(n, 256), 2))}
+        if n > c["n"]:
+            if n > len(c["P"]):
+                m = max(n, 2 * len(c["P"]))
+                for key in ("P", "E"):
+                    grown = np.empty((m, c[key].shape[1]))
+                    grown[: c["n"]] = c[key][: c["n"]]
+                    c[key] = grown
+            new = history[c["n"] : n]
+            c["P"][c["n"] : n] = [np.asarray(h[0], dtype=float)[L.P] for h in new]
+            c["E"][c["n"] : n] = [(float(h[2]), float(h[3])) for h in new]
+            c["n"], c["last"] = n, history[-1]
+        return c["P"][:n], c["E"][:n]
+
+    # --- drawing ----------------------------------------------------------------------------
+    def _limits(self, P, E, target, t_last, dt):
+        """The quantised background key, one part per region: (3D box and target), (time and
+        position error axes), (time and attitude error axes)."""
+        task = self.config.task
+        pts = np.vstack([P, target[None, :3], np.zeros((1, 3))])
+        pts = pts[np.isfinite(pts).all(axis=1)]
+        span = max(float(np.ptp(pts, axis=0).max()), 4.0 * task.keep_out_radius)
+        span = nice_ceil(span)
+        step = span / _CENTRE_STEPS
+        center = tuple(math.floor(c / step + 0.5) for c in 0.5 * (pts.max(0) + pts.min(0)))
+        t_max = nice_ceil(max(t_last, 10.0 * dt, 1e-9), (1.0, 2.0, 5.0))
+        return (
+            (span, center, tuple(float(v) for v in target[:3])),
+            (t_max, _decades(E[:, 0], task.success_position)),
+            (t_max, _decades(E[:, 1], task.success_attitude_deg)),
+        )
+
+    def _regions(self):
+        """The figure's three background regions (left: 3D; right top / bottom: the error
+        panels), each a pixel box with the axes drawn in it. Nothing drawn crosses them."""
+        from matplotlib.transforms import Bbox
+
+        W, H = self.size
+        xs, ys = math.floor(0.556 * W), math.floor(0.5 * H)
+        return (
+            (Bbox.from_extents(0, 0, xs, H), (self._ax3,)),
+            (Bbox.from_extents(xs, ys, W, H), (self._ax_p,)),
+            (Bbox.from_extents(xs, 0, W, ys), (self._ax_a,)),
+        )
+
+    def _background(self, key):
+        """Bring each region's cached background up to ``key``: a region whose part of the
+        key changed is restored to the base (what never changes: figure texts and legend) and
+        its axes are drawn again. Each region is a function of its part of the key only."""
+        if self._bg_key is not None and list(key) == self._bg_key:
+            return
+        canvas = self._fig.canvas
+        axes = (self._ax3, self._ax_p, self._ax_a)
+        if self._base is None:
+            for ax in axes:
+                ax.set_visible(False)
+            canvas.draw()
+            for ax in axes:
+                ax.set_visible(True)
+            self._base = [canvas.copy_from_bbox(bbox) for bbox, _ in self._regions()]
+            self._bg, self._bg_key = [None] * 3, [None] * 3
+        (span, center, tgt), (t_max, ylim_p), (_, ylim_a) = key
+        step = span / _CENTRE_STEPS
+        half = 0.5 * span + 0.5 * step  # holds every point: the centre is off by <= step / 2
+        for setter, c in zip((self._ax3.set_xlim, self._ax3.set_ylim, self._ax3.set_zlim),
+                             center):
+            setter(c * step - half, c * step + half)
+        self._ax_p.set_xlim(0.0, t_max)
+        self._ax_p.set_ylim(*ylim_p)
+        self._ax_a.set_ylim(*ylim_a)
+        self._target.set_data_3d([tgt[0]], [tgt[1]], [tgt[2]])
+        for i, (bbox, region_axes) in enumerate(self._regions()):
+            if key[i] == self._bg_key[i]:
+                continue
+            canvas.restore_region(self._base[i])
+            for ax in region_axes:
+                self._fig.draw_artist(ax)
+            self._bg[i] = canvas.copy_from_bbox(bbox)
+            self._bg_key[i] = key[i]
+        self._M = np.array(self._ax3.M)  # the 3D projection of the last draw of ax3
+
+    def _project(self, pts):
+        """(n, 3) LVLH points -> their (n, 2) projected data coordinates in the 3D axes."""
+        from mpl_toolkits.mplot3d import proj3d
+
+        xs, ys, _ = proj3d.proj_transform(pts[:, 0], pts[:, 1], pts[:, 2], self._M)
+        return np.column_stack([xs, ys])
 
     def draw(self, history, dt: float) -> np.ndarray:
         """Render ``history`` -- a list of (state (26,), target (7,), position error [m],
         attitude error [deg]) -- and return the frame, (height, width, 3) uint8."""
         fig = self._figure()
-        fig.clear()
-        gs = fig.add_gridspec(
-            2,
-            2,
-            width_ratios=(1.25, 1.0),
-            left=0.02,
-            right=0.98,
-            bottom=0.11,
-            top=0.92,
-            wspace=0.28,
-            hspace=0.12,
-        )
-        ax3 = fig.add_subplot(gs[:, 0], projection="3d")
-        ax_p = fig.add_subplot(gs[0, 1])
-        ax_a = fig.add_subplot(gs[1, 1], sharex=ax_p)
         task = self.config.task
         mode = self.config.scenario.leader_attitude
-        if history:
-            X = np.array([h[0] for h in history])
-            tgt = history[-1][1]
-            P = X[:, L.P]
-            ax3.plot(P[:, 0], P[:, 1], P[:, 2], color="0.3", lw=1.0, label="follower")
-            pts = np.vstack([P, tgt[None, :3], np.zeros((1, 3))])
-            span = max(float(np.ptp(pts, axis=0).max()), 4.0 * task.keep_out_radius)
-            center = 0.5 * (pts.max(0) + pts.min(0))
-            arm = 0.12 * span
-            R = body_axes_in_lvlh(X[-1], mode)
-            Rd = quat_to_dcm(tgt[3:])
-            for k in range(3):
-                ax3.quiver(*P[-1], *(arm * R[:, k]), color=_AXIS_COLORS[k], lw=1.5)
-                ax3.quiver(
-                    *tgt[:3], *(arm * Rd[:, k]), color=_AXIS_COLORS[k], lw=0.8, linestyle="--"
-                )
-            ax3.scatter(*tgt[:3], marker="*", s=80, color="tab:orange", label="target")
-            for a, c in zip((ax3.set_xlim, ax3.set_ylim, ax3.set_zlim), center):
-                a(c - 0.55 * span, c + 0.55 * span)
-            t = np.arange(len(history)) * dt
-            e_p = np.maximum([h[2] for h in history], 1e-6)
-            e_a = np.maximum([h[3] for h in history], 1e-6)
-            ax_p.semilogy(t, e_p, color="tab:blue")
-            ax_a.semilogy(t, e_a, color="tab:purple")
-            fig.suptitle(
-                f"t = {t[-1]:.0f} s    position error {history[-1][2]:.3g} m    "
-                f"attitude error {history[-1][3]:.3g} deg",
-                fontsize=9,
+        P, E = self._arrays(history)
+        n = len(P)
+        if n:
+            x = np.asarray(history[-1][0], dtype=float)
+            tgt = np.asarray(history[-1][1], dtype=float)
+        else:  # before reset: the configured target, no follower
+            x = None
+            tgt = np.concatenate([task.target_position, task.target_quaternion]).astype(float)
+        t_last = (n - 1) * dt if n else 0.0
+        key = self._limits(P, E, tgt, t_last, dt)
+        self._background(key)
+        canvas = fig.canvas
+        for region in self._bg:
+            canvas.restore_region(region)
+        tips = None
+        if n:
+            arm = 0.12 * key[0][0]
+            ends = []
+            # the desired triad is longer, so that both stay visible when they coincide
+            for origin, M, length in ((tgt[:3], desired_axes_in_lvlh(x, tgt, mode), 1.4 * arm),
+                                      (P[-1], body_axes_in_lvlh(x, mode), arm)):
+                ends += [origin, *(origin + length * M.T), *(origin + (length + 0.25 * arm) * M.T)]
+            ends = self._project(np.array(ends))  # per triad: origin, 3 tips, 3 label points
+            d, b = ends[:7], ends[7:]
+            self._triads.set_segments([[d[0], d[1 + k]] for k in range(3)]
+                                      + [[b[0], b[1 + k]] for k in range(3)])
+            tips = np.vstack([d[4:7], b[4:7]])
+            path = self._project(P)
+            self._path.set_data(path[:, 0], path[:, 1])
+            self._start.set_data(path[:1, 0], path[:1, 1])
+            self._current.set_data(path[-1:, 0], path[-1:, 1])
+            t = np.arange(n) * dt
+            self._err_p.set_data(t, np.maximum(E[:, 0], _MIN_ERROR))
+            self._err_a.set_data(t, np.maximum(E[:, 1], _MIN_ERROR))
+            for artist in self._moving:
+                fig.draw_artist(artist)
+        frame = _rgb_copy(np.asarray(canvas.buffer_rgba()))
+        W, H = self.size
+        if n:
+            disp = self._ax3.transData.transform(tips)
+            for sprite, (px, py) in zip(self._labels, disp):
+                _paste(frame, sprite, px, py)
+            self._readout.paste(
+                frame,
+                f"t = {t_last:.0f} s  position error {E[-1, 0]:.3g} m  "
+                f"attitude error {E[-1, 1]:.3g} deg",
+                0.99 * W, 0.975 * H - 12, ha="right",
             )
-            ax_p.tick_params(labelbottom=False)
-        ax3.scatter(0, 0, 0, marker="o", s=30, color="k", label="leader")
-        u, v = np.mgrid[0 : 2 * np.pi : 12j, 0 : np.pi : 7j]
-        r = task.keep_out_radius
-        ax3.plot_wireframe(
-            r * np.cos(u) * np.sin(v), r * np.sin(u) * np.sin(v), r * np.cos(v), color="0.7", lw=0.4
-        )
-        ax3.set_xlabel("x radial [m]")
-        ax3.set_ylabel("y along-track [m]")
-        ax3.set_zlabel("z normal [m]")
-        ax3.legend(loc="upper left", fontsize=7)
-        ax_p.axhline(task.success_position, color="0.6", ls=":", lw=0.8)
-        ax_a.axhline(task.success_attitude_deg, color="0.6", ls=":", lw=0.8)
-        ax_p.set_ylabel("position error [m]")
-        ax_a.set_ylabel("attitude error [deg]")
-        ax_a.set_xlabel("time [s]")
-        fig.canvas.draw()
-        frame = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+        else:
+            self._readout.paste(frame, "no state yet: call reset()", 0.99 * W,
+                                 0.975 * H - 12, ha="right")
         if self.human:
-            import matplotlib
-
-            if matplotlib.get_backend().lower() not in ("agg", "pdf", "ps", "svg", "cairo"):
-                self._plt.pause(1e-3)
+            self._show(frame)
         return frame
 
+    def _show(self, frame):
+        """Show ``frame`` in a pyplot window (created on first use or when it was closed)."""
+        import matplotlib
+        import matplotlib.pyplot as plt
+
+        self._plt = plt
+        gui = matplotlib.get_backend().lower() not in (
+            "agg", "pdf", "ps", "svg", "cairo", "template"
+        )
+        if self._window is None or not plt.fignum_exists(self._window[0].number):
+            if gui:
+                plt.ion()
+            w, h = self.size
+            win = plt.figure(figsize=(w / _DPI, h / _DPI), dpi=_DPI)
+            ax = win.add_axes((0, 0, 1, 1))
+            ax.set_axis_off()
+            self._window = (win, ax.imshow(frame, interpolation="nearest"))
+        else:
+            self._window[1].set_data(frame)
+        if gui:
+            plt.figure(self._window[0].number)  # the active figure: the one plt.pause draws
+            plt.pause(1e-3)
+
     def close(self):
-        if self._fig is not None and self._plt is not None:
-            self._plt.close(self._fig)
+        if self._window is not None and self._plt is not None:
+            self._plt.close(self._window[0])
+        self._window = None
         self._fig = None
+        self._base = self._bg = self._bg_key = None
+        self._hist = None
 
 
 def seed_figures(t, p, v, q, w, title, paths, target_p=None, target_q=None):
@@ -148,9 +548,11 @@ def seed_figures(t, p, v, q, w, title, paths, target_p=None, target_q=None):
     Args:
         t: (m,) times [s]; p, v: (m, 3) relative position [m] and velocity [m/s] (LVLH);
             q: (m, 4) relative quaternion; w: (m, 3) relative angular velocity [rad/s].
-        title: appended to both figure titles.
+        title: appended to both figure titles (paths and file names in it are reduced by
+            :func:`clean_title`).
         paths: the two output files (Figure 3: translation, Figure 4: rotation).
-        target_p, target_q: drawn as dashed lines when given.
+        target_p, target_q: drawn as dashed lines of the component's colour when given, each in
+            the legend ("x target", ...).
     Returns:
         ``paths``.
     """
@@ -167,22 +569,24 @@ def seed_figures(t, p, v, q, w, title, paths, target_p=None, target_q=None):
         ),
         (
             (q, ["eta", "eps1", "eps2", "eps3"], target_q, "relative quaternion [-]"),
-            (w, [f"w_{c}" for c in "xyz"], None, "relative angular velocity [rad/s]"),
+            (w, [f"w_{c}" for c in "xyz"], None, "rel. angular velocity [rad/s]"),
             "Relative attitude and angular velocity (cf. seed Fig. 4)",
         ),
     )
+    title = clean_title(title)
     for (top, bottom, heading), path in zip(panels, paths):
         fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
         for a, (data, names, target, label) in zip(ax, (top, bottom)):
             for k, name in enumerate(names):
                 line = a.plot(t, data[:, k], label=name)[0]
                 if target is not None:
-                    a.axhline(target[k], color=line.get_color(), ls="--", lw=0.8)
+                    a.axhline(target[k], color=line.get_color(), ls="--", lw=0.8,
+                              label=f"{name} target")
             a.set_ylabel(label)
             a.grid(True, alpha=0.3)
-            a.legend(loc="best")
+            a.legend(loc="best", ncol=2 if target is not None else 1, fontsize=8)
         ax[1].set_xlabel("time [s]")
-        fig.suptitle(f"{heading}: {title}")
+        fig.suptitle(f"{heading}: {title}" if title else heading)
         fig.tight_layout()
         fig.savefig(path, dpi=110)
         plt.close(fig)
