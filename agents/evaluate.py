@@ -212,39 +212,70 @@ def evaluate(policy, venv, deterministic=True, tail=300.0):
 
 # --- loading a run ----------------------------------------------------------------------------
 def read_run(run_dir: Path | str) -> tuple[dict, dict]:
-    """(args, hyperparams) saved by train.py in ``run_dir``."""
+    """(args, hyperparams) saved by train.py in ``run_dir``; ``ValueError`` (one line naming the
+    file) for an empty, invalid or non-mapping file."""
+    from agents.train import _read_mapping
+
     run_dir = Path(run_dir)
-    with open(run_dir / "args.yml") as f:
-        args = yaml.safe_load(f)
+    args = _read_mapping(run_dir / "args.yml")
+    for key in ("algo", "env"):
+        if key not in args:
+            raise ValueError(f"{run_dir / 'args.yml'}: field {key!r} is missing")
     hp = {}
     if (run_dir / "config.yml").is_file():
-        with open(run_dir / "config.yml") as f:
-            hp = yaml.safe_load(f) or {}
+        hp = _read_mapping(run_dir / "config.yml")
     return args, hp
 
 
-def model_file(run_dir: Path, which: str = "best") -> tuple[Path, Path | None]:
-    """(model zip, matching VecNormalize file or None) for ``which``: best, final or a step."""
+def _intact(path: Path) -> bool:
+    from agents.train import model_zip_problem
+
+    return path.is_file() and model_zip_problem(path)[1] is None
+
+
+def model_file(run_dir: Path, which: str = "best", report=print) -> tuple[Path, Path | None]:
+    """(model zip, matching VecNormalize file or None) for ``which``: best, final or a step.
+
+    A damaged (truncated) zip is skipped for ``best`` and ``final`` with a line to ``report``:
+    best falls back to the final model, the final model to the newest intact checkpoint."""
+    from agents.train import model_zip_problem
+
     run_dir = Path(run_dir)
     args, _ = read_run(run_dir)
-    final = run_dir / f"{args['env']}.zip"
-    if which == "best" and (run_dir / "best_model.zip").is_file():
-        return run_dir / "best_model.zip", _existing(run_dir / "best_model_vecnormalize.pkl")
+    final = run_dir / f"{args['env'].split(':')[-1]}.zip"
+    best = run_dir / "best_model.zip"
+    if which == "best" and best.is_file():
+        if _intact(best):
+            return best, _existing(run_dir / "best_model_vecnormalize.pkl")
+        report(f"{best.name} is damaged ({model_zip_problem(best)[1]}); using the final model")
     if which in ("best", "final", "last"):
-        if final.is_file():
+        if _intact(final):
             return final, _existing(run_dir / "vecnormalize.pkl")
-        checkpoints = sorted(run_dir.glob("rl_model_*_steps.zip"), key=_steps)
+        if final.is_file():
+            report(f"{final.name} is damaged ({model_zip_problem(final)[1]}); using the newest "
+                   "intact checkpoint")
+        checkpoints = [c for c in sorted(run_dir.glob("rl_model_*_steps.zip"), key=_steps)
+                       if _intact(c)]
         if checkpoints:
             return checkpoints[-1], _existing(_checkpoint_vecnorm(checkpoints[-1]))
-        raise FileNotFoundError(f"no model in {run_dir}")
-    path = run_dir / f"rl_model_{int(which)}_steps.zip"
+        raise FileNotFoundError(f"no intact model in {run_dir}")
+    try:
+        step = int(which)
+    except ValueError:
+        raise ValueError(f"--load must be best, final or a checkpoint step, "
+                         f"got {which!r}") from None
+    path = run_dir / f"rl_model_{step}_steps.zip"
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint {path}")
+    why = model_zip_problem(path)[1]
+    if why is not None:
+        raise ValueError(f"{path} is damaged ({why})")
     return path, _existing(_checkpoint_vecnorm(path))
 
 
 def _steps(path: Path) -> int:
-    return int(path.stem.split("_")[-2])
+    tail = path.stem.split("_")[-2]
+    return int(tail) if tail.isdigit() else -1
 
 
 def _checkpoint_vecnorm(path: Path) -> Path:
@@ -261,6 +292,9 @@ def load_policy(run_dir: Path | str, venv_factory, which: str = "best", device: 
 
     run_dir = Path(run_dir)
     args, hp = read_run(run_dir)
+    if args["algo"] not in ALGOS:
+        raise ValueError(f"{run_dir / 'args.yml'}: field algo is {args['algo']!r}, not one of "
+                         f"{', '.join(sorted(ALGOS))}")
     path, vecnorm = model_file(run_dir, which)
     if hp.get("normalize") and vecnorm is None:
         raise FileNotFoundError(
@@ -317,8 +351,11 @@ def plot_errors(
         color = "tab:green" if ep.success else "tab:red"
         ax[0].semilogy(ep.t, np.maximum(ep.position_error, 1e-4), color=color, lw=0.7, alpha=0.6)
         ax[1].semilogy(ep.t, np.maximum(ep.attitude_error, 1e-4), color=color, lw=0.7, alpha=0.6)
-    ax[0].axhline(tol[0], color="k", ls="--", lw=0.8)
-    ax[1].axhline(tol[1], color="k", ls="--", lw=0.8)
+    ax[0].axhline(tol[0], color="k", ls="--", lw=0.8, label=f"success tolerance {tol[0]:g} m")
+    ax[1].axhline(tol[1], color="k", ls="--", lw=0.8,
+                  label=f"success tolerance {tol[1]:g} deg")
+    for a in ax:
+        a.legend(loc="upper right", fontsize=8)
     ax[0].set_ylabel("position error [m]")
     ax[1].set_ylabel("attitude error [deg]")
     ax[1].set_xlabel("time [s]")
@@ -403,7 +440,7 @@ def plot_learning_curve(run_dir: Path, out: Path, prefix: str = "") -> Path | No
     for a in ax:
         a.grid(True, alpha=0.3)
         a.legend(loc="best")
-    fig.suptitle(f"Learning curve: {run_dir}")
+    fig.suptitle(f"Learning curve: {Path(run_dir).name}")
     return _save(fig, out / f"{prefix}learning_curve.png")
 
 
@@ -538,7 +575,10 @@ def main(argv=None) -> dict:
                 f"{target!r} is neither a controller ({', '.join(CONTROLLERS)}) nor a run folder "
                 "(no args.yml)"
             )
-        run_args, _ = read_run(run_dir)
+        try:
+            run_args, _ = read_run(run_dir)
+        except ValueError as err:
+            raise SystemExit(f"error: {err}") from None
         env_id = args.env or run_args["env"]
         env_kwargs = merge_env_kwargs(run_args.get("env_kwargs"), cli_kwargs)
         residual = run_args.get("residual")
@@ -556,8 +596,11 @@ def main(argv=None) -> dict:
                 residual=residual,
             )
 
-        policy, venv, path = load_policy(run_dir, factory, args.load, args.device)
-        name = f"{run_args['algo']} {path.name}"
+        try:
+            policy, venv, path = load_policy(run_dir, factory, args.load, args.device)
+        except (ValueError, FileNotFoundError) as err:
+            raise SystemExit(f"error: {err}") from None
+        name = f"{run_args['algo']} {path.stem}"
         out = args.out or run_dir / "eval"
         model = policy
         vecnorm = getattr(venv, "obs_rms", None) and venv
