@@ -82,6 +82,12 @@ def trajectory_from_states(t, states, params):
     )
 
 
+def _checked(sol):
+    if sol.status < 0:
+        raise RuntimeError(f"adaptive integration failed: {sol.message}")
+    return sol
+
+
 def simulate(
     params: ModelParams, x0, t, force=None, torque=None, method="rk4", substeps=2, rtol=1e-11
 ):
@@ -95,7 +101,9 @@ def simulate(
             ``params.force_frame``.
         torque: follower torque [N m], (3,) or (m - 1, 3), follower body axes.
         method: ``"rk4"`` (fixed step, ``substeps`` RK4 steps per interval) or ``"adaptive"``
-            (scipy DOP853 at relative tolerance ``rtol``, restarted at each interval).
+            (scipy DOP853 at relative tolerance ``rtol``, restarted at each interval where the
+            input changes, and with drag at each density-band crossing of either spacecraft:
+            :func:`~formation_env.dynamics.integrators.solve_adaptive`).
     Returns:
         a :class:`Trajectory`.
     """
@@ -113,19 +121,20 @@ def simulate(
     states[0] = np.asarray(x0, dtype=float).reshape(L.STATE_SIZE)
     constant = np.all(u == u[0])
     if method == "adaptive" and constant:
-        sol = solve_adaptive(states[0], u[0], prm, (t[0], t[-1]), t_eval=t, rtol=rtol)
+        sol = _checked(solve_adaptive(states[0], u[0], prm, (t[0], t[-1]), t_eval=t, rtol=rtol))
         states[:] = sol.y.T
     else:
         for k in range(m - 1):
             if method == "rk4":
                 states[k + 1] = rk4_step(states[k], u[k], prm, t[k + 1] - t[k], substeps)[0]
             else:
-                sol = solve_adaptive(states[k], u[k], prm, (t[k], t[k + 1]), rtol=rtol)
+                sol = _checked(solve_adaptive(states[k], u[k], prm, (t[k], t[k + 1]), rtol=rtol))
                 states[k + 1] = sol.y[:, -1]
     return trajectory_from_states(t, states, params)
 
 
-#: The seed's formation (section 4, with ERRATA 20): perigee radius 6621 km, e = 0.2, i = 10 deg.
+#: The seed's formation (section 4, docs/model.md correction 20): perigee radius 6621 km,
+#: e = 0.2, i = 10 deg.
 SEED_ORBIT = Elements.from_perigee(6621e3, 0.2, np.deg2rad(10.0))
 
 

@@ -4,6 +4,13 @@ Vallado, *Fundamentals of Astrodynamics and Applications*, 4th ed., Table 8-4: f
 altitude h in the band [h0, h1), rho(h) = rho0 * exp(-(h - h0) / H). Altitude is taken over a
 spherical Earth of radius ``R_EARTH`` (h = |r| - R_E), the usual choice for this table. Below
 0 m the first band is used, above 1000 km the last one.
+
+The table is not smooth at the band edges: the scale height jumps there (by up to 48 %, so the
+density's derivative is discontinuous) and so does the density itself, since the tabulated base
+densities are rounded (by up to 1.6e-5 relative above 150 km, 1.4e-3 at 25 km). A fixed-step
+integrator only sees this as a small local error; an adaptive one must stop at the edges
+(:func:`band_index` and :data:`BAND_EDGES` serve
+:func:`formation_env.dynamics.integrators.solve_adaptive`, which does).
 """
 
 from __future__ import annotations
@@ -61,3 +68,17 @@ def density_and_scale(altitude):
     h = np.asarray(altitude, dtype=float)
     k = np.clip(np.searchsorted(H0, h, side="right") - 1, 0, len(H0) - 1)
     return RHO0[k] * np.exp(-(h - H0[k]) / SCALE[k]), SCALE[k]
+
+
+#: The altitudes [m] where one band ends and the next begins (the table's base altitudes above 0).
+BAND_EDGES = np.ascontiguousarray(H0[1:])
+
+
+def band_index(altitude):
+    """Index of the table row (band) that :func:`density` uses at ``altitude`` [m], any shape.
+
+    Band ``k`` holds ``[H0[k], H0[k + 1])``; band 0 also everything below 0 m, the last band
+    everything above 1000 km. The band's edges are ``BAND_EDGES[k - 1]`` and ``BAND_EDGES[k]``.
+    """
+    h = np.asarray(altitude, dtype=float)
+    return np.clip(np.searchsorted(H0, h, side="right") - 1, 0, len(H0) - 1)

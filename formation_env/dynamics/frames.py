@@ -1,6 +1,6 @@
 """Frames and quaternions: the one convention of the package.
 
-Conventions (ERRATA "Conventions"):
+Conventions (docs/model.md, "Frames and conventions"):
 
 * LVLH, the leader's orbit frame F_l: x = e_r (radial), y = e_theta = e_h x e_r (along-track),
   z = e_h (orbit normal, along h = r x v).

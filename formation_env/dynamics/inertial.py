@@ -1,5 +1,5 @@
 """The 6-DOF model a second time, in the Earth-centred-inertial representation (seed section 3.4,
-eq. 34-37, corrected per ERRATA 17-19), built on the LVLH Euler-Lagrange model of
+eq. 34-37, with docs/model.md corrections 17-19), built on the LVLH Euler-Lagrange model of
 :mod:`formation_env.dynamics.model`.
 
 Coordinates and velocities
@@ -7,7 +7,7 @@ Coordinates and velocities
 ``gamma = [p^i; q]`` (7,): the relative position in ECI components, ``p^i = R^i_l p``, and the
 relative quaternion ``q = q_r`` (follower body relative to leader body, as in the LVLH state).
 
-The seed writes ``p^i_dot = R^i_l v`` (3.4.1). That omits the transport term (ERRATA 18): ``v``
+The seed writes ``p^i_dot = R^i_l v`` (3.4.1). That omits the transport term (correction 18): ``v``
 is the rate of the LVLH *components* of ``p``, and the LVLH frame turns at ``w`` (its angular
 velocity relative to ECI, LVLH axes, from :func:`~formation_env.dynamics.model.leader_kinematics`)::
 
@@ -36,7 +36,7 @@ The inertial representation (eq. 34-37)
 ---------------------------------------
 ::
 
-    J_dagger = (J^T J)^-1 J^T = blkdiag(R^l_i, 4 T(q)^T)      (34)  (ERRATA 19: 4 T^T, not T^T)
+    J_dagger = (J^T J)^-1 J^T = blkdiag(R^l_i, 4 T(q)^T)      (34)  (correction 19: 4 T^T, not T^T)
     x2_i = J_dagger gamma_dot                                (35)
     x2_i_dot = J_dagger_dot gamma_dot + J_dagger gamma_ddot   (36)
     J_dagger_dot = blkdiag(-S(w) R^l_i, 4 T(q_dot)^T)
@@ -45,7 +45,7 @@ The inertial representation (eq. 34-37)
     M_g = J_dagger^T M J_dagger,  C_g = J_dagger^T (C_i J_dagger + M J_dagger_dot),
     D_g = J_dagger^T D_i J_dagger,  n_g = J_dagger^T n
 
-(``D_g gamma = J_dagger^T D_i [p; 0]`` because ``T(q)^T q = 0``: ERRATA 17's reading of the
+(``D_g gamma = J_dagger^T D_i [p; 0]`` because ``T(q)^T q = 0``: correction 17's reading of the
 seed's "J_dagger^T D gamma".) Properties, all tested in ``tests/dynamics/test_inertial.py``:
 ``J_dagger J = I_6`` (the printed ``T^T`` gives ``blkdiag(I_3, I_3 / 4)``); ``M_g`` is symmetric
 positive SEMI-definite with null space ``span([0; q])`` (eigenvalues ``m_f`` x3, ``4 eig(J_f)``,
@@ -73,7 +73,12 @@ from scipy.integrate import solve_ivp
 
 from formation_env.dynamics import layout as L
 from formation_env.dynamics.frames import quat_T, skew
-from formation_env.dynamics.integrators import as_batch, derivative
+from formation_env.dynamics.integrators import (
+    as_batch,
+    density_bodies,
+    derivative,
+    solve_across_bands,
+)
 from formation_env.dynamics.model import leader_kinematics, system_matrices
 
 LEADER = slice(0, 13)
@@ -114,7 +119,7 @@ def kinematic_matrix_dot(R_il, w, q, q_dot):
 
 
 def kinematic_pinv(R_il, q, printed=False):
-    """J_dagger = (J^T J)^-1 J^T = blkdiag(R^l_i, 4 T(q)^T) (n, 6, 7), eq. (34) per ERRATA 19.
+    """J_dagger = (J^T J)^-1 J^T = blkdiag(R^l_i, 4 T(q)^T) (n, 6, 7), eq. (34) per correction 19.
 
     ``printed=True`` returns the seed's printed blkdiag(R^l_i, T(q)^T), which is NOT a left
     inverse (J_dagger J = blkdiag(I_3, I_3 / 4)); it is kept for the test that shows it.
@@ -132,7 +137,8 @@ def kinematic_pinv_dot(R_il, w, q_dot):
 
 
 def transport(x, prm, kin=None):
-    """The LVLH transport velocity [w x p; 0] (n, 6) [m/s, rad/s] that the seed omits (ERRATA 18).
+    """The LVLH transport velocity [w x p; 0] (n, 6) [m/s, rad/s] that the seed omits
+    (correction 18).
 
     ``x2_i = x2 + transport``, and ``gamma_dot = J x2 + J transport``.
     """
@@ -285,7 +291,9 @@ def inertial_derivative(z, u, prm):
     return dz
 
 
-def solve_inertial(x0, u, prm, t_span, t_eval=None, rtol=1e-10, atol=None, method="DOP853"):
+def solve_inertial(
+    x0, u, prm, t_span, t_eval=None, rtol=1e-10, atol=None, method="DOP853", band_edges=True
+):
     """Integrate a batch of formations in the inertial representation with constant inputs.
 
     ``x0`` (k, 26) or (26,) LVLH states (mapped across with :func:`to_inertial`), ``u`` (k, 6) or
@@ -299,6 +307,11 @@ def solve_inertial(x0, u, prm, t_span, t_eval=None, rtol=1e-10, atol=None, metho
     neutral (a velocity error makes |q| drift linearly), so at equal ``rtol`` the attitude is
     ~10-30x less accurate than the LVLH model's first-order q_dot = T(q) w_r (measured: |dq|
     ~1e-6 over one orbit at rtol 1e-10 with a 0.03 rad/s tumble). It converges with ``rtol``.
+
+    With drag on and ``band_edges`` true (the default), the integration restarts at every
+    density-band crossing of any spacecraft whose density enters the derivative, as
+    :func:`~formation_env.dynamics.integrators.solve_adaptive` does (measured on the free seed
+    scenario over one orbit, rtol 1e-10: 1.1e-5 m from the LVLH reference without the restarts).
 
     Returns ``(t, z)``: times (m,) [s] and inertial states (m, k, 27).
     """
@@ -314,7 +327,21 @@ def solve_inertial(x0, u, prm, t_span, t_eval=None, rtol=1e-10, atol=None, metho
     def f(_t, y):
         return inertial_derivative(y.reshape(k, INERTIAL_STATE_SIZE), u, prm).ravel()
 
-    sol = solve_ivp(f, t_span, z0.ravel(), method=method, t_eval=t_eval, rtol=rtol, atol=atol)
+    # the bodies whose density enters the derivative: (formation, 0 leader / 1 follower)
+    watch = [(j, b) for j in range(k) for b, on in enumerate(density_bodies(prm[j])) if on]
+    if band_edges and watch:
+        rows = np.array([j for j, _ in watch])
+        follower = np.array([b == 1 for _, b in watch])[:, None]
+        r_earth = prm[rows, L.RE]
+
+        def altitude_of(y):
+            zz = y.reshape(k, INERTIAL_STATE_SIZE)[rows]
+            r = zz[:, L.R_L] + follower * zz[:, 13:16]
+            return np.sqrt(np.sum(r * r, axis=-1)) - r_earth
+
+        sol = solve_across_bands(f, t_span, z0.ravel(), altitude_of, t_eval, rtol, atol, method)
+    else:
+        sol = solve_ivp(f, t_span, z0.ravel(), method=method, t_eval=t_eval, rtol=rtol, atol=atol)
     if not sol.success:
         raise RuntimeError(f"inertial integration failed: {sol.message}")
     return sol.t, sol.y.T.reshape(len(sol.t), k, INERTIAL_STATE_SIZE)

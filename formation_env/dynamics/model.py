@@ -1,4 +1,5 @@
-"""The 6-DOF model in Euler-Lagrange form (seed eq. 19, 28, 30-31, corrected per ERRATA).
+"""The 6-DOF model in Euler-Lagrange form (seed eq. 19, 28, 30-31, with the corrections of
+docs/model.md).
 
     x1 = [p; q_r],  x2 = [v; w_r],  x1_dot = Lambda(x1) x2,
     M x2_dot + C x2 + D [p; 0] + n = U + W.
@@ -8,16 +9,16 @@ This module is the readable reference: batched numpy, one matrix per state. The 
 :func:`derivative_reference`. All inputs are batch-first: states ``(n, 26)``, inputs ``(n, 6)``,
 parameter vectors ``(n, PARAM_SIZE)`` (or one ``(PARAM_SIZE,)`` broadcast).
 
-Translation (ERRATA 12 and "Perturbed leader"), LVLH components, with the frame's angular
-velocity w = [r a_h,l / h, 0, h / r^2] and its rate w_dot (w = [0, 0, nu_dot] for a Keplerian
-leader):
+Translation (docs/model.md, correction 12 and "Perturbed leader"), LVLH components, with the
+frame's angular velocity w = [r a_h,l / h, 0, h / r^2] and its rate w_dot (w = [0, 0, nu_dot]
+for a Keplerian leader):
 
     Ct = 2 m_f S(w)                                    (skew-symmetric)
     Dt = m_f (S(w_dot) + S(w)^2 + mu / r_f^3 I)        (depends on p through r_f; not symmetric)
     nt = m_f mu [r_l / r_f^3 - 1 / r_l^2, 0, 0]
     Ft = F_a + m_f (a_f - a_l)                         (a_l = 0 for the controlled leader)
 
-Rotation (ERRATA "relative rotation, consistent form"), follower body axes, b = R_r^T w_l:
+Rotation (docs/model.md, "Attitude and relative rotation"), follower body axes, b = R_r^T w_l:
 
     Cr = J_f S(b) + S(b) J_f - S(J_f (w_r + b))       (skew-symmetric)
     nr = S(b) J_f b + J_f R_r^T alpha_0                (alpha_0: the leader's angular acceleration

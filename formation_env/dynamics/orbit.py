@@ -1,9 +1,9 @@
 """The leader's orbit: Kepler's equation, true-anomaly rates, Keplerian elements <-> ECI.
 
 Angles in radians, lengths in metres. ``argp`` is the argument of perigee and ``raan`` the right
-ascension of the ascending node (the seed's omega and Omega; ERRATA 3 names them apart from the
-angular velocity). The ECI <-> perifocal rotation is the active one,
-``R^i_l = Rz(raan) Rx(i) Rz(argp + nu)`` (ERRATA 3).
+ascension of the ascending node (the seed's omega and Omega; docs/model.md, correction 3, names
+them apart from the angular velocity). The ECI <-> perifocal rotation is the active one,
+``R^i_l = Rz(raan) Rx(i) Rz(argp + nu)`` (correction 3).
 """
 
 from __future__ import annotations
@@ -90,7 +90,7 @@ def mean_from_true(nu, e):
 
 
 def anomaly_rates(nu, a, e, mu=MU_EARTH):
-    """r, r_dot, nu_dot, nu_ddot on a Keplerian orbit (ERRATA 2).
+    """r, r_dot, nu_dot, nu_ddot on a Keplerian orbit (docs/model.md, correction 2).
 
     With l = a (1 - e^2): r = l / (1 + e cos nu), r_dot = sqrt(mu / l) e sin nu,
     nu_dot = sqrt(mu / l^3) (1 + e cos nu)^2, nu_ddot = -2 r_dot nu_dot / r.
@@ -109,7 +109,7 @@ def anomaly_rates(nu, a, e, mu=MU_EARTH):
 def elements_to_eci(el: Elements, mu=MU_EARTH):
     """ECI position [m] and velocity [m/s] of the orbit at true anomaly ``el.nu``. ``(3,), (3,)``.
 
-    v = (mu / h) [e sin nu e_r + (1 + e cos nu) e_theta] (ERRATA 4).
+    v = (mu / h) [e sin nu e_r + (1 + e cos nu) e_theta] (docs/model.md, correction 4).
     """
     l = el.p
     h = np.sqrt(mu * l)

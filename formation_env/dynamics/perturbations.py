@@ -18,7 +18,7 @@ def _dot(a, b):
 
 
 def j2_acceleration(r, pole, mu=constants.MU_EARTH, j2=constants.J2_EARTH, r_e=constants.R_EARTH):
-    """J2 acceleration [m/s^2] at position r [m] (ERRATA, Perturbations).
+    """J2 acceleration [m/s^2] at position r [m] (docs/model.md, "Perturbations").
 
     a = -(3 mu J2 R_E^2 / (2 |r|^5)) [(1 - 5 (k.r)^2 / |r|^2) r + 2 (k.r) k], k = ``pole``.
     """

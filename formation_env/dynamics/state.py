@@ -61,7 +61,8 @@ def state_from_elements(
 
 def co_moving_velocity(x, prm):
     """The relative velocity v (n, 3) [m/s] that gives the follower the leader's inertial velocity
-    at its current offset p: v = -w x p (the transport term; ERRATA 18)."""
+    at its current offset p: v = -w x p (the transport term; docs/model.md,
+    correction 18)."""
     x = np.atleast_2d(x)
     prm = np.broadcast_to(prm, (x.shape[0], L.PARAM_SIZE))
     w = leader_kinematics(x, prm)["w"]

@@ -4,7 +4,11 @@ Both spacecraft are set up in ECI; the model's relative state is formed from the
 package, the truth propagates them in ECI and forms the relative state with its own code. Over
 2000 s on the seed's e = 0.2 orbit the two must agree within 1 mm and 1e-6 rad, in both leader
 modes, with J2, drag, gravity-gradient and drag torques, a constant thrust and torque, and a
-tumbling follower.
+tumbling follower (measured: 2.9e-9 m, 2.2e-9 rad; docs/model.md, "Validation").
+
+With drag, the adaptive reference restarts at the density table's band edges; the tests below
+show it is then more accurate than the env's RK4 against the truth, as a reference should be.
+The last one checks the gravity-gradient figures the README and ``formation_env.paper`` give.
 """
 
 from dataclasses import replace
@@ -14,9 +18,12 @@ import pytest
 
 from formation_env.dynamics import layout as L
 from formation_env.dynamics.frames import quat_normalize
+from formation_env.dynamics.integrators import density_bodies, solve_adaptive
 from formation_env.dynamics.orbit import Elements, elements_to_eci
-from formation_env.dynamics.state import relative_from_inertial
-from formation_env.simulation import simulate
+from formation_env.dynamics.params import Perturbations
+from formation_env.dynamics.state import follower_inertial, relative_from_inertial
+from formation_env.paper import gravity_gradient_effect
+from formation_env.simulation import SEED_ORBIT, seed_scenario, simulate
 
 from . import truth
 from .conftest import full_params
@@ -110,3 +117,134 @@ def test_lvlh_model_matches_inertial_truth(leader_mode, leader_attitude, force_f
     np.testing.assert_allclose(model.leader_r, ref["r_l"], atol=1e-3)
     if leader_attitude == "rigid":
         assert truth.attitude_angle(model.states[:, L.Q_L], ref["q_il"]).max() < 1e-6
+
+
+# --- drag: the adaptive reference across the density table's band edges -----------------------
+def _truth_from_state(params, x0, t, rtol=1e-12):
+    """The independent truth from the inertial states the model's state ``x0`` stands for."""
+    f = follower_inertial(x0, params.pack())
+    pert, lead, fol = params.perturbations, params.leader, params.follower
+    return truth.propagate_truth(
+        leader_rv0=x0[0:6],
+        follower_rv0=np.r_[f["r"][0], f["v"][0]],
+        leader_q0=f["q_il"][0],
+        leader_w0=f["w_l"][0],
+        follower_q0=f["q_if"][0],
+        follower_w0=f["w_f"][0],
+        t_eval=t,
+        m_l=lead.mass,
+        m_f=fol.mass,
+        J_l=lead.inertia_matrix,
+        J_f=fol.inertia_matrix,
+        leader_mode=params.leader_mode,
+        leader_attitude=params.leader_attitude,
+        j2=pert.j2,
+        drag=pert.drag,
+        gravity_gradient=pert.gravity_gradient,
+        drag_torque=pert.drag_torque,
+        cd_area_l=lead.drag_coefficient * lead.drag_area,
+        cd_area_f=fol.drag_coefficient * fol.drag_area,
+        cp_l=lead.cp_offset,
+        cp_f=fol.cp_offset,
+        rtol=rtol,
+    )
+
+
+# measured max |p - p_truth| [m] over 2000 s (docs/model.md, "Validation"):
+#              adaptive rtol 1e-11 / 1e-12   without the restarts 1e-11 / 1e-12   RK4 1 s x 2
+# controlled   2.1e-7 / 2.4e-8               5.1e-5 / 1.4e-5                      4.2e-7
+# free         1.1e-8 / 4.1e-9               4.1e-7 / 4.1e-6                      3.3e-7
+@pytest.mark.parametrize("leader_mode", ["controlled", "free"])
+def test_adaptive_reference_beats_rk4_against_truth_with_drag(leader_mode):
+    """The seed's run (J2, drag, gravity-gradient torque) from perigee, where the orbit climbs
+    through 11 band edges of the density table (250 to 1000 km) in 2000 s. With a restart at
+    every crossing the adaptive reference is more accurate than the env's RK4 (1 s, 2
+    substeps); stepping blindly across the edges it was not, and did not improve with rtol (see
+    the table above)."""
+    params, x0 = seed_scenario(leader_mode)
+    t = np.arange(0.0, 2001.0, 1.0)
+    ref = _truth_from_state(params, x0, t, rtol=1e-13)
+    assert ref["n_segments"] > 10  # the truth, too, restarts at each crossing
+
+    def error(p):
+        return np.abs(p - ref["p"]).max()
+
+    e_rk4 = error(simulate(params, x0, t).p)
+    e_11 = error(simulate(params, x0, t, method="adaptive").p)
+    u, prm = np.zeros(6), params.pack()
+    sol = solve_adaptive(x0, u, prm, (0.0, 2000.0), t_eval=t, rtol=1e-12)
+    e_12 = error(sol.y[L.P].T)
+    assert e_11 < e_rk4 < 1e-6
+    assert e_12 < 0.2 * e_rk4
+    # 11 crossings of the follower (250 to 1000 km), and as many of the free leader, whose
+    # density then matters
+    assert sol.success and sol.n_segments == (23 if leader_mode == "free" else 12)
+    blind = solve_adaptive(x0, u, prm, (0.0, 2000.0), t_eval=t, rtol=1e-12, band_edges=False)
+    assert error(blind.y[L.P].T) > 100 * e_12
+
+
+def test_adaptive_band_restarts_output_and_no_drag_path():
+    """Without drag nothing changes (one plain solve_ivp run); with it, t_eval is honoured, the
+    step-by-step output (t_eval None) ends at the same state, and so does a run split in two."""
+    params, x0 = seed_scenario("free", perturbations=Perturbations(drag=False))
+    prm, u = params.pack(), np.zeros(6)
+    t = np.linspace(0.0, 300.0, 7)
+    a = solve_adaptive(x0, u, prm, (0.0, 300.0), t_eval=t)
+    b = solve_adaptive(x0, u, prm, (0.0, 300.0), t_eval=t, band_edges=False)
+    assert a.n_segments == 1
+    np.testing.assert_array_equal(a.y, b.y)
+
+    params, x0 = seed_scenario("free")
+    prm = params.pack()
+    c = solve_adaptive(x0, u, prm, (0.0, 300.0), t_eval=t)
+    np.testing.assert_array_equal(c.t, t)
+    assert c.n_segments > 2  # 250 km at ~89 s and 300 km at ~254 s, for both spacecraft
+    d = solve_adaptive(x0, u, prm, (0.0, 300.0))
+    assert np.all(np.diff(d.t) > 0) and d.t[-1] == 300.0
+    np.testing.assert_allclose(d.y[:, -1], c.y[:, -1], rtol=0, atol=1e-9)
+    half = solve_adaptive(x0, u, prm, (0.0, 150.0))
+    e = solve_adaptive(half.y[:, -1], u, prm, (150.0, 300.0))
+    np.testing.assert_allclose(e.y[L.P, -1], c.y[L.P, -1], rtol=0, atol=1e-8)
+    # the leader's density only matters when it is free (or rigid with the drag torque)
+    controlled, _ = seed_scenario("controlled")
+    assert density_bodies(controlled.pack()) == (False, True)
+    assert density_bodies(prm) == (True, True)
+
+
+# measured over one orbit (7493 s), RK4 and truth alike: rotation angle +0.0190 deg (controlled)
+# and +0.0189 deg (free); attitudes 4.291 and 4.288 deg apart; |w_r| 1.7e-4 against < 2e-6 rad/s
+@pytest.mark.parametrize("leader_mode", ["controlled", "free"])
+def test_gravity_gradient_effect_on_the_seed_run(leader_mode):
+    """What the README and formation_env.paper say of the gravity-gradient torque in the seed's
+    run: toggled alone, it moves the one-orbit relative attitude's rotation angle by only
+    0.019 deg, but turns the follower by 4.3 deg; and it acts only through J2, since with
+    J_x = J_y it vanishes while the follower's position stays in its body x-y plane."""
+    period = SEED_ORBIT.period()
+    t = np.append(np.arange(0.0, period, 1.0), period)
+    runs, truths = {}, {}
+    for gg in (True, False):
+        params, x0 = seed_scenario(leader_mode, perturbations=Perturbations(gravity_gradient=gg))
+        runs[gg] = simulate(params, x0, t)
+        truths[gg] = _truth_from_state(params, x0, np.array([0.0, period]))
+    d_angle, between, w_on, w_off = gravity_gradient_effect(runs[True], runs[False])
+    assert 0.015 < d_angle < 0.025
+    assert 4.0 < between < 4.6
+    assert w_on > 1e-4 > 50 * w_off
+    q_on, q_off = truths[True]["q_r"][-1], truths[False]["q_r"][-1]
+    identity = np.array([1.0, 0.0, 0.0, 0.0])
+    d_truth = np.rad2deg(
+        truth.attitude_angle(identity, q_on) - truth.attitude_angle(identity, q_off)
+    )
+    assert abs(d_truth - d_angle) < 1e-3
+    assert abs(np.rad2deg(truth.attitude_angle(q_off, q_on)) - between) < 1e-3
+    # without J2 (and drag) the torque does nothing at all
+    no_j2 = {
+        gg: simulate(
+            *seed_scenario(
+                leader_mode, perturbations=Perturbations(j2=False, drag=False, gravity_gradient=gg)
+            ),
+            t[:2001],
+        )
+        for gg in (True, False)
+    }
+    assert truth.attitude_angle(no_j2[True].q, no_j2[False].q).max() < 1e-12

@@ -58,7 +58,7 @@ def test_kinematics_T_matches_the_quaternion_product(q, w):
     qdot = quat_T(q) @ w
     np.testing.assert_allclose(qdot, 0.5 * quat_mul(q, np.r_[0.0, w]), atol=1e-12)
     np.testing.assert_allclose(quat_T(q).T @ quat_T(q), np.eye(3) / 4, atol=1e-12)
-    # ERRATA 6: omega = 4 T(q)^T q_dot
+    # docs/model.md, correction 6: omega = 4 T(q)^T q_dot
     np.testing.assert_allclose(4 * quat_T(q).T @ qdot, w, atol=1e-10)
 
 

@@ -1,4 +1,5 @@
-"""The inertial (ECI) representation, seed section 3.4, eq. (34)-(37), corrected (ERRATA 17-19).
+"""The inertial (ECI) representation, seed section 3.4, eq. (34)-(37), corrected (docs/model.md,
+corrections 17-19).
 
 Every property the seed claims is tested on random states and rates, the claims that fail are
 asserted to fail, and the inertial equations are integrated and held to the LVLH model.
@@ -39,7 +40,7 @@ def _skew_part_max(A):
     return np.abs(A + np.swapaxes(A, -1, -2)).max()
 
 
-# --- kinematics: J, J_dagger (34), the transport term (ERRATA 18) ---------------------------
+# --- kinematics: J, J_dagger (34), the transport term (correction 18) -----------------------
 @given(seeds, modes)
 @settings(max_examples=25, deadline=None)
 def test_J_dagger_is_the_left_pseudo_inverse(seed, mode):
@@ -53,7 +54,7 @@ def test_J_dagger_is_the_left_pseudo_inverse(seed, mode):
 
 
 def test_printed_J_dagger_is_not_a_left_inverse(rng):
-    """ERRATA 19: the printed blkdiag(R^l_i, T^T) gives J_dagger J = blkdiag(I_3, I_3 / 4)."""
+    """Correction 19: the printed blkdiag(R^l_i, T^T) gives J_dagger J = blkdiag(I_3, I_3 / 4)."""
     X = random_states(rng, 3)
     R_il = _kin(X, full_params().pack())["R_il"]
     q = X[:, L.Q_R]
@@ -93,7 +94,7 @@ def _trajectory(x0, prm, times, u=None):
 @pytest.mark.parametrize("mode", [("controlled", "lvlh", "lvlh"), ("free", "rigid", "body")])
 def test_gamma_dot_is_the_rate_of_gamma_with_the_transport_term(rng, mode):
     """p^i_dot = R^i_l (v + w x p): the finite difference of gamma along a kernel trajectory
-    matches J x2_i; the seed's R^i_l v (ERRATA 18) is off by R^i_l (w x p)."""
+    matches J x2_i; the seed's R^i_l v (correction 18) is off by R^i_l (w x p)."""
     prm = full_params(*mode).pack()
     x0 = random_states(rng, 1, p_scale=300.0, w_scale=0.05)[0]
     Xs = _trajectory(x0, prm, 50.0 + STENCIL)
@@ -142,7 +143,7 @@ def test_inertial_velocity_form_of_the_lvlh_matrices(seed, mode):
 @given(seeds, modes)
 @settings(max_examples=25, deadline=None)
 def test_D_gamma_gamma_is_J_dagger_T_D_p(seed, mode):
-    """ERRATA 17: D_g gamma = J_dagger^T D_i [p; 0] (J_dagger gamma = [p; 0], T^T q = 0)."""
+    """Correction 17: D_g gamma = J_dagger^T D_i [p; 0] (J_dagger gamma = [p; 0], T^T q = 0)."""
     _, X, U, prm = _setup(seed, mode)
     t = I.inertial_matrices(X, U, prm)
     P0 = np.concatenate([X[:, L.P], np.zeros((4, 3))], -1)
@@ -274,7 +275,7 @@ def test_inertial_translation_is_newtons_relative_two_body_equation(rng):
 # --- simulation: the inertial representation reproduces the LVLH motion ---------------------
 FORCE = np.array([2e-5, -1e-5, 3e-5])  # N (0.2 um/s^2 on 100 kg)
 TORQUE = np.array([1e-8, -2e-8, 5e-9])  # N m (sized for J = diag(0.06, 0.06, 0.003))
-PERIOD = 7493.0  # s, the seed orbit (ERRATA 20)
+PERIOD = 7493.0  # s, the seed orbit (docs/model.md, correction 20)
 
 
 def _compare(cases, t, force, torque, rtol):
@@ -312,9 +313,10 @@ def _tumbling(leader_mode, w_r=(0.01, -0.02, 0.015), **kw):
 def test_inertial_simulation_agrees_with_lvlh_over_an_orbit():
     """Seed scenarios (controlled and free leader), tumbling follower, constant force and
     torque, one orbit: gamma, gamma_dot integrated from the inertial equations (rtol 1e-10)
-    against the LVLH kernel (simulate, adaptive, rtol 1e-11). Measured: |dp| 7.6e-3 m on a
-    162 km excursion (controlled: the follower feels full J2, ERRATA 22) and 3.2e-5 m on 34 m
-    (free); |dq| 1.1e-6; |dw_r| 5e-8 rad/s."""
+    against the LVLH kernel (simulate, adaptive, rtol 1e-11), both restarting at density-band
+    edges. Measured: |dp| 3.2e-8 m on a 162 km excursion (controlled: the follower feels full
+    J2, correction 22) and 1.3e-8 m on 34 m (free); |dq| 1.3e-6; |dw_r| 6.1e-8 rad/s. (Stepping
+    across the band edges instead, both integrators: 5.8e-4 m and 6.5e-5 m.)"""
     t = np.linspace(0.0, PERIOD, 41)
     errs = _compare([_tumbling("controlled"), _tumbling("free")], t, FORCE, TORQUE, rtol=1e-10)
     for e in errs:
@@ -340,7 +342,8 @@ def test_inertial_simulation_agrees_with_lvlh_all_perturbations_slow():
         x0[L.W_L] = [1e-3, -2e-3, 5e-3]
         cases.append((base, x0))
     errs = _compare(cases, t, FORCE, TORQUE, rtol=1e-11)
-    # measured (~145 s): |dp| 2.0e-5 m (162 km) and 5.8e-6 m (423 m), |dq| 5.7e-6, |dw_r| 6.2e-7
+    # measured (~220 s): |dp| 1.4e-7 m (162 km) and 1.3e-7 m (423 m), |dq| 5.6e-6, |dw_r| 6.1e-7
+    # (2.0e-5 m and 5.8e-6 m before both integrators restarted at density-band edges)
     for e in errs:
         assert e["p"] < 1e-4 + 2e-7 * e["p_scale"], e
         assert e["q"] < 2e-5, e

@@ -69,7 +69,8 @@ def test_C_Ct_Cr_skew_symmetric(seed, modes):
 
 
 def test_Dt_depends_on_p_and_is_not_symmetric(rng):
-    """ERRATA 12: Dt is not a symmetric 'spring' matrix and depends on p through r_f."""
+    """docs/model.md, correction 12: Dt is not a symmetric 'spring' matrix and depends on p
+    through r_f."""
     X = random_states(rng, 2)
     prm = full_params("controlled", "lvlh").pack()
     Dt = system_matrices(X, np.zeros(6), prm)["Dt"]
@@ -80,7 +81,7 @@ def test_Dt_depends_on_p_and_is_not_symmetric(rng):
 
 
 def test_controlled_translation_matches_the_written_out_equations(rng):
-    """ERRATA 12, the scalar equations of relative translation for a Keplerian leader."""
+    """Correction 12, the scalar equations of relative translation for a Keplerian leader."""
     from formation_env.dynamics.orbit import anomaly_rates, eci_to_elements
 
     prm = full_params("controlled", "lvlh", j2=False, drag=False).pack()

@@ -45,7 +45,7 @@ def test_elements_eci_round_trip(e, i, raan, argp, nu):
 
 
 def test_anomaly_rates_against_finite_differences_of_kepler():
-    """nu_dot, nu_ddot and r_dot of ERRATA 2 against the Kepler time history."""
+    """nu_dot, nu_ddot and r_dot of docs/model.md, correction 2, against the Kepler time history."""
     a, e = 8276.25e3, 0.2
     n = np.sqrt(MU_EARTH / a**3)
     t = np.linspace(0.0, 7000.0, 71)
@@ -61,7 +61,7 @@ def test_anomaly_rates_against_finite_differences_of_kepler():
 
 
 def test_seed_orbit_numbers():
-    """ERRATA 20: a = 8276.25 km, period 7493 s, perigee speed sqrt(mu (1 + e) / r_p)."""
+    """Correction 20: a = 8276.25 km, period 7493 s, perigee speed sqrt(mu (1 + e) / r_p)."""
     el = Elements.from_perigee(6621e3, 0.2, np.deg2rad(10))
     assert np.isclose(el.a, 8276.25e3)
     assert abs(el.period() - 7493.1) < 0.1

@@ -104,7 +104,8 @@ def test_rk4_at_the_control_step_matches_the_adaptive_reference(leader_mode, att
 
 
 def test_unperturbed_relative_motion_is_periodic_not_constant():
-    """ERRATA 21: 10 m along-track on e = 0.2 is not an equilibrium; after one period it returns."""
+    """docs/model.md, correction 21: 10 m along-track on e = 0.2 is not an equilibrium; after
+    one period it returns."""
     params, x0 = seed_scenario("controlled", perturbations=NONE)
     period = 2 * np.pi * np.sqrt((8276.25e3) ** 3 / MU_EARTH)
     t = np.linspace(0.0, period, 2001)
