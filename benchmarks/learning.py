@@ -201,10 +201,15 @@ def main(argv=None):
     p.add_argument("--jobs", type=int, default=1, help="training runs at a time")
     p.add_argument("--env", default=DEFAULT_ENV)
     p.add_argument("-f", "--log-folder", type=Path, default=Path("logs/benchmark"))
+    p.add_argument("--merge", nargs="+", type=Path, default=None, metavar="RESULTS_YML",
+                   help="no training: merge the results.yml of earlier invocations (same "
+                        "episodes, e.g. seeds run by several processes) into one table")
     p.add_argument("--train-args", nargs=argparse.REMAINDER, default=[],
                    help="passed on to train.py (e.g. -n 30000); none: the README command")
     args = p.parse_args(argv)
     args.log_folder.mkdir(parents=True, exist_ok=True)
+    if args.merge:
+        return merge(args.merge, args.log_folder)
 
     machine = describe()
     header = [
@@ -245,22 +250,45 @@ def main(argv=None):
     with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         results["runs"] = list(pool.map(one, jobs))
 
+    for b in results["baselines"].values():
+        b.pop("metrics")
+    return write(results, header, args.log_folder)
+
+
+def merge(paths, log_folder):
+    """One table from several results.yml files of runs on the same held-out episodes."""
+    parts = [yaml.safe_load(Path(p).read_text()) for p in paths]
+    first = parts[0]
+    for p, part in zip(paths, parts):
+        if (part["episodes"], part["train_args"]) != (first["episodes"], first["train_args"]):
+            raise SystemExit(f"--merge: {p} ran other episodes or train args than {paths[0]}")
+    results = {**first, "runs": sorted((r for part in parts for r in part["runs"]),
+                                       key=lambda r: (r["algo"], r["seed"])),
+               "jobs": sum(part["jobs"] for part in parts)}
+    header = [f"machine: {first['machine']}",
+              f"merged from {len(parts)} benchmark processes run at the same time "
+              f"({results['jobs']} training runs at a time in all); `train.py --algo A --seed S`"
+              f" with the shipped configs; {first['episodes']} held-out evaluation episodes "
+              f"(env seeds {EVAL_SEED}+), the same for every policy"]
+    print("\n".join(header))
+    return write(results, header, log_folder)
+
+
+def write(results, header, log_folder):
     rows = table_rows(results)
     aggregates = aggregate(results)
     md = markdown(rows, aggregates, header)
     print("\n" + md)
-    with open(args.log_folder / "results.csv", "w", newline="") as f:
+    with open(log_folder / "results.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=FIELDS, extrasaction="ignore")
         w.writeheader()
         w.writerows(rows)
-    (args.log_folder / "results.md").write_text(md)
-    for b in results["baselines"].values():
-        b.pop("metrics")
+    (log_folder / "results.md").write_text(md)
     results["aggregates"] = aggregates
-    with open(args.log_folder / "results.yml", "w") as f:
+    with open(log_folder / "results.yml", "w") as f:
         yaml.safe_dump(_plain(results), f, sort_keys=False)
-    fig = plot_curves(results, args.log_folder / "learning_curves.png")
-    print(f"results: {args.log_folder}/results.{{csv,md,yml}}, {fig}")
+    fig = plot_curves(results, log_folder / "learning_curves.png")
+    print(f"results: {log_folder}/results.{{csv,md,yml}}, {fig}")
     return results
 
 

@@ -10,12 +10,11 @@ default: &default
 Formation6DOF-v0:
   <<: *default
   n_timesteps: 2000000      # the cap: ~5 min on one core (~7,000 env-steps/s)
-  # The env's fuel weight (reward.force_weight 0.05) is kept: with the env's guidance (0.3 m/s)
-  # it gave 100 % on 3 seeds x 10 min at delta-v 1.41x PD+'s; 0.2 gave 1.13x but one seed of
-  # three held 3 m off the target (0 %), and 0.1 failed its first seed (45 m off).
-  env_kwargs:
-    reward: {guidance_max_speed: 0.15}  # v_c = -sat(0.04 e_p, 0.15 m/s) (env: 0.3): a slower
-                                        # transfer and a later arrival cost less fuel
+  # The env's reward is kept. Its fuel weight (reward.force_weight 0.05): 100 % on 3 seeds x
+  # 10 min at delta-v 1.41x PD+'s; 0.2 gave 1.13x but one seed of three held 3 m off the target
+  # (0 %), and 0.1 failed its first seed (45 m off). A slower guidance field (0.15 m/s, see
+  # sac.yml) held seed 0 25-30 m off the target at 1.1 M steps (0 %, attitude learned), where
+  # the env's 0.3 m/s had solved it from about 0.6 M steps.
   n_envs: 16
   normalize: {norm_obs: true, norm_reward: true}
   n_steps: 256
