@@ -1,15 +1,275 @@
-"""Training callbacks: TensorBoard episode statistics, the wall-time budget, and the evaluation that
-picks the best model by success and stops a solved run."""
+"""Training callbacks: TensorBoard episode statistics, the wall-time budget, the evaluation that
+picks the best model by success and stops a solved run -- and the run's crash-safe files.
+
+Crash-safe files (:func:`write_files`): every file of a run is written to a hidden temporary
+name in its own folder (``.<name>.<pid>.tmp``), flushed to disk and only then ``os.replace``-d
+over the old one, so a reader (``--resume``, the evaluation) sees either the previous complete
+file or the new complete one, never a half-written file. While files are written, Ctrl-C and
+SIGTERM are deferred (:class:`Interrupts`): they cannot raise inside ``torch.save`` or pickle.
+"""
 
 from __future__ import annotations
 
+import os
+import pickle
+import re
+import signal
 import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
-from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+from stable_baselines3.common.callbacks import (
+    BaseCallback,
+    CallbackList,
+    CheckpointCallback,
+    EvalCallback,
+)
 
 from agents.envs import EPISODE_INFO_KEYS, find_vecnormalize
+
+
+# --- signals ----------------------------------------------------------------------------------
+class Interrupts:
+    """Ctrl-C (SIGINT) and SIGTERM as a *request* to stop, honoured at the next step boundary.
+
+    The handler never raises into library code while it trains or saves; it only counts:
+
+    1. the first signal sets :attr:`requested`; :class:`StoppableCallbackList` ends
+       ``model.learn`` after the current env step and the trainer saves the run;
+    2. a second one is only acknowledged (the stop is already under way);
+    3. a third one, *outside* a file write, aborts at once (``KeyboardInterrupt``): no final
+       save, the run folder keeps the complete files written before.
+
+    While :meth:`deferred` is active (any :func:`write_files` call) every signal is only
+    counted, so no number of Ctrl-C can leave a file half-written. Once the final save is done
+    (:attr:`saved`) signals are only counted too, except during the final evaluation
+    (:meth:`abortable`), which any signal ends.
+    """
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.signame: str | None = None
+        self._writing = 0
+        self._abortable = False
+        self.saved = False
+        self._previous: dict[int, object] = {}
+
+    @property
+    def requested(self) -> bool:
+        return self.count > 0
+
+    def install(self) -> bool:
+        """Take over SIGINT and SIGTERM (main thread only; False elsewhere)."""
+        self.count, self.signame, self._writing, self._abortable = 0, None, 0, False
+        self.saved = False
+        try:
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                self._previous[signum] = signal.signal(signum, self._handle)
+        except ValueError:  # not the main thread: signals stay as they are
+            self.restore()
+            return False
+        return True
+
+    def restore(self) -> None:
+        for signum, previous in self._previous.items():
+            signal.signal(signum, previous)
+        self._previous = {}
+
+    @contextmanager
+    def deferred(self) -> Iterator[None]:
+        """Signals are only counted inside (file writes)."""
+        self._writing += 1
+        try:
+            yield
+        finally:
+            self._writing -= 1
+
+    @contextmanager
+    def abortable(self) -> Iterator[None]:
+        """Any signal raises ``KeyboardInterrupt`` inside (nothing left to lose)."""
+        self._abortable = True
+        try:
+            yield
+        finally:
+            self._abortable = False
+
+    def _handle(self, signum, frame) -> None:
+        self.count += 1
+        self.signame = name = signal.Signals(signum).name
+        if self._writing:
+            _say(f"{name}: writing the run's files; they are finished first")
+        elif self._abortable:
+            raise KeyboardInterrupt
+        elif self.saved:
+            _say(f"{name}: the run is saved; finishing")
+        elif self.count == 1:
+            _say(f"{name}: stopping after this step and saving the run "
+                 "(Ctrl-C twice more aborts without the final save)")
+        elif self.count == 2:
+            _say(f"{name}: already stopping; once more aborts without the final save")
+        else:
+            raise KeyboardInterrupt
+
+
+def _say(message: str) -> None:
+    """One line on stderr from a signal handler (``print`` could re-enter a busy stream)."""
+    try:
+        os.write(2, f"\n{message}\n".encode())
+    except OSError:
+        pass
+
+
+#: The process's one signal state (the trainer installs it; file writes defer signals).
+INTERRUPTS = Interrupts()
+
+
+class StoppableCallbackList(CallbackList):
+    """``CallbackList`` that ends training at the step boundary once a stop was requested
+    (before its callbacks run: no evaluation or checkpoint starts after a Ctrl-C).
+
+    When it ends an off-policy run (for a signal, or because one of its callbacks said so) it
+    stores the transition of that last step in the replay buffer, which SB3 would drop, so the
+    saved buffer holds every counted step."""
+
+    _TRANSITION = ("replay_buffer", "buffer_actions", "new_obs", "rewards", "dones", "infos")
+
+    def __init__(self, callbacks, interrupts: Interrupts = INTERRUPTS):
+        super().__init__(callbacks)
+        self.interrupts = interrupts
+
+    def _on_step(self) -> bool:
+        if self.interrupts.requested or not super()._on_step() or self.interrupts.requested:
+            self._keep_last_transition()
+            return False
+        return True
+
+    def _keep_last_transition(self) -> None:
+        store = getattr(self.model, "_store_transition", None)
+        if store is None or not all(k in self.locals for k in self._TRANSITION):
+            return
+        if self.locals["replay_buffer"] is None:
+            return
+        store(*(self.locals[k] for k in self._TRANSITION))
+
+
+# --- crash-safe files -------------------------------------------------------------------------
+Writer = Callable[[BinaryIO], None]
+
+
+def temp_path(path: Path | str) -> Path:
+    """The hidden temporary name ``path`` is written under before it is moved into place."""
+    path = Path(path)
+    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
+
+
+_TEMP_NAME = re.compile(r"^\..+\.(\d+)\.(tmp|sb3\.npz)$")
+
+
+def temp_file_pid(path: Path | str) -> int | None:
+    """The writer's pid if ``path`` is a temporary file of :func:`temp_path` (or SB3's scratch
+    ``evaluations`` file), else None."""
+    match = _TEMP_NAME.match(Path(path).name)
+    return int(match.group(1)) if match else None
+
+
+def is_temp_file(path: Path | str) -> bool:
+    """A leftover of :func:`temp_path` (a process killed with SIGKILL while writing)."""
+    return temp_file_pid(path) is not None
+
+
+def _open_temp(path: Path) -> BinaryIO:
+    """The one place temporary files are opened (the interrupt tests wrap it)."""
+    return open(path, "wb")
+
+
+def write_files(files: list[tuple[Path | str, Writer]],
+                interrupts: Interrupts = INTERRUPTS) -> None:
+    """Write each ``(path, writer)``: ``writer(f)`` fills a temporary file beside ``path``;
+    when all are written and synced they are ``os.replace``-d into place in the given order
+    (put the file that marks the set complete, e.g. the model zip, last). Signals are
+    deferred meanwhile; on any error the temporary files are removed and the old files stay."""
+    temps: list[Path] = []
+    with interrupts.deferred():
+        try:
+            for path, writer in files:
+                tmp = temp_path(path)
+                temps.append(tmp)
+                with _open_temp(tmp) as f:
+                    writer(f)
+                    f.flush()
+                    os.fsync(f.fileno())
+            for (path, _), tmp in zip(files, temps, strict=True):
+                os.replace(tmp, path)
+        except BaseException:
+            for tmp in temps:
+                try:
+                    tmp.unlink()
+                except OSError:
+                    pass
+            raise
+
+
+def write_file(path: Path | str, writer: Writer) -> None:
+    write_files([(path, writer)])
+
+
+def model_writer(model) -> Writer:
+    """An SB3 model zip (``model.save``)."""
+    return lambda f: model.save(f)
+
+
+def replay_buffer_writer(model) -> Writer:
+    """The replay buffer pickle (what ``model.save_replay_buffer`` writes)."""
+    from stable_baselines3.common.save_util import save_to_pkl
+
+    return lambda f: save_to_pkl(f, model.replay_buffer)
+
+
+def vecnormalize_writer(vecnorm) -> Writer:
+    """The VecNormalize statistics (what ``VecNormalize.save`` writes)."""
+    return lambda f: pickle.dump(vecnorm, f)
+
+
+def yaml_writer(data) -> Writer:
+    import yaml
+
+    return lambda f: f.write(yaml.safe_dump(data, sort_keys=False).encode())
+
+
+def npz_writer(**arrays) -> Writer:
+    return lambda f: np.savez(f, **arrays)
+
+
+def save_model(model, path: Path | str) -> None:
+    """``model.save(path)``, crash-safe (the ``save_fn`` of :class:`SuccessEvalCallback`)."""
+    write_file(path, model_writer(model))
+
+
+class AtomicCheckpointCallback(CheckpointCallback):
+    """SB3's ``CheckpointCallback`` (same file names) writing through :func:`write_files`:
+    the VecNormalize statistics and the replay buffer first, the model zip last, so that a
+    checkpoint zip that exists has its companions."""
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.save_freq != 0:
+            return True
+        files: list[tuple[Path | str, Writer]] = []
+        vecnorm = self.model.get_vec_normalize_env()
+        if self.save_vecnormalize and vecnorm is not None:
+            files.append((self._checkpoint_path("vecnormalize_", extension="pkl"),
+                          vecnormalize_writer(vecnorm)))
+        if self.save_replay_buffer and getattr(self.model, "replay_buffer", None) is not None:
+            files.append((self._checkpoint_path("replay_buffer_", extension="pkl"),
+                          replay_buffer_writer(self.model)))
+        model_path = self._checkpoint_path(extension="zip")
+        files.append((model_path, model_writer(self.model)))
+        write_files(files)
+        if self.verbose >= 2:
+            print(f"Saving model checkpoint to {model_path}")
+        return True
 
 
 class EpisodeInfoCallback(BaseCallback):
@@ -112,7 +372,15 @@ class SuccessEvalCallback(EvalCallback):
 
     def _on_step(self) -> bool:
         n_before = len(self.evaluations_timesteps)
-        continue_training = super()._on_step()
+        log_path = self.log_path
+        if log_path is not None:  # SB3 writes evaluations.npz in place: let it write a scratch
+            self.log_path = str(temp_path(log_path).with_suffix(".sb3.npz"))  # one instead
+        try:
+            continue_training = super()._on_step()
+        finally:
+            if log_path is not None:
+                Path(self.log_path).unlink(missing_ok=True)
+                self.log_path = log_path
         if len(self.evaluations_timesteps) == n_before:
             return continue_training
         self.evaluations_wall_time.append(
@@ -146,19 +414,20 @@ class SuccessEvalCallback(EvalCallback):
         extra = {}
         if len(self.evaluations_successes) == len(self.evaluations_timesteps):
             extra["successes"] = self.evaluations_successes
-        np.savez(self.log_path, timesteps=self.evaluations_timesteps,
-                 results=self.evaluations_results, ep_lengths=self.evaluations_length,
-                 wall_time=self.evaluations_wall_time, **extra)
+        path = self.log_path if self.log_path.endswith(".npz") else f"{self.log_path}.npz"
+        write_file(path, npz_writer(
+            timesteps=self.evaluations_timesteps, results=self.evaluations_results,
+            ep_lengths=self.evaluations_length, wall_time=self.evaluations_wall_time, **extra))
 
     def _save_best(self) -> None:
         path = self.save_dir / "best_model.zip"
+        vecnorm = find_vecnormalize(self.model.get_env())
+        if vecnorm is not None:  # the statistics first: a best_model.zip has its companion
+            write_file(self.save_dir / "best_model_vecnormalize.pkl", vecnormalize_writer(vecnorm))
         if self.save_fn is None:
             self.model.save(str(path))
         else:
             self.save_fn(self.model, path)
-        vecnorm = find_vecnormalize(self.model.get_env())
-        if vecnorm is not None:
-            vecnorm.save(str(self.save_dir / "best_model_vecnormalize.pkl"))
 
     def restore(self, npz_path: Path | str) -> None:
         """Continue the history of ``evaluations.npz`` after a resume: the best key and the

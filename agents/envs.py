@@ -102,8 +102,13 @@ class EpisodeMonitor(VecMonitor):
         return obs, rewards, dones, new_infos
 
 
-def _make_thunk(env_id: str, env_kwargs: dict[str, Any], render_mode=None):
+def _make_thunk(env_id: str, env_kwargs: dict[str, Any], render_mode=None, worker=False):
     def thunk():
+        if worker:  # a SubprocVecEnv worker: Ctrl-C reaches the whole process group, and the
+            import signal  # trainer stops the run itself (its workers must live until then;
+
+            for signum in (signal.SIGINT, signal.SIGTERM):  # they end with the trainer's pipe)
+                signal.signal(signum, signal.SIG_IGN)
         import_env_package(env_id)
         kwargs = dict(env_kwargs)
         if render_mode is not None:
@@ -129,7 +134,7 @@ def make_raw_venv(
 
         venv = FormationSB3VecEnv(n_envs, seed=seed, **env_kwargs)
     else:
-        thunks = [_make_thunk(env_id, env_kwargs) for _ in range(n_envs)]
+        thunks = [_make_thunk(env_id, env_kwargs, worker=kind == "subproc") for _ in range(n_envs)]
         venv = SubprocVecEnv(thunks) if kind == "subproc" else DummyVecEnv(thunks)
         if seed is not None:
             venv.seed(seed)

@@ -1,14 +1,16 @@
 """Evaluate a trained run or a model-based controller: ``python -m agents.evaluate TARGET``.
 
 ``TARGET`` is a run folder written by ``train.py`` (``logs/sac/Formation6DOF-v0_1``) or a
-controller name (``pd``, ``smc``; see :data:`agents.CONTROLLERS`). One evaluation serves both:
-any object with SB3's ``predict(obs, state, episode_start, deterministic)`` runs ``N`` episodes
-in parallel in one vector env, each env playing exactly one episode.
+controller name (``pd``, ``smc``, ``mpc``; see :data:`agents.CONTROLLERS`). One evaluation
+serves both: any object with SB3's ``predict(obs, state, episode_start, deterministic)`` runs
+``N`` episodes in parallel in one vector env, each env playing exactly one episode.
 
 Printed and written to ``<out>/evaluation.yml``: success rate (the env's ``is_success`` at the
 episode end), final and time-averaged position [m] and attitude [deg] errors (over the whole
 episode and over the last ``--tail`` seconds), settling time (from when on the errors stay
-inside the success tolerances), delta-v [m/s] and return. Figures (PNG, in ``<out>``):
+inside the success tolerances), delta-v [m/s] and return, and -- with the ``opt`` extra --
+each episode's fuel floor (:mod:`agents.optimal`, cached on disk) and the mean of delta-v /
+floor (``delta_v_floor_ratio``; ``--no-floor`` skips it). Figures (PNG, in ``<out>``):
 
 * ``trajectory_fig3.png`` -- relative position and velocity vs time (like the seed's Fig. 3);
 * ``trajectory_fig4.png`` -- relative attitude quaternion and angular velocity (seed Fig. 4);
@@ -251,11 +253,12 @@ def model_file(run_dir: Path, which: str = "best", report=print) -> tuple[Path, 
     if which in ("best", "final", "last"):
         if _intact(final):
             return final, _existing(run_dir / "vecnormalize.pkl")
-        if final.is_file():
-            report(f"{final.name} is damaged ({model_zip_problem(final)[1]}); using the newest "
-                   "intact checkpoint")
         checkpoints = [c for c in sorted(run_dir.glob("rl_model_*_steps.zip"), key=_steps)
                        if _intact(c)]
+        if final.is_file():
+            instead = (f"using {checkpoints[-1].name}, the newest intact checkpoint"
+                       if checkpoints else "and no checkpoint is intact")
+            report(f"{final.name} is damaged ({model_zip_problem(final)[1]}); {instead}")
         if checkpoints:
             return checkpoints[-1], _existing(_checkpoint_vecnorm(checkpoints[-1]))
         raise FileNotFoundError(f"no intact model in {run_dir}")
@@ -482,6 +485,64 @@ def render_frames(policy_factory, env_id, env_kwargs, seed, n_frames, out: Path,
     return paths
 
 
+# --- fuel floor -------------------------------------------------------------------------------
+def floor_ratios(episodes: list[Episode], metrics: list[dict], venv, seed: int,
+                 cache=None) -> dict:
+    """Each episode's fuel floor (:mod:`agents.optimal`, cached on disk per env seed; episode
+    i is env seed ``seed + i``) and its delta-v / floor, written into ``metrics``
+    (``delta_v_floor``, ``delta_v_floor_ratio``); returns the summary entries:
+    ``delta_v_floor`` (mean floor [m/s]) and ``delta_v_floor_ratio`` (mean over the episodes of
+    delta-v / floor), None where it cannot be computed (no ``opt`` extra, not a Formation env,
+    an infeasible floor)."""
+    out = {"delta_v_floor": None, "delta_v_floor_ratio": None}
+    try:
+        from agents import optimal
+
+        optimal._require_cvxpy()
+        config = venv.get_attr("config")[0]
+    except (ImportError, AttributeError, KeyError, TypeError, ValueError) as err:
+        print(f"  no fuel floor: {err}")
+        return out
+    try:
+        n_steps = int(venv.get_attr("max_episode_steps")[0] or 0)
+    except (AttributeError, KeyError, TypeError, ValueError, IndexError):
+        n_steps = 0
+    from formation_env import MAX_EPISODE_STEPS
+
+    n_steps = n_steps or MAX_EPISODE_STEPS
+    t0 = time.perf_counter()
+    floors, ratios, solved = [], [], 0
+    for i, (ep, m) in enumerate(zip(episodes, metrics)):
+        # the start drawn from the episode's seed; the recorded one where the venv gave it (its
+        # reset_infos: then states has T + 1 rows), so that a start that is not the seed's is
+        # not given the seed's floor
+        x0, target = optimal.episode_start(config, seed + i)
+        if len(ep.states) == len(ep.t) + 1:
+            x0 = ep.states[0]
+        if ep.target_p is not None and ep.target_q is not None:
+            target = np.r_[ep.target_p, ep.target_q]
+        try:
+            rec = optimal.episode_floor(config, seed + i, x0, target, n_steps, cache)
+        except ValueError as err:  # a task the floor does not model (forces in body axes)
+            print(f"  no fuel floor: {err}")
+            return out
+        floor, solved = rec["delta_v"], solved + (not rec["cached"])
+        ratio = m["delta_v"] / floor if np.isfinite(floor) and floor > 0 else math.nan
+        m["delta_v_floor"], m["delta_v_floor_ratio"] = floor, ratio
+        floors.append(floor)
+        ratios.append(ratio)
+    floors, ratios = np.array(floors), np.array(ratios)
+    if np.isfinite(floors).any():
+        out["delta_v_floor"] = float(np.mean(floors[np.isfinite(floors)]))
+    if np.isfinite(ratios).any():
+        out["delta_v_floor_ratio"] = float(np.mean(ratios[np.isfinite(ratios)]))
+    out["delta_v_floor_episodes"] = int(np.isfinite(ratios).sum())
+    if solved:
+        print(f"  fuel floor: solved {solved} episode(s) in {time.perf_counter() - t0:.0f} s "
+              f"(cached in {optimal.cache_dir(cache)})")
+    return out
+
+
 # --- report -----------------------------------------------------------------------------------
 def format_summary(name: str, s: dict) -> str:
     """A few lines of the main figures."""
@@ -505,6 +566,12 @@ def format_summary(name: str, s: dict) -> str:
             f"{f('settled_fraction', '{:.0%}')}), delta-v {f('delta_v')} m/s "
             f"(median {f('delta_v_median')}), return {f('return', '{:.1f}')}",
         ]
+        + (
+            [f"  fuel floor    {f('delta_v_floor')} m/s on average (the convex fuel-optimal "
+             f"transfer, agents.optimal); delta-v / floor {f('delta_v_floor_ratio')} "
+             f"(mean over {s.get('delta_v_floor_episodes', 0)} episodes)"]
+            if "delta_v_floor_ratio" in s else []
+        )
     )
 
 
@@ -518,7 +585,8 @@ def build_parser() -> argparse.ArgumentParser:
         description=__doc__.split("\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("target", help="a run folder of train.py, or a controller name (pd, smc)")
+    p.add_argument("target",
+                   help="a run folder of train.py, or a controller name (pd, smc, mpc)")
     p.add_argument("--env", default=None, help=f"env id (default: the run's, or {DEFAULT_ENV})")
     p.add_argument(
         "--env-kwargs",
@@ -545,6 +613,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--frames", type=int, default=0, help="save K rgb_array render frames")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--no-floor", action="store_true",
+                   help="skip the fuel floor and the delta-v / floor ratio (agents.optimal)")
+    p.add_argument("--floor-cache", type=Path, default=None,
+                   help="folder of the cached fuel floors (default: $FORMATION_FLOOR_CACHE or "
+                   "~/.cache/formation_env/floors)")
     return p
 
 
@@ -614,6 +687,8 @@ def main(argv=None) -> dict:
     summary, episodes, metrics = evaluate(
         policy, venv, deterministic=not args.stochastic, tail=args.tail
     )
+    if not args.no_floor:
+        summary.update(floor_ratios(episodes, metrics, venv, args.seed, args.floor_cache))
     venv.close()
     summary["target"] = str(target)
     summary["env"] = env_id

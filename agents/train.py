@@ -16,18 +16,51 @@ rl-baselines3-zoo's flags and run layout, with hyperparameters from ``configs/<a
 ``summary.yml``                 the final evaluation
 =============================== =================================================================
 
-``--resume RUN`` continues a run from its latest model (final or newest checkpoint) with its
-step count, VecNormalize statistics and replay buffer; ``-n`` then sets the new *total*.
+Every file is written crash-safe: to a hidden temporary name in the run folder, then moved
+into place with ``os.replace`` (:func:`agents.callbacks.write_files`), so each file is either the
+previous complete version or the new one, never a half-written one.
+
+``--resume RUN`` continues a run from its newest *loadable* model (the final model or the newest
+checkpoint; a damaged zip is skipped with a one-line note) with its step count, VecNormalize
+statistics and replay buffer; ``-n`` then sets the new *total*. A run whose config normalises
+but whose statistics file is missing or damaged is refused unless ``--fresh-normalization``.
+
+Ctrl-C and SIGTERM (:class:`agents.callbacks.Interrupts`) only set a flag; nothing is raised
+inside SB3, torch or pickle:
+
+* the first one stops training at the next env-step boundary (a gradient update or an
+  evaluation under way finishes first), then the replay buffer, the VecNormalize statistics
+  and the model are saved and the run ends normally: exit status 0, ``stopped_by:
+  interrupted (Ctrl-C)`` (or ``SIGTERM``) in ``summary.yml``, no final evaluation;
+* a second one is only acknowledged. While files are being written (a checkpoint, the best
+  model, ``evaluations.npz``, the final save, ``summary.yml``) any number of signals is just
+  counted, so no file is ever left half-written, and after the final save they are only
+  counted too (during the final evaluation of a finished run one skips the evaluation);
+* a third one outside a file write aborts at once: no final save, exit status 130; the run
+  folder keeps every file completed before and ``--resume`` continues from the newest
+  checkpoint (or the final model of an earlier session).
+
+``SubprocVecEnv`` workers ignore SIGINT and SIGTERM (Ctrl-C in a terminal reaches the whole
+process group; they end with the trainer). SIGKILL ends the process unconditionally; at worst
+a hidden ``.<name>.<pid>.tmp`` is left beside the previous, intact file (the next ``--resume``
+removes it).
+
+The command-line values and the merged hyperparameters are range-checked (:data:`CLI_RANGES`,
+:data:`HP_RANGES`) and the env is built once before the run folder is created, so a rejected
+value is a one-line error and leaves no folder behind.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import os
-import signal
+import pickle
+import shutil
 import sys
 import time
-from contextlib import contextmanager
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +71,7 @@ from agents.envs import (
     DEFAULT_ENV,
     VEC_ENVS,
     find_vecnormalize,
+    make_raw_venv,
     make_venv,
     quiet_load,
     resolve_vec_env,
@@ -51,8 +85,9 @@ from agents.hyperparams import (
 )
 from agents.residual import check_residual
 
+#: Arguments a resumed run takes from the new command line, not from the run's ``args.yml``.
 RESUME_KEEP = ("progress", "device", "threads", "verbose", "max_minutes", "summary_episodes",
-               "stop_success", "stop_patience")
+               "stop_success", "stop_patience", "fresh_normalization")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -66,20 +101,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--algo", default="sac", choices=sorted(ALGOS), help="RL algorithm")
     p.add_argument("--env", default=DEFAULT_ENV, help="environment id")
     p.add_argument("-n", "--n-timesteps", type=int, default=-1,
-                   help="total env steps (-1: the config's n_timesteps)")
-    p.add_argument("--seed", type=int, default=-1, help="random seed (-1: drawn at random)")
+                   help="total env steps, > 0 (-1: the config's n_timesteps)")
+    p.add_argument("--seed", type=int, default=-1,
+                   help="random seed in [0, 2**31 - 1] (-1: drawn at random)")
     p.add_argument("-f", "--log-folder", default="logs", help="root of the run folders")
     p.add_argument("--eval-freq", type=int, default=50_000,
-                   help="evaluate every this many env steps (-1: never)")
-    p.add_argument("--eval-episodes", type=int, default=20, help="episodes per evaluation")
+                   help="evaluate every this many env steps, > 0 (-1: never)")
+    p.add_argument("--eval-episodes", type=int, default=20, help="episodes per evaluation, >= 1")
     p.add_argument("--stop-success", type=float, default=0.95,
-                   help="stop once this success rate was reached in --stop-patience "
+                   help="stop once this success rate in [0, 1] was reached in --stop-patience "
                         "consecutive evaluations (0: train for the full -n budget)")
     p.add_argument("--stop-patience", type=int, default=2,
-                   help="consecutive evaluations at --stop-success that end the run")
+                   help="consecutive evaluations at --stop-success that end the run, >= 1")
     p.add_argument("--save-freq", type=int, default=50_000,
-                   help="checkpoint every this many env steps (-1: never)")
-    p.add_argument("--n-envs", type=int, default=-1, help="parallel envs (-1: the config's)")
+                   help="checkpoint every this many env steps, > 0 (-1: never)")
+    p.add_argument("--n-envs", type=int, default=-1,
+                   help="parallel envs, > 0 (-1: the config's)")
     p.add_argument("--vec-env", choices=VEC_ENVS, default="auto",
                    help="VecEnv kind; auto: batched for Formation envs, else dummy")
     p.add_argument("--env-kwargs", nargs="*", default=None, metavar="KEY:VALUE",
@@ -90,17 +127,175 @@ def build_parser() -> argparse.ArgumentParser:
                    help="hyperparameter YAML file (default: configs/<algo>.yml)")
     p.add_argument("--device", default="cpu", help="torch device")
     p.add_argument("--threads", type=int, default=1,
-                   help="torch threads (more than one was 10-50x slower on a shared 2-core box)")
+                   help="torch threads, >= 1 (more than one was 10-50x slower on a shared "
+                        "2-core box)")
     p.add_argument("--resume", default=None, metavar="RUN",
                    help="continue the run in folder RUN (its step count, buffer, statistics)")
+    p.add_argument("--fresh-normalization", action="store_true",
+                   help="with --resume: start new VecNormalize statistics when the run's are "
+                        "missing or damaged (default: refuse to resume)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar with ETA (default: when stderr is a terminal)")
     p.add_argument("--max-minutes", type=float, default=None,
-                   help="stop (and save) after this much wall time")
+                   help="stop (and save) after this much wall time, > 0")
     p.add_argument("--summary-episodes", type=int, default=10,
-                   help="episodes of the final evaluation (0: none)")
+                   help="episodes of the final evaluation, >= 0 (0: none)")
     p.add_argument("--verbose", type=int, default=1, help="0: quiet, 1: SB3's tables")
     return p
+
+
+# --- value checks -----------------------------------------------------------------------------
+def _is_int(v) -> bool:
+    return isinstance(v, int | np.integer) and not isinstance(v, bool | np.bool_)
+
+
+def _number(v) -> float | None:
+    """``v`` as a float if it is a finite number (or a string YAML left unparsed, ``1e-3``)."""
+    if isinstance(v, bool | np.bool_):
+        return None
+    if isinstance(v, str):
+        try:
+            v = float(v)
+        except ValueError:
+            return None
+    if isinstance(v, int | float | np.integer | np.floating) and math.isfinite(float(v)):
+        return float(v)
+    return None
+
+
+def _int_in(lo, hi=None, minus_one=False):
+    def test(v):
+        return _is_int(v) and ((minus_one and v == -1) or (v >= lo and (hi is None or v <= hi)))
+
+    return test
+
+
+def _real(lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False, optional=False):
+    def test(v):
+        if v is None:
+            return optional
+        x = _number(v)
+        if x is None:
+            return False
+        return (x > lo if lo_open else x >= lo) and (x < hi if hi_open else x <= hi)
+
+    return test
+
+
+SEED_MAX = 2**31 - 1
+
+
+class RunError(ValueError):
+    """A refused run whose message already says what and where (printed as it is)."""
+
+#: ``(attribute, flag, test, allowed)``: the range of each numeric command-line value. Checked
+#: before anything is written; ``args.yml`` of a resumed run is checked against it too.
+CLI_RANGES = (
+    ("n_timesteps", "-n", _int_in(1, minus_one=True), "a positive integer, or -1 (the config's)"),
+    ("n_envs", "--n-envs", _int_in(1, minus_one=True), "a positive integer, or -1 (the config's)"),
+    ("seed", "--seed", _int_in(0, SEED_MAX, minus_one=True),
+     f"an integer in [0, {SEED_MAX}], or -1 (random)"),
+    ("eval_freq", "--eval-freq", _int_in(1, minus_one=True), "a positive integer, or -1 (never)"),
+    ("save_freq", "--save-freq", _int_in(1, minus_one=True), "a positive integer, or -1 (never)"),
+    ("eval_episodes", "--eval-episodes", _int_in(1), "an integer >= 1"),
+    ("summary_episodes", "--summary-episodes", _int_in(0), "an integer >= 0"),
+    ("stop_success", "--stop-success", _real(0.0, 1.0), "a number in [0, 1] (0: never stop early)"),
+    ("stop_patience", "--stop-patience", _int_in(1), "an integer >= 1"),
+    ("threads", "--threads", _int_in(1), "an integer >= 1"),
+    ("max_minutes", "--max-minutes", _real(0.0, lo_open=True, optional=True),
+     "a number of minutes > 0"),
+)
+
+
+#: Fields of ``args.yml`` where any value <= 0 means "never" (as before these checks existed).
+_NEVER_IF_NOT_POSITIVE = ("eval_freq", "save_freq")
+
+
+def check_cli(args: argparse.Namespace) -> None:
+    """Raise ``ValueError`` naming the first command-line value out of its range."""
+    for attr, flag, test, allowed in CLI_RANGES:
+        value = getattr(args, attr, None)
+        if attr == "max_minutes" and value is None:
+            continue
+        if not test(value):
+            raise ValueError(f"{flag} must be {allowed}, got {value!r}")
+
+
+def _schedule(positive: bool = True):
+    """A number > 0 or ``lin_<number > 0>`` (a linear schedule)."""
+
+    def test(v):
+        if isinstance(v, str) and v.startswith("lin_"):
+            v = v[4:]
+        x = _number(v)
+        return x is not None and x > 0
+
+    return test
+
+
+def _train_freq(v) -> bool:
+    if isinstance(v, list | tuple):
+        return (len(v) == 2 and _int_in(1)(v[0]) and v[1] in ("step", "episode"))
+    return _int_in(1)(v)
+
+
+def _ent_coef(v) -> bool:
+    if isinstance(v, str) and v.startswith("auto"):
+        return v == "auto" or (v.startswith("auto_") and _real(0.0, lo_open=True)(v[5:]))
+    return _real(0.0)(v)
+
+
+_COUNT = (_int_in(1), "an integer >= 1")
+
+#: ``key: (test, allowed)``: the ranges of the numeric hyperparameters (the recipe merged with
+#: ``-params``; a resumed run's ``config.yml``). Keys not listed are passed on unchecked.
+HP_RANGES: dict[str, tuple[Any, str]] = {
+    "n_timesteps": (_real(1.0), "a number of steps >= 1"),
+    "n_envs": _COUNT,
+    "batch_size": _COUNT,
+    "buffer_size": _COUNT,
+    "n_steps": _COUNT,
+    "n_epochs": _COUNT,
+    "policy_delay": _COUNT,
+    "target_update_interval": _COUNT,
+    "learning_starts": (_int_in(0), "an integer >= 0"),
+    "top_quantiles_to_drop_per_net": (_int_in(0), "an integer >= 0"),
+    "gradient_steps": (_int_in(1, minus_one=True),
+                       "an integer >= 1, or -1 (as many as env steps)"),
+    "train_freq": (_train_freq, "an integer >= 1 or [n >= 1, step|episode]"),
+    "learning_rate": (_schedule(), "a number > 0 or lin_<number > 0>"),
+    "clip_range": (_schedule(), "a number > 0 or lin_<number > 0>"),
+    "gamma": (_real(0.0, 1.0, lo_open=True), "a number in (0, 1]"),
+    "tau": (_real(0.0, 1.0, lo_open=True), "a number in (0, 1]"),
+    "gae_lambda": (_real(0.0, 1.0), "a number in [0, 1]"),
+    "ent_coef": (_ent_coef, "a number >= 0, auto or auto_<number > 0>"),
+    "vf_coef": (_real(0.0), "a number >= 0"),
+    "max_grad_norm": (_real(0.0, lo_open=True), "a number > 0"),
+    "noise_std": (_real(0.0), "a number >= 0"),
+    "target_policy_noise": (_real(0.0), "a number >= 0"),
+    "target_noise_clip": (_real(0.0), "a number >= 0"),
+}
+
+
+def check_hyperparams(hp: dict[str, Any], source: str) -> None:
+    """Raise ``ValueError`` naming ``source`` and the first hyperparameter out of range."""
+    for key, (test, allowed) in HP_RANGES.items():
+        if key in hp and not test(hp[key]):
+            raise ValueError(f"{source}: {key} must be {allowed}, got {hp[key]!r}")
+
+
+def _probe_env(env_id: str, vec_env: str, env_kwargs: dict, source: str) -> int:
+    """Build one env (nothing is written) so that rejected env kwargs fail before the run folder
+    exists; return the action dimension."""
+    kind = "dummy" if vec_env == "subproc" else vec_env
+    try:
+        venv = make_raw_venv(env_id, 1, kind, None, env_kwargs)
+    except Exception as err:  # any env error is a bad argument here: one line, no traceback
+        raise ValueError(f"{source}: env {env_id}: {type(err).__name__}: {err}") from None
+    try:
+        return int(np.prod(venv.action_space.shape))
+    finally:
+        venv.close()
 
 
 # --- run folders ------------------------------------------------------------------------------
@@ -121,25 +316,118 @@ def next_run_dir(log_folder: str | Path, algo: str, env_id: str) -> Path:
     return root / f"{name}_{max(ids) + 1}"
 
 
-def latest_model(run_dir: Path, env_id: str) -> tuple[Path, Path | None]:
-    """The newest of the final model and the checkpoints, with its VecNormalize file."""
-    candidates = []
+def _create_run_dir(log_folder, algo: str, env_id: str) -> tuple[Path, list[Path]]:
+    """Create the next run folder (a fresh one even when another run takes a number at once);
+    return it and the folders created for it, deepest first (see :func:`_remove_run_dir`)."""
+    while True:
+        run_dir = next_run_dir(log_folder, algo, env_id)
+        created = [d for d in (run_dir, *run_dir.parents) if not d.exists()]
+        run_dir.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            run_dir.mkdir()
+        except FileExistsError:
+            continue
+        return run_dir, created
+
+
+def _remove_run_dir(created: list[Path]) -> None:
+    """Remove a run folder that failed during setup (nothing of value in it) and the parents
+    created for it, if they are empty."""
+    if created:
+        shutil.rmtree(created[0], ignore_errors=True)
+    for parent in created[1:]:
+        try:
+            parent.rmdir()
+        except OSError:
+            break
+
+
+def model_zip_problem(path: Path) -> tuple[int | None, str | None]:
+    """``(num_timesteps, None)`` when ``path`` is a complete SB3 model zip (every member's CRC
+    checks out and ``data`` names the step count), else ``(None, why)``."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            bad = zf.testzip()
+            if bad is not None:
+                return None, f"member {bad} is corrupt"
+            names = set(zf.namelist())
+            for member in ("data", "policy.pth"):
+                if member not in names:
+                    return None, f"not a complete SB3 model zip: no {member!r} member"
+            steps = int(json.loads(zf.read("data"))["num_timesteps"])
+    except (zipfile.BadZipFile, zipfile.LargeZipFile) as err:
+        return None, f"not a complete zip file: {err}"
+    except (OSError, EOFError, ValueError, KeyError, TypeError) as err:
+        return None, f"unreadable: {type(err).__name__}: {err}"
+    return steps, None
+
+
+def vecnormalize_problem(path: Path | None) -> str | None:
+    """Why the VecNormalize file ``path`` cannot be used (None: it loads)."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    if path is None or not path.is_file():
+        return "missing"
+    try:
+        with open(path, "rb") as f:
+            obj = pickle.load(f)
+    except Exception as err:  # a truncated or foreign pickle: anything may come out
+        return f"damaged ({type(err).__name__}: {err})"
+    if not isinstance(obj, VecNormalize):
+        return f"not VecNormalize statistics (a {type(obj).__name__})"
+    return None
+
+
+def latest_model(run_dir: Path, env_id: str, report=print) -> tuple[Path, Path]:
+    """The newest *loadable* model of a run -- the final model or a checkpoint, by step count
+    (the final model first at equal steps) -- and the path of its VecNormalize file (which may
+    not exist). Damaged zips are skipped; ``report`` gets a line for each one."""
+    candidates = []  # (path, vecnormalize path, is final, step count from the name or None)
     final = run_dir / f"{env_name(env_id)}.zip"
     if final.is_file():
-        candidates.append((final.stat().st_mtime, final, run_dir / "vecnormalize.pkl"))
+        candidates.append((final, run_dir / "vecnormalize.pkl", True, None))
     for ckpt in run_dir.glob("rl_model_*_steps.zip"):
         steps = ckpt.stem.split("_")[-2]
-        vn = run_dir / f"rl_model_vecnormalize_{steps}_steps.pkl"
-        candidates.append((ckpt.stat().st_mtime, ckpt, vn))
+        if steps.isdigit():
+            vn = run_dir / f"rl_model_vecnormalize_{steps}_steps.pkl"
+            candidates.append((ckpt, vn, False, int(steps)))
     if not candidates:
-        raise FileNotFoundError(f"--resume: no model in {run_dir} (no final model, no checkpoint)")
-    _, model, vecnorm = max(candidates, key=lambda c: c[0])
-    return model, (vecnorm if vecnorm.is_file() else None)
+        raise RunError(f"--resume {run_dir}: no model (no final model, no checkpoint)")
+    good, bad = [], []
+    for path, vn, is_final, named in candidates:
+        steps, why = model_zip_problem(path)
+        (bad if why else good).append((path, vn, is_final, steps if steps is not None else named,
+                                       why))
+    if not good:
+        raise RunError(f"--resume {run_dir}: no loadable model: "
+                         + "; ".join(f"{p.name} ({why})" for p, _, _, _, why in bad))
+    path, vn, _, steps, _ = max(good, key=lambda c: (c[3], c[2], c[0].stat().st_mtime))
+    for bad_path, _, is_final, named, why in bad:
+        if is_final or named > steps:
+            kind = "checkpoint" if path != final else "model"
+            report(f"resume: {bad_path.name} is damaged ({why}); falling back to {path.name}, "
+                   f"the newest intact {kind}")
+        else:
+            report(f"resume: ignoring the damaged older {bad_path.name} ({why})")
+    return path, vn
 
 
-def _dump_yaml(path: Path, data: dict) -> None:
-    with open(path, "w") as f:
-        yaml.safe_dump(data, f, sort_keys=False)
+def _remove_stale_temp_files(run_dir: Path) -> None:
+    """Leftovers of a process killed while writing (``.<name>.<pid>.tmp`` of a dead pid)."""
+    from agents.callbacks import temp_file_pid
+
+    for path in run_dir.iterdir():
+        pid = temp_file_pid(path)
+        if pid is None:
+            continue
+        try:
+            os.kill(pid, 0)
+            continue  # that process still runs
+        except ProcessLookupError:
+            pass
+        except PermissionError:
+            continue
+        path.unlink(missing_ok=True)
 
 
 def _plain(value):
@@ -153,49 +441,62 @@ def _plain(value):
     return value
 
 
-@contextmanager
-def sigterm_as_interrupt():
-    """Treat SIGTERM like Ctrl-C (save and exit) while training, and make SIGINT raise
-    KeyboardInterrupt even where the launching shell ignored it (background jobs)."""
-
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-
+def _read_mapping(path: Path) -> dict:
+    """A run's YAML file as a mapping, or ``ValueError`` naming the file and what is wrong."""
     try:
-        previous = signal.signal(signal.SIGTERM, handler)
-        previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
-    except ValueError:  # not in the main thread
-        yield
-        return
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as err:
+        raise ValueError(f"{path}: cannot be read ({type(err).__name__}: {err})") from None
     try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-        signal.signal(signal.SIGINT, previous_int)
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ValueError(f"{path}: not valid YAML ({getattr(err, 'problem', None) or err}"
+                         f"{where})") from None
+    if data is None:
+        raise ValueError(f"{path}: the file is empty")
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: must be a mapping of fields, got a {type(data).__name__}")
+    return data
+
+
+def _check_saved_args(saved: dict, path: Path) -> None:
+    """The fields of a run's ``args.yml`` that the resume uses; ``ValueError`` names the field."""
+    from agents import ALGOS
+
+    for key in ("algo", "env", "seed", "n_timesteps"):
+        if key not in saved:
+            raise ValueError(f"{path}: field {key!r} is missing")
+    if saved["algo"] not in ALGOS:
+        raise ValueError(f"{path}: field algo is {saved['algo']!r}, not one of "
+                         f"{', '.join(sorted(ALGOS))}")
+    if not isinstance(saved["env"], str) or not saved["env"]:
+        raise ValueError(f"{path}: field env must be an env id, got {saved['env']!r}")
+    if not isinstance(saved.get("env_kwargs"), dict | type(None)):
+        raise ValueError(f"{path}: field env_kwargs must be a mapping, "
+                         f"got {saved['env_kwargs']!r}")
+    if "vec_env" in saved and saved["vec_env"] not in VEC_ENVS:
+        raise ValueError(f"{path}: field vec_env is {saved['vec_env']!r}, not one of "
+                         f"{', '.join(VEC_ENVS)}")
+    for attr, _, test, allowed in CLI_RANGES:
+        if attr in _NEVER_IF_NOT_POSITIVE:  # older runs wrote 0 for "never": any integer
+            test, allowed = _is_int, "an integer"
+        if attr in saved and attr not in RESUME_KEEP and not test(saved[attr]):
+            raise ValueError(f"{path}: field {attr} must be {allowed}, got {saved[attr]!r}")
+    if "residual" in saved:
+        saved["residual"] = check_residual(saved["residual"], f"{path}: field residual")
 
 
 # --- the run ----------------------------------------------------------------------------------
 def prepare(args: argparse.Namespace) -> dict[str, Any]:
-    """Resolve the arguments and hyperparameters of a new or resumed run (nothing is written)."""
+    """Resolve and check the arguments and hyperparameters of a new or resumed run; nothing is
+    written (``ValueError`` / ``FileNotFoundError`` with a one-line message)."""
     from agents import ALGOS
 
+    check_cli(args)
     if args.resume:
-        run_dir = Path(args.resume)
-        if not (run_dir / "args.yml").is_file():
-            raise SystemExit(f"--resume {run_dir}: not a run folder (no args.yml)")
-        with open(run_dir / "args.yml") as f:
-            saved = yaml.safe_load(f)
-        with open(run_dir / "config.yml") as f:
-            hp = yaml.safe_load(f)
-        for key in RESUME_KEEP:
-            saved[key] = getattr(args, key)
-        if args.n_timesteps > 0:
-            saved["n_timesteps"] = args.n_timesteps
-            hp["n_timesteps"] = args.n_timesteps
-        run_args = argparse.Namespace(**{**vars(args), **saved})
-        run_args.resume = str(run_dir)
-        validate(hp, run_args.algo, ALGOS[run_args.algo], f"{run_dir}/config.yml")
-        return {"args": run_args, "hp": hp, "run_dir": run_dir, "resume": True}
+        return _prepare_resume(args)
 
     hp = load_hyperparams(args.algo, args.env, path=args.conf_file)
     overrides = parse_key_values(args.hyperparams, "-params")
@@ -206,18 +507,51 @@ def prepare(args: argparse.Namespace) -> dict[str, Any]:
         hp["n_timesteps"] = args.n_timesteps
     if args.n_envs > 0:
         hp["n_envs"] = args.n_envs
-    source = args.conf_file or f"configs/{args.algo}.yml"
-    validate(hp, args.algo, ALGOS[args.algo], f"{source} (with -params)")
+    source = f"{args.conf_file or f'configs/{args.algo}.yml'} (with -params)"
+    validate(hp, args.algo, ALGOS[args.algo], source)
+    check_hyperparams(hp, source)
     if args.seed < 0:
-        args.seed = int(np.random.default_rng().integers(2**31 - 1))
+        args.seed = int(np.random.default_rng().integers(SEED_MAX))
     args.env_kwargs = merge_env_kwargs(hp.get("env_kwargs"),
                                        parse_key_values(args.env_kwargs, "--env-kwargs"))
-    args.residual = check_residual(hp.get("residual"), f"{source} (with -params): residual")
+    args.residual = check_residual(hp.get("residual"), f"{source}: residual")
     args.vec_env = resolve_vec_env(args.vec_env, args.env)
     args.n_timesteps = int(float(hp.get("n_timesteps", 100_000)))
     args.n_envs = int(hp.get("n_envs", 1))
+    n_actions = _probe_env(args.env, args.vec_env, args.env_kwargs,
+                           "--env-kwargs (over the recipe's env_kwargs)")
+    try:
+        split(hp, n_actions)  # builds schedules, torch classes, action noise
+    except (ValueError, TypeError, AttributeError) as err:
+        raise ValueError(f"{source}: {err}") from None
     run_dir = next_run_dir(args.log_folder, args.algo, args.env)
     return {"args": args, "hp": hp, "run_dir": run_dir, "resume": False}
+
+
+def _prepare_resume(args: argparse.Namespace) -> dict[str, Any]:
+    from agents import ALGOS
+
+    run_dir = Path(args.resume)
+    for name in ("args.yml", "config.yml"):
+        if not (run_dir / name).is_file():
+            raise ValueError(f"--resume {run_dir}: not a run folder (no {name})")
+    saved = _read_mapping(run_dir / "args.yml")
+    _check_saved_args(saved, run_dir / "args.yml")
+    hp = _read_mapping(run_dir / "config.yml")
+    for key in RESUME_KEEP:
+        saved[key] = getattr(args, key)
+    if args.n_timesteps > 0:
+        saved["n_timesteps"] = args.n_timesteps
+        hp["n_timesteps"] = args.n_timesteps
+    run_args = argparse.Namespace(**{**vars(args), **saved})
+    run_args.resume = str(run_dir)
+    source = f"{run_dir / 'config.yml'}"
+    validate(hp, run_args.algo, ALGOS[run_args.algo], source)
+    check_hyperparams(hp, source)
+    run_args.vec_env = resolve_vec_env(run_args.vec_env, run_args.env)
+    _probe_env(run_args.env, run_args.vec_env, run_args.env_kwargs or {},
+               f"{run_dir / 'args.yml'}: env_kwargs")
+    return {"args": run_args, "hp": hp, "run_dir": run_dir, "resume": True}
 
 
 def _log_interval(algo: str, kwargs: dict, n_envs: int) -> int:
@@ -230,38 +564,166 @@ def _log_interval(algo: str, kwargs: dict, n_envs: int) -> int:
 
 
 def train(args: argparse.Namespace) -> dict[str, Any]:
-    """Run training from parsed CLI arguments; return the summary dict."""
+    """Run training from parsed CLI arguments; return the summary dict.
+
+    Bad arguments end in ``SystemExit`` with a one-line message (before anything is written);
+    a third Ctrl-C ends it in ``SystemExit(130)`` (see the module docstring).
+    """
     import torch
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 
-    from agents import ALGOS, OFF_POLICY
-    from agents.callbacks import EpisodeInfoCallback, SuccessEvalCallback, WallTimeLimit
+    from agents.callbacks import INTERRUPTS
 
-    torch.set_num_threads(max(1, args.threads))
     try:
         plan = prepare(args)
     except (ValueError, FileNotFoundError) as err:
-        raise SystemExit(f"error: {err}") from err
-    args, hp, run_dir, resume = plan["args"], plan["hp"], plan["run_dir"], plan["resume"]
-    algo, env_id = args.algo, args.env
-    run_dir.mkdir(parents=True, exist_ok=True)
-    n_envs = int(hp.get("n_envs", 1))
+        raise SystemExit(f"error: {err}") from None
+    torch.set_num_threads(plan["args"].threads)
+    INTERRUPTS.install()
+    try:
+        return _train(plan, INTERRUPTS)
+    except KeyboardInterrupt:
+        run_dir = plan["run_dir"]
+        what = (f"{run_dir} keeps the files completed before (--resume continues from the "
+                "newest model in it)" if run_dir.is_dir() else "no run folder was kept")
+        print(f"\naborted ({INTERRUPTS.count} x {INTERRUPTS.signame or 'SIGINT'}): no final "
+              f"save; {what}", flush=True)
+        raise SystemExit(130) from None
+    finally:
+        INTERRUPTS.restore()
 
+
+def _normalize_kwargs(hp: dict) -> dict | None:
+    normalize = hp.get("normalize", False)
+    if not normalize:
+        return None
+    norm_kwargs = dict(normalize) if isinstance(normalize, dict) else {}
+    if "gamma" in hp:
+        norm_kwargs.setdefault("gamma", hp["gamma"])
+    return norm_kwargs
+
+
+def _train(plan: dict[str, Any], interrupts) -> dict[str, Any]:
+    from agents import OFF_POLICY
+    from agents.callbacks import StoppableCallbackList
+
+    args, hp, resume = plan["args"], plan["hp"], plan["resume"]
+    if resume:
+        run_dir = plan["run_dir"]
+        _remove_stale_temp_files(run_dir)
+    else:
+        run_dir, created = _create_run_dir(args.log_folder, args.algo, args.env)
+        plan["run_dir"] = run_dir
+    try:
+        model, venv, callbacks, eval_cb, budget = _setup(args, hp, run_dir, resume)
+    except BaseException as err:
+        if not resume:  # nothing of value yet: leave no folder behind
+            _remove_run_dir(created)
+        if isinstance(err, RunError):
+            raise SystemExit(f"error: {err}") from None
+        if isinstance(err, ValueError | TypeError | FileNotFoundError | AssertionError):
+            where = (f"--resume {run_dir}" if resume else
+                     f"cannot build the {args.algo} model (the recipe with -params)")
+            raise SystemExit(f"error: {where}: {type(err).__name__}: {err}") from None
+        raise
+    algo, env_id, n_envs = args.algo, args.env, int(hp.get("n_envs", 1))
+    _, kwargs = split(hp, int(np.prod(venv.action_space.shape)))
+
+    progress = args.progress if args.progress is not None else sys.stderr.isatty()
+    remaining = args.n_timesteps - model.num_timesteps
+    start_steps = model.num_timesteps
+    t0 = time.perf_counter()
+    print(f"run folder: {run_dir}  ({algo} on {env_id}, {n_envs} x {args.vec_env} env, "
+          f"seed {args.seed}, {remaining} steps to go)", flush=True)
+    if remaining > 0 and not interrupts.requested:
+        model.learn(
+            total_timesteps=remaining, callback=StoppableCallbackList(callbacks, interrupts),
+            progress_bar=progress, reset_num_timesteps=not resume,
+            tb_log_name=algo.upper(), log_interval=_log_interval(algo, kwargs, n_envs),
+        )
+    interrupted = interrupts.requested
+    signame = interrupts.signame
+    if interrupted:
+        print(f"\ninterrupted at {model.num_timesteps} steps ({signame}): saving", flush=True)
+    wall = time.perf_counter() - t0
+    _save(model, run_dir, env_id, algo in OFF_POLICY)
+    interrupts.saved = True  # from now on a signal only skips the final evaluation
+    steps_done = model.num_timesteps - start_steps
+    summary: dict[str, Any] = {
+        "run_dir": str(run_dir),
+        "algo": algo,
+        "env": env_id,
+        "seed": args.seed,
+        "timesteps": int(model.num_timesteps),
+        "target_timesteps": int(args.n_timesteps),
+        "session_steps": int(steps_done),
+        "wall_time_s": round(wall, 1),
+        "steps_per_s": round(steps_done / wall, 1) if wall > 0 else None,
+        "interrupted": interrupted,
+        "budget_reached": bool(budget and budget.reached),
+        "stopped_by": _stop_reason(signame if interrupted else None, budget, eval_cb, model,
+                                   args),
+    }
+    if eval_cb is not None and eval_cb.best_timestep is not None:
+        summary["best_eval_success"] = eval_cb.best_key[0]
+        summary["best_eval_return"] = eval_cb.best_key[1]
+        summary["best_eval_timestep"] = eval_cb.best_timestep
+        if eval_cb.evaluations_successes:
+            summary["last_eval_success"] = float(np.mean(eval_cb.evaluations_successes[-1]))
+    if not interrupts.requested and args.summary_episodes > 0:
+        try:
+            with interrupts.abortable():
+                summary["final_evaluation"] = _final_evaluation(model, venv, args,
+                                                                _normalize_kwargs(hp))
+        except KeyboardInterrupt:
+            print("\nfinal evaluation skipped (interrupted)", flush=True)
+    from agents.callbacks import write_file, yaml_writer
+
+    write_file(run_dir / "summary.yml", yaml_writer(_plain(_finite(summary))))
+    try:
+        venv.close()
+        if eval_cb is not None:
+            eval_cb.eval_env.close()
+    except (BrokenPipeError, EOFError):
+        pass
+    print_summary(summary)
+    return summary
+
+
+def _setup(args, hp: dict, run_dir: Path, resume: bool):
+    """The training env, the model (new or loaded) and the callbacks; writes args/config."""
+    from agents import ALGOS, OFF_POLICY
+    from agents.callbacks import (
+        AtomicCheckpointCallback,
+        EpisodeInfoCallback,
+        SuccessEvalCallback,
+        WallTimeLimit,
+        save_model,
+        write_files,
+        yaml_writer,
+    )
+
+    algo, env_id = args.algo, args.env
+    n_envs = int(hp.get("n_envs", 1))
     session = 0
     if resume:
         session = 1 + sum(1 for _ in run_dir.glob("resume*.monitor.csv"))
     monitor = run_dir / ("monitor.csv" if session == 0 else f"resume{session}.monitor.csv")
-
-    normalize = hp.get("normalize", False)
-    norm_kwargs = None
-    if normalize:
-        norm_kwargs = dict(normalize) if isinstance(normalize, dict) else {}
-        if "gamma" in hp:
-            norm_kwargs.setdefault("gamma", hp["gamma"])
+    norm_kwargs = _normalize_kwargs(hp)
 
     model_path = vecnorm_path = None
     if resume:
         model_path, vecnorm_path = latest_model(run_dir, env_id)
+        problem = vecnormalize_problem(vecnorm_path)
+        if problem is not None:
+            if norm_kwargs is not None and not args.fresh_normalization:
+                raise RunError(
+                    f"--resume {run_dir}: the run normalises (config.yml: normalize) but "
+                    f"{vecnorm_path.name}, the statistics of {model_path.name}, is {problem}; "
+                    "restore it, or pass --fresh-normalization to start new statistics")
+            if norm_kwargs is not None:
+                print(f"resume: {vecnorm_path.name} is {problem}; --fresh-normalization: "
+                      "starting new VecNormalize statistics")
+            vecnorm_path = None
     seed = args.seed
     residual = getattr(args, "residual", None)
     venv = make_venv(env_id, n_envs, args.vec_env, seed + 7919 * session, args.env_kwargs,
@@ -277,21 +739,25 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         buffer = run_dir / "replay_buffer.pkl"
         if algo in OFF_POLICY:
             if buffer.is_file() and model_path.name == f"{env_name(env_id)}.zip":
-                model.load_replay_buffer(str(buffer))
+                try:
+                    model.load_replay_buffer(str(buffer))
+                except Exception as err:  # a damaged pickle: train on, with an empty buffer
+                    print(f"resume: {buffer.name} is damaged ({type(err).__name__}: {err}); "
+                          "starting it empty")
             else:
                 print(f"resume: no replay buffer matching {model_path.name}; starting it empty")
         print(f"resume: {model_path} at {model.num_timesteps} steps -> {args.n_timesteps}")
         # the new total becomes the run's target for a later --resume
-        with open(run_dir / "args.yml") as f:
-            saved = yaml.safe_load(f)
+        saved = _read_mapping(run_dir / "args.yml")
         saved["n_timesteps"] = hp["n_timesteps"] = int(args.n_timesteps)
-        _dump_yaml(run_dir / "args.yml", saved)
-        _dump_yaml(run_dir / "config.yml", _plain(hp))
+        write_files([(run_dir / "config.yml", yaml_writer(_plain(hp))),
+                     (run_dir / "args.yml", yaml_writer(_plain(saved)))])
     else:
         model = ALGOS[algo](settings["policy"], venv, seed=seed, device=args.device,
                             tensorboard_log=str(run_dir / "tb"), verbose=args.verbose, **kwargs)
-        _dump_yaml(run_dir / "config.yml", _plain(hp))
-        _dump_yaml(run_dir / "args.yml", _plain({**vars(args), "run_dir": str(run_dir)}))
+        write_files([(run_dir / "config.yml", yaml_writer(_plain(hp))),
+                     (run_dir / "args.yml",
+                      yaml_writer(_plain({**vars(args), "run_dir": str(run_dir)})))])
     model.verbose = args.verbose
 
     callbacks = [EpisodeInfoCallback()]
@@ -306,12 +772,13 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             best_model_save_path=str(run_dir), log_path=str(run_dir), deterministic=True,
             stop_success=stop if stop > 0 else None,
             patience=getattr(args, "stop_patience", 2), verbose=args.verbose, warn=False,
+            save_fn=save_model,
         )
         if resume:
             eval_cb.restore(run_dir / "evaluations.npz")
         callbacks.append(eval_cb)
     if args.save_freq > 0:
-        callbacks.append(CheckpointCallback(
+        callbacks.append(AtomicCheckpointCallback(
             max(args.save_freq // n_envs, 1), str(run_dir), name_prefix="rl_model",
             save_vecnormalize=True, verbose=0,
         ))
@@ -319,65 +786,13 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     if args.max_minutes:
         budget = WallTimeLimit(60.0 * args.max_minutes)
         callbacks.append(budget)
-
-    progress = args.progress if args.progress is not None else sys.stderr.isatty()
-    remaining = args.n_timesteps - model.num_timesteps
-    start_steps = model.num_timesteps
-    t0 = time.perf_counter()
-    interrupted = False
-    print(f"run folder: {run_dir}  ({algo} on {env_id}, {n_envs} x {args.vec_env} env, "
-          f"seed {seed}, {remaining} steps to go)", flush=True)
-    if remaining > 0:
-        try:
-            with sigterm_as_interrupt():
-                model.learn(
-                    total_timesteps=remaining, callback=CallbackList(callbacks),
-                    progress_bar=progress, reset_num_timesteps=not resume,
-                    tb_log_name=algo.upper(), log_interval=_log_interval(algo, kwargs, n_envs),
-                )
-        except KeyboardInterrupt:
-            interrupted = True
-            print(f"\ninterrupted at {model.num_timesteps} steps: saving", flush=True)
-    wall = time.perf_counter() - t0
-    _save(model, run_dir, env_id, algo in OFF_POLICY)
-    steps_done = model.num_timesteps - start_steps
-    summary: dict[str, Any] = {
-        "run_dir": str(run_dir),
-        "algo": algo,
-        "env": env_id,
-        "seed": seed,
-        "timesteps": int(model.num_timesteps),
-        "target_timesteps": int(args.n_timesteps),
-        "session_steps": int(steps_done),
-        "wall_time_s": round(wall, 1),
-        "steps_per_s": round(steps_done / wall, 1) if wall > 0 else None,
-        "interrupted": interrupted,
-        "budget_reached": bool(budget and budget.reached),
-        "stopped_by": _stop_reason(interrupted, budget, eval_cb, model, args),
-    }
-    if eval_cb is not None and eval_cb.best_timestep is not None:
-        summary["best_eval_success"] = eval_cb.best_key[0]
-        summary["best_eval_return"] = eval_cb.best_key[1]
-        summary["best_eval_timestep"] = eval_cb.best_timestep
-        if eval_cb.evaluations_successes:
-            summary["last_eval_success"] = float(np.mean(eval_cb.evaluations_successes[-1]))
-    if not interrupted and args.summary_episodes > 0:
-        summary["final_evaluation"] = _final_evaluation(model, venv, args, norm_kwargs)
-    _dump_yaml(run_dir / "summary.yml", _plain(_finite(summary)))
-    try:
-        venv.close()
-        if eval_cb is not None:
-            eval_cb.eval_env.close()
-    except (BrokenPipeError, EOFError):
-        pass
-    print_summary(summary)
-    return summary
+    return model, venv, callbacks, eval_cb, budget
 
 
-def _stop_reason(interrupted, budget, eval_cb, model, args) -> str:
+def _stop_reason(signame, budget, eval_cb, model, args) -> str:
     """Which rule ended the session: the one-line answer of the end summary."""
-    if interrupted:
-        return "interrupted (Ctrl-C / SIGTERM)"
+    if signame:
+        return f"interrupted ({'Ctrl-C' if signame == 'SIGINT' else signame})"
     if eval_cb is not None and eval_cb.stopped_by_success:
         return (f"solved: success >= {eval_cb.stop_success:.0%} in {eval_cb.patience} "
                 f"consecutive evaluations of {eval_cb.n_eval_episodes} episodes")
@@ -397,16 +812,24 @@ def _finite(d):
 
 
 def _save(model, run_dir: Path, env_id: str, off_policy: bool) -> list[Path]:
-    files = [run_dir / f"{env_name(env_id)}.zip"]
-    model.save(str(files[0]))
-    if off_policy:
-        files.append(run_dir / "replay_buffer.pkl")
-        model.save_replay_buffer(str(files[-1]))
+    """The final save: replay buffer and VecNormalize statistics, then the model zip (the last
+    one moved into place), all crash-safe and with signals deferred."""
+    from agents.callbacks import (
+        model_writer,
+        replay_buffer_writer,
+        vecnormalize_writer,
+        write_files,
+    )
+
+    files = []
+    if off_policy and getattr(model, "replay_buffer", None) is not None:
+        files.append((run_dir / "replay_buffer.pkl", replay_buffer_writer(model)))
     vecnorm = find_vecnormalize(model.get_env())
     if vecnorm is not None:
-        files.append(run_dir / "vecnormalize.pkl")
-        vecnorm.save(str(files[-1]))
-    return files
+        files.append((run_dir / "vecnormalize.pkl", vecnormalize_writer(vecnorm)))
+    files.append((run_dir / f"{env_name(env_id)}.zip", model_writer(model)))
+    write_files(files)
+    return [path for path, _ in files]
 
 
 def _final_evaluation(model, train_env, args, norm_kwargs) -> dict:
@@ -446,7 +869,7 @@ def print_summary(summary: dict) -> None:
         lines.append(format_summary("  final model", s["final_evaluation"]))
     run_dir = Path(s["run_dir"])
     names = sorted(p.name + ("/" if p.is_dir() else "") for p in run_dir.iterdir()
-                   if not p.name.startswith("rl_model_"))
+                   if not p.name.startswith(("rl_model_", ".")))
     n_ckpt = len(list(run_dir.glob("rl_model_*_steps.zip")))
     lines += [
         f"  files in {run_dir}/: " + ", ".join(names) + f" and {n_ckpt} checkpoint(s)",

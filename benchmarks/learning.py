@@ -10,8 +10,11 @@ use), the same episodes as the PD+ and sliding-surface controllers.
 
 Printed, and written to ``<log-folder>/results.{csv,md,yml}``: per seed the success rate, the
 medians of the final position and attitude errors, delta-v and its ratio to PD+'s on the same
-episodes, settling time, steps trained, wall time and the rule that stopped the run; per
-algorithm the min / median success over seeds and how many seeds reached 95 %. The figure
+episodes, the mean over the episodes of delta-v / the episode's fuel floor (the convex
+fuel-optimal transfer of :mod:`agents.optimal`, solved once per episode and cached on disk;
+needs the ``opt`` extra, else n/a), settling time, steps trained, wall time and the rule that
+stopped the run; per algorithm the min / median success over seeds and how many seeds reached
+95 %. The controllers' rows include the MPC baseline when the ``opt`` extra is installed. The figure
 ``<log-folder>/learning_curves.png`` shows each seed's evaluated success rate against wall
 time and against steps (from the runs' ``evaluations.npz``).
 
@@ -44,18 +47,25 @@ sys.path.insert(0, str(ROOT))
 
 from agents import ALGOS, CONTROLLERS  # noqa: E402
 from agents.envs import DEFAULT_ENV, make_venv  # noqa: E402
-from agents.evaluate import evaluate, load_policy, read_run  # noqa: E402
+from agents.evaluate import evaluate, floor_ratios, load_policy, read_run  # noqa: E402
 
 EVAL_SEED = 100_000
 SOLVED = 0.95
 FIELDS = ("policy", "seed", "model", "success_rate", "final_position_error_median",
-          "final_attitude_error_median", "delta_v", "dv_ratio_pd", "settling_time",
-          "timesteps", "wall_s", "stopped_by")
+          "final_attitude_error_median", "delta_v", "dv_ratio_pd", "dv_ratio_floor",
+          "settling_time", "timesteps", "wall_s", "stopped_by")
+#: --floor-cache: where the fuel floors are cached (None: agents.optimal's default folder)
+FLOOR_CACHE = None
 
 
-def train_one(algo, seed, log_folder, env_id, extra):
-    """Run train.py; return (run folder, wall seconds, summary dict)."""
+def train_one(algo, seed, log_folder, env_id, extra, reuse=False):
+    """Run train.py; return (run folder, wall seconds, summary dict). With ``reuse``, a finished
+    run already in the log folder is taken instead (its wall time from its summary.yml)."""
     log = Path(log_folder) / algo / f"seed{seed}"
+    done = sorted(log.glob(f"{algo}/*/summary.yml"))
+    if reuse and done:
+        summary = yaml.safe_load(done[-1].read_text())
+        return done[-1].parent, float(summary["wall_time_s"]), summary
     cmd = [sys.executable, str(ROOT / "train.py"), "--algo", algo, "--env", env_id,
            "--seed", str(seed), "-f", str(log), "--threads", "1", "--summary-episodes", "0",
            "--no-progress", "--verbose", "0", *extra]
@@ -79,14 +89,16 @@ def evaluate_run(run_dir, which, episodes, env_id):
                          training=False, residual=args.get("residual"))
 
     model, venv, _ = load_policy(run_dir, factory, which)
-    summary, _, metrics = evaluate(model, venv)
+    summary, episodes, metrics = evaluate(model, venv)
+    summary.update(floor_ratios(episodes, metrics, venv, EVAL_SEED, FLOOR_CACHE))
     venv.close()
     return summary, metrics
 
 
 def evaluate_controller(name, episodes, env_id):
     venv = make_venv(env_id, episodes, "auto", EVAL_SEED)
-    summary, _, metrics = evaluate(CONTROLLERS[name](venv), venv)
+    summary, eps, metrics = evaluate(CONTROLLERS[name](venv), venv)
+    summary.update(floor_ratios(eps, metrics, venv, EVAL_SEED, FLOOR_CACHE))
     venv.close()
     return summary, metrics
 
@@ -117,12 +129,14 @@ def table_rows(results):
 
 
 def _row(summary, ratio):
-    return {k: summary.get(k) for k in FIELDS if k in summary} | {"dv_ratio_pd": ratio}
+    return {k: summary.get(k) for k in FIELDS if k in summary} | {
+        "dv_ratio_pd": ratio, "dv_ratio_floor": summary.get("delta_v_floor_ratio")}
 
 
 def markdown(rows, aggregates, header_lines):
     cols = ("policy", "seed", "model", "success", "final pos. err. [m]", "final att. err. [deg]",
-            "delta-v [m/s]", "/ PD+", "settling [s]", "steps", "wall [s]", "stopped by")
+            "delta-v [m/s]", "/ PD+", "/ floor", "settling [s]", "steps", "wall [s]",
+            "stopped by")
     lines = [*header_lines, "", "| " + " | ".join(cols) + " |",
              "|" + "---|" * len(cols)]
     for r in rows:
@@ -130,15 +144,18 @@ def markdown(rows, aggregates, header_lines):
             str(r["policy"]), str(r["seed"]), str(r["model"]),
             _fmt(r.get("success_rate"), ".0%"), _fmt(r.get("final_position_error_median"), ".3g"),
             _fmt(r.get("final_attitude_error_median"), ".3g"), _fmt(r.get("delta_v"), ".3f"),
-            _fmt(r.get("dv_ratio_pd"), ".2f"), _fmt(r.get("settling_time"), ".0f"),
+            _fmt(r.get("dv_ratio_pd"), ".2f"), _fmt(r.get("dv_ratio_floor"), ".2f"),
+            _fmt(r.get("settling_time"), ".0f"),
             str(r.get("timesteps", "")), str(r.get("wall_s", "")),
             str(r.get("stopped_by", "")).split(":")[0]]) + " |")
     lines += ["", "| policy | model | seeds | >= 95 % | min success | median success | "
-              "mean delta-v / PD+ | max wall [s] | mean steps |", "|" + "---|" * 9]
+              "mean delta-v / PD+ | mean delta-v / floor | max wall [s] | mean steps |",
+              "|" + "---|" * 10]
     for a in aggregates:
         lines.append(f"| {a['algo']} | {a['model']} | {a['seeds']} | {a['solved']} | "
                      f"{a['min_success']:.0%} | {a['median_success']:.0%} | "
-                     f"{a['mean_dv_ratio']:.2f} | {a['max_wall_s']:.0f} | {a['mean_steps']:.0f} |")
+                     f"{a['mean_dv_ratio']:.2f} | {_fmt(a.get('mean_dv_ratio_floor'), '.2f')} | "
+                     f"{a['max_wall_s']:.0f} | {a['mean_steps']:.0f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -153,10 +170,18 @@ def aggregate(results):
                 "solved": int(np.sum(succ >= SOLVED)), "min_success": float(succ.min()),
                 "median_success": float(np.median(succ)),
                 "mean_dv_ratio": float(np.mean([r[which]["row"]["dv_ratio_pd"] for r in runs])),
+                "mean_dv_ratio_floor": _mean_or_none(
+                    [r[which]["row"].get("dv_ratio_floor") for r in runs]),
                 "max_wall_s": float(max(r["wall_s"] for r in runs)),
                 "mean_steps": float(np.mean([r["timesteps"] for r in runs])),
             })
     return out
+
+
+def _mean_or_none(values):
+    v = np.array([x for x in values if x is not None], dtype=float)
+    v = v[np.isfinite(v)]
+    return float(np.mean(v)) if len(v) else None
 
 
 def plot_curves(results, path):
@@ -201,13 +226,20 @@ def main(argv=None):
     p.add_argument("--jobs", type=int, default=1, help="training runs at a time")
     p.add_argument("--env", default=DEFAULT_ENV)
     p.add_argument("-f", "--log-folder", type=Path, default=Path("logs/benchmark"))
+    p.add_argument("--reuse", action="store_true",
+                   help="evaluate a finished run of the same algo and seed already in the log "
+                        "folder instead of training again (wall time: train.py's own)")
     p.add_argument("--merge", nargs="+", type=Path, default=None, metavar="RESULTS_YML",
                    help="no training: merge the results.yml of earlier invocations (same "
                         "episodes, e.g. seeds run by several processes) into one table")
+    p.add_argument("--floor-cache", type=Path, default=None,
+                   help="folder of the cached fuel floors (default: agents.optimal's)")
     p.add_argument("--train-args", nargs=argparse.REMAINDER, default=[],
                    help="passed on to train.py (e.g. -n 30000); none: the README command")
     args = p.parse_args(argv)
     args.log_folder.mkdir(parents=True, exist_ok=True)
+    global FLOOR_CACHE
+    FLOOR_CACHE = args.floor_cache
     if args.merge:
         return merge(args.merge, args.log_folder)
 
@@ -224,7 +256,11 @@ def main(argv=None):
                "train_args": args.train_args, "baselines": {}, "runs": []}
     pd_metrics = None
     for name in CONTROLLERS:
-        summary, metrics = evaluate_controller(name, args.episodes, args.env)
+        try:
+            summary, metrics = evaluate_controller(name, args.episodes, args.env)
+        except ImportError as err:  # the mpc needs the opt extra
+            print(f"  {name}: skipped ({err})", flush=True)
+            continue
         if name == "pd":
             pd_metrics = metrics
         results["baselines"][name] = {"summary": summary, "metrics": metrics}
@@ -236,7 +272,7 @@ def main(argv=None):
     def one(job):
         algo, seed = job
         run_dir, wall, summary = train_one(algo, seed, args.log_folder, args.env,
-                                           args.train_args)
+                                           args.train_args, args.reuse)
         entry = {"algo": algo, "seed": seed, "run_dir": str(run_dir), "wall_s": wall,
                  "timesteps": summary["timesteps"], "stopped_by": summary.get("stopped_by", "")}
         for which in ("best", "final"):

@@ -62,3 +62,39 @@ def sac_run(tmp_path_factory):
     assert out.returncode == 0, out.stdout + out.stderr
     (run_dir,) = (logs / "sac").iterdir()
     return run_dir
+
+
+def train_args(algo, log_folder, n=300, *extra, params=()):
+    """``train_cmd`` as the argv of an in-process ``agents.train.main`` call."""
+    return train_cmd(algo, log_folder, n, *extra, params=params)[2:]
+
+
+def resume_args(run_dir, total, *extra):
+    return ["--resume", str(run_dir), "-n", str(total), "--no-progress", "--verbose", "0",
+            "--summary-episodes", "0", *extra]
+
+
+def assert_run_intact(run_dir: Path) -> None:
+    """Every file of a run folder is complete: each zip is a loadable SB3 model zip, each pickle
+    unpickles, each YAML file is a mapping, evaluations.npz loads, no temporary file is left."""
+    import pickle
+
+    import numpy as np
+    import yaml
+
+    from agents.callbacks import is_temp_file
+    from agents.train import model_zip_problem
+
+    names = [p.name for p in run_dir.iterdir()]
+    assert not [n for n in names if is_temp_file(run_dir / n) or n.endswith(".tmp")], names
+    for path in run_dir.glob("*.zip"):
+        _, why = model_zip_problem(path)
+        assert why is None, (path.name, why)
+    for path in run_dir.glob("*.pkl"):
+        with open(path, "rb") as f:
+            pickle.load(f)
+    for path in run_dir.glob("*.yml"):
+        assert isinstance(yaml.safe_load(path.read_text()), dict), path.name
+    if (run_dir / "evaluations.npz").exists():
+        with np.load(run_dir / "evaluations.npz") as data:
+            assert len(data["timesteps"]) == len(data["results"])

@@ -28,7 +28,7 @@ def _episode(ctrl_cls, seed=0, steps=None, **kwargs):
     return info, np.array(errors)
 
 
-@pytest.mark.parametrize("name", sorted(CONTROLLERS))
+@pytest.mark.parametrize("name", ["pd", "smc"])  # mpc: tests/agents/test_optimal.py
 def test_controller_succeeds_on_default_task(name):
     info, _ = _episode(CONTROLLERS[name], seed=0)
     assert info["is_success"], info

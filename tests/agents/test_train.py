@@ -1,19 +1,26 @@
-"""train.py end to end, in subprocesses: every algorithm, the run folder, Ctrl-C and resume."""
+"""train.py end to end, in subprocesses: every algorithm, the run folder; the one-line errors of
+bad command-line values and of damaged run folders given to --resume (Ctrl-C: test_interrupt.py).
+"""
 
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
-import sys
-import time
+import shutil
+import zipfile
 
 import pytest
 import yaml
 
 from agents import ALGOS
+from agents.train import main
 
-from .conftest import ROOT, run, saved_timesteps, train_cmd
+from .conftest import (
+    assert_run_intact,
+    resume_args,
+    run,
+    saved_timesteps,
+    train_args,
+    train_cmd,
+)
 
 
 @pytest.mark.parametrize("algo", sorted(ALGOS))
@@ -76,38 +83,213 @@ def test_tensorboard_has_reward_terms_and_success(tmp_path):
         assert tag in tags, sorted(tags)
 
 
-def test_interrupt_saves_and_resume_continues(tmp_path):
-    """SIGINT (Ctrl-C) mid-run saves model and buffer; --resume continues the step count."""
-    cmd = train_cmd("sac", tmp_path, 1_000_000, "--eval-freq", "-1")
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
-    run_dir = tmp_path / "sac" / "Formation6DOF-v0_1"
-    deadline = time.time() + 120
-    while not list(run_dir.glob("rl_model_*_steps.zip")):
-        assert proc.poll() is None, proc.communicate()
-        assert time.time() < deadline, "no checkpoint within 120 s"
-        time.sleep(0.2)
-    proc.send_signal(signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=120)
-    assert proc.returncode == 0, stdout[-2000:] + stderr[-2000:]
-    assert "interrupted at" in stdout
-    final = run_dir / "Formation6DOF-v0.zip"
-    steps = saved_timesteps(final)
-    assert 200 <= steps < 1_000_000
-    assert (run_dir / "replay_buffer.pkl").is_file()
+# --- bad command-line values: one line naming the flag, nothing written --------------------------
+BAD_CLI = [
+    (["-n", "-5"], "-n must be a positive integer, or -1"),
+    (["-n", "0"], "-n must be a positive integer, or -1"),
+    (["--max-minutes", "-1"], "--max-minutes must be a number of minutes > 0"),
+    (["--max-minutes", "0"], "--max-minutes must be a number of minutes > 0"),
+    (["--n-envs", "0"], "--n-envs must be a positive integer, or -1"),
+    (["--eval-freq", "0"], "--eval-freq must be a positive integer, or -1"),
+    (["--save-freq", "-2"], "--save-freq must be a positive integer, or -1"),
+    (["--eval-episodes", "0"], "--eval-episodes must be an integer >= 1"),
+    (["--stop-success", "1.5"], "--stop-success must be a number in [0, 1]"),
+    (["--stop-success", "-0.1"], "--stop-success must be a number in [0, 1]"),
+    (["--stop-patience", "0"], "--stop-patience must be an integer >= 1"),
+    (["--threads", "0"], "--threads must be an integer >= 1"),
+    (["--summary-episodes", "-1"], "--summary-episodes must be an integer >= 0"),
+    (["--seed", "-3"], "--seed must be an integer in [0, 2147483647], or -1"),
+    (["-params", "batch_size:0"], "batch_size must be an integer >= 1, got 0"),
+    (["-params", "batch_size:32.5"], "batch_size must be an integer >= 1"),
+    (["-params", "learning_rate:0"], "learning_rate must be a number > 0"),
+    (["-params", "learning_rate:lin_-1"], "learning_rate must be a number > 0"),
+    (["-params", "buffer_size:0"], "buffer_size must be an integer >= 1"),
+    (["-params", "gamma:0"], "gamma must be a number in (0, 1]"),
+    (["-params", "gamma:1.01"], "gamma must be a number in (0, 1]"),
+    (["-params", "n_steps:0"], "n_steps must be an integer >= 1"),
+    (["-params", "train_freq:0"], "train_freq must be an integer >= 1"),
+    (["-params", "train_freq:[4, steps]"], "train_freq must be an integer >= 1"),
+    (["-params", "gradient_steps:0"], "gradient_steps must be an integer >= 1, or -1"),
+    (["-params", "tau:2"], "tau must be a number in (0, 1]"),
+    (["-params", "learning_starts:-1"], "learning_starts must be an integer >= 0"),
+    (["-params", "noise_type:pink"], "noise_type must be 'normal' or 'ornstein-uhlenbeck'"),
+]
 
-    target = steps + 300
-    out = run([sys.executable, str(ROOT / "train.py"), "--resume", str(run_dir), "-n",
-               str(target), "--no-progress", "--summary-episodes", "0"])
-    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
-    assert f"at {steps} steps -> {target}" in out.stdout
-    assert "starting it empty" not in out.stdout  # the replay buffer came back
-    assert target <= saved_timesteps(final) < target + 2
-    from stable_baselines3.common.save_util import load_from_pkl
 
-    buffer = load_from_pkl(str(run_dir / "replay_buffer.pkl"))
-    assert buffer.size() * buffer.n_envs >= target  # old and new transitions
-    assert (run_dir / "resume1.monitor.csv").is_file()
-    assert len(list((run_dir / "tb").iterdir())) == 1  # the same TensorBoard run continues
-    ckpts = sorted(int(p.stem.split("_")[-2]) for p in run_dir.glob("rl_model_*_steps.zip"))
-    assert ckpts[-1] > steps
+@pytest.mark.parametrize(("flags", "message"), BAD_CLI, ids=[" ".join(f) for f, _ in BAD_CLI])
+def test_bad_cli_value_is_one_line_naming_the_flag(tmp_path, capsys, flags, message):
+    with pytest.raises(SystemExit) as exc:
+        main(train_args("sac", tmp_path, 100, *flags))
+    text = str(exc.value)
+    assert text.startswith("error: ") and message in text and "\n" not in text, text
+    if flags[0] == "-params":
+        assert "configs/sac.yml (with -params)" in text
+    assert not (tmp_path / "sac").exists()  # checked before the run folder is made
+
+
+def test_ppo_hyperparameter_ranges(tmp_path):
+    for value, message in (("n_epochs:0", "n_epochs must be an integer >= 1"),
+                           ("gae_lambda:1.5", "gae_lambda must be a number in [0, 1]"),
+                           ("clip_range:0", "clip_range must be a number > 0"),
+                           ("max_grad_norm:-1", "max_grad_norm must be a number > 0")):
+        with pytest.raises(SystemExit, match=message.replace("[", r"\[").replace("]", r"\]")):
+            main(train_args("ppo", tmp_path, 100, params=[value]))
+    assert not (tmp_path / "ppo").exists()
+
+
+def test_minus_one_keeps_the_configs_values(tmp_path):
+    conf = tmp_path / "sac.yml"
+    conf.write_text("Formation6DOF-v0:\n  n_timesteps: 64\n  n_envs: 2\n")
+    args = train_args("sac", tmp_path, -1, "--n-envs", "-1", "--eval-freq", "-1",
+                      "--save-freq", "-1", "--summary-episodes", "0", "--conf-file", str(conf))
+    summary = main(args)
+    assert summary["target_timesteps"] == 64 and summary["timesteps"] >= 64
+    config = yaml.safe_load((tmp_path / "sac" / "Formation6DOF-v0_1" / "config.yml").read_text())
+    assert config["n_envs"] == 2
+
+
+@pytest.mark.parametrize(("extra", "params", "message"), [
+    (["--env-kwargs", "task:{success_position: -1}"], [], "--env-kwargs"),
+    (["--env-kwargs", "no_such_kwarg:1"], [], "no_such_kwarg"),
+    ([], ["policy_kwargs:{net_arch: abc}"], "cannot build the sac model"),
+    ([], ["policy_kwargs:{no_such_kwarg: 1}"], "no_such_kwarg"),
+    ([], ["policy_kwargs:{activation_fn: nope}"], "activation_fn"),
+])
+def test_rejected_env_or_model_value_leaves_no_run_folder(tmp_path, extra, params, message):
+    """Rejected by the env or by the algorithm: one line, and no (empty) run folder stays."""
+    with pytest.raises(SystemExit) as exc:
+        main(train_args("sac", tmp_path, 100, *extra, params=params))
+    text = str(exc.value)
+    assert text.startswith("error: ") and message in text and "\n" not in text, text
+    assert not (tmp_path / "sac").exists()
+
+
+# --- damaged run folders given to --resume ---------------------------------------------------
+@pytest.fixture
+def run_copy(sac_run, tmp_path):
+    """A copy of the finished SAC run (400 steps, checkpoints at 200 and 400), to damage."""
+    copy = tmp_path / "run"
+    shutil.copytree(sac_run, copy)
+    return copy
+
+
+def _truncate(path, keep=0.5):
+    data = path.read_bytes()
+    path.write_bytes(data[: int(len(data) * keep)])
+
+
+def _resume_error(run_dir, *extra):
+    with pytest.raises(SystemExit) as exc:
+        main(resume_args(run_dir, 500, *extra))
+    text = str(exc.value)
+    assert text.startswith("error: ") and "\n" not in text, text
+    return text
+
+
+def test_resume_falls_back_from_a_truncated_final_model(run_copy, capsys):
+    """The truncated final zip (SB3 itself: 'AssertionError: No data found') is skipped with
+    one line; the run continues from the newest intact checkpoint."""
+    final = run_copy / "Formation6DOF-v0.zip"
+    _truncate(final)
+    (run_copy / "rl_model_400_steps.zip").unlink()  # the final one's twin: fall back further
+    summary = main(resume_args(run_copy, 300))
+    out = capsys.readouterr().out
+    assert ("resume: Formation6DOF-v0.zip is damaged (not a complete" in out
+            and "falling back to rl_model_200_steps.zip, the newest intact checkpoint" in out)
+    assert "rl_model_200_steps.zip at 200 steps -> 300" in out
+    assert summary["timesteps"] >= 300 and saved_timesteps(final) == summary["timesteps"]
+    assert_run_intact(run_copy)
+
+
+def test_resume_skips_a_zip_with_a_corrupt_member(run_copy, capsys):
+    final = run_copy / "Formation6DOF-v0.zip"
+    with zipfile.ZipFile(final) as zf:
+        info = zf.getinfo("policy.pth")
+    data = bytearray(final.read_bytes())
+    middle = info.header_offset + 30 + len(info.filename) + info.compress_size // 2
+    data[middle] ^= 0xFF  # a flipped byte inside policy.pth: the CRC no longer checks out
+    final.write_bytes(bytes(data))
+    main(resume_args(run_copy, 500))
+    out = capsys.readouterr().out
+    assert "Formation6DOF-v0.zip is damaged (member policy.pth is corrupt)" in out
+    assert "falling back to rl_model_400_steps.zip" in out
+
+
+def test_resume_without_any_loadable_model(run_copy):
+    for path in run_copy.glob("*.zip"):
+        if path.name != "best_model.zip":
+            _truncate(path)
+    text = _resume_error(run_copy)
+    assert "no loadable model" in text and "Formation6DOF-v0.zip" in text
+    assert "rl_model_200_steps.zip" in text and "rl_model_400_steps.zip" in text
+
+
+def test_resume_refuses_missing_vecnormalize(run_copy, capsys):
+    (run_copy / "vecnormalize.pkl").unlink()
+    text = _resume_error(run_copy)
+    assert "vecnormalize.pkl" in text and "missing" in text and "--fresh-normalization" in text
+    summary = main(resume_args(run_copy, 500, "--fresh-normalization"))
+    assert "starting new VecNormalize statistics" in capsys.readouterr().out
+    assert summary["timesteps"] >= 500 and (run_copy / "vecnormalize.pkl").is_file()
+
+
+def test_resume_refuses_damaged_vecnormalize(run_copy):
+    _truncate(run_copy / "vecnormalize.pkl")
+    text = _resume_error(run_copy)
+    assert "vecnormalize.pkl" in text and "damaged" in text and "--fresh-normalization" in text
+
+
+@pytest.mark.parametrize(("name", "content", "message"), [
+    ("args.yml", "", "args.yml: the file is empty"),
+    ("args.yml", "algo: [unclosed\n", "args.yml: not valid YAML"),
+    ("args.yml", "- just\n- a list\n", "args.yml: must be a mapping"),
+    ("config.yml", "", "config.yml: the file is empty"),
+])
+def test_resume_reports_a_damaged_file(run_copy, name, content, message):
+    (run_copy / name).write_text(content)
+    assert message in _resume_error(run_copy)
+
+
+@pytest.mark.parametrize(("field", "value", "message"), [
+    ("algo", "dqn", "field algo is 'dqn', not one of a2c, ddpg, ppo, sac, td3, tqc"),
+    ("seed", "abc", "field seed must be an integer"),
+    ("n_envs", 0, "field n_envs must be a positive integer"),
+    ("env_kwargs", "oops", "field env_kwargs must be a mapping"),
+    ("env", None, "field env must be an env id"),
+])
+def test_resume_reports_a_bad_args_field(run_copy, field, value, message):
+    args = yaml.safe_load((run_copy / "args.yml").read_text())
+    args[field] = value
+    (run_copy / "args.yml").write_text(yaml.safe_dump(args))
+    text = _resume_error(run_copy)
+    assert "args.yml" in text and message in text, text
+
+
+def test_resume_reports_missing_args_field_and_bad_config_value(run_copy):
+    args = yaml.safe_load((run_copy / "args.yml").read_text())
+    config = yaml.safe_load((run_copy / "config.yml").read_text())
+    (run_copy / "args.yml").write_text(yaml.safe_dump({k: v for k, v in args.items()
+                                                       if k != "seed"}))
+    assert "args.yml: field 'seed' is missing" in _resume_error(run_copy)
+    (run_copy / "args.yml").write_text(yaml.safe_dump(args))
+    (run_copy / "config.yml").write_text(yaml.safe_dump({**config, "batch_size": 0}))
+    text = _resume_error(run_copy)
+    assert "config.yml: batch_size must be an integer >= 1, got 0" in text
+    (run_copy / "config.yml").write_text(yaml.safe_dump({**config, "learnig_rate": 0.1}))
+    assert "config.yml: unknown hyperparameter 'learnig_rate'" in _resume_error(run_copy)
+
+
+def test_resume_of_a_folder_that_is_no_run(tmp_path):
+    assert "not a run folder (no args.yml)" in _resume_error(tmp_path)
+
+
+def test_resume_removes_stale_temporary_files(run_copy):
+    """A process killed with SIGKILL while writing leaves a hidden temporary file; the old file
+    beside it is whole and the next --resume removes the leftover."""
+    stale = run_copy / ".Formation6DOF-v0.zip.999999999.tmp"
+    stale.write_bytes(b"PK\x03\x04 half a zip")
+    scratch = run_copy / ".evaluations.999999999.sb3.npz"  # SB3's own evaluations write
+    scratch.write_bytes(b"PK")
+    main(resume_args(run_copy, 500))
+    assert not stale.exists() and not scratch.exists()
+    assert_run_intact(run_copy)
