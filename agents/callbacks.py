@@ -355,6 +355,8 @@ class SuccessEvalCallback(EvalCallback):
             raise ValueError(f"patience must be >= 1, got {patience!r}")
         kwargs.pop("callback_on_new_best", None)
         super().__init__(eval_env, best_model_save_path=None, **kwargs)
+        # the parent's return-only "best" would only print a misleading "New best mean reward!"
+        self.best_mean_reward = float("inf")
         self.save_dir = None if best_model_save_path is None else Path(best_model_save_path)
         self.stop_success = stop_success
         self.patience = int(patience)
@@ -433,6 +435,7 @@ class SuccessEvalCallback(EvalCallback):
         """Continue the history of ``evaluations.npz`` after a resume: the best key and the
         solved streak are recomputed from it."""
         restore_eval_history(self, npz_path)
+        self.best_mean_reward = float("inf")
         path = Path(npz_path)
         if path.is_file():
             with np.load(path) as data:
