@@ -771,6 +771,9 @@ def check_action(action, n, *, single=False):
     grad or lives on a GPU: pass ``action.detach().cpu().numpy()``). Finiteness is checked by
     :func:`step` (see :func:`nonfinite_action_message`).
     """
+    if (not single and type(action) is np.ndarray and action.dtype == np.float64
+            and action.shape == (n, 6)):
+        return action  # already checked (the adapters check before core.step): the hot path
     shape = "(6,)" if single else f"({n}, 6)"
     a = np.asarray(_real_array(action, "action", shape), dtype=np.float64)
     if a.shape != (n, 6) or single:
