@@ -389,10 +389,7 @@ class SuccessEvalCallback(EvalCallback):
             self._wall_offset + time.perf_counter() - getattr(self, "_t0", time.perf_counter()))
         if self.log_path is not None:
             self._write_log()
-        success = (float(np.mean(self.evaluations_successes[-1]))
-                   if len(self.evaluations_successes) == len(self.evaluations_timesteps)
-                   else float("nan"))
-        key = (0.0 if np.isnan(success) else success, float(np.mean(self.evaluations_results[-1])))
+        success, key = self._ranking(len(self.evaluations_timesteps) - 1)
         if key > self.best_key:
             self.best_key = key
             self.best_timestep = int(self.num_timesteps)
@@ -409,6 +406,14 @@ class SuccessEvalCallback(EvalCallback):
                       "consecutive evaluations; stopping")
             return False
         return continue_training
+
+    def _ranking(self, k: int) -> tuple[float, tuple[float, float]]:
+        """(success rate or NaN when the env reports none, the ranking key (success, return))
+        of evaluation k."""
+        have = len(self.evaluations_successes) == len(self.evaluations_timesteps)
+        success = float(np.mean(self.evaluations_successes[k])) if have else float("nan")
+        mean_return = float(np.mean(self.evaluations_results[k]))
+        return success, (0.0 if np.isnan(success) else success, mean_return)
 
     def _write_log(self) -> None:
         """``evaluations.npz`` as SB3 writes it, plus ``wall_time`` [s] of each evaluation
@@ -446,11 +451,8 @@ class SuccessEvalCallback(EvalCallback):
         finite = [t for t in self.evaluations_wall_time if np.isfinite(t)]
         self._wall_offset = max(finite) if finite else 0.0
         self.best_key, self.best_timestep, self.solved_streak = (-np.inf, -np.inf), None, 0
-        for k, (t, results) in enumerate(zip(self.evaluations_timesteps,
-                                             self.evaluations_results)):
-            success = (float(np.mean(self.evaluations_successes[k]))
-                       if k < len(self.evaluations_successes) else float("nan"))
-            key = (0.0 if np.isnan(success) else success, float(np.mean(results)))
+        for k, t in enumerate(self.evaluations_timesteps):
+            success, key = self._ranking(k)
             if key > self.best_key:
                 self.best_key, self.best_timestep = key, int(t)
             solved = self.stop_success is not None and success >= self.stop_success
