@@ -602,73 +602,31 @@ def _normalize_kwargs(hp: dict) -> dict | None:
     return norm_kwargs
 
 
-def _train(plan: dict[str, Any], interrupts) -> dict[str, Any]:
-    from agents import OFF_POLICY
-    from agents.callbacks import StoppableCallbackList
+def _train(plan: dict[str, Any], interrupts, extra_callbacks=None) -> dict[str, Any]:
+    """Set up, train, save and evaluate the run of ``plan`` (:func:`prepare`); return the summary.
 
-    args, hp, resume = plan["args"], plan["hp"], plan["resume"]
-    if resume:
-        run_dir = plan["run_dir"]
-        _remove_stale_temp_files(run_dir)
-    else:
-        run_dir, created = _create_run_dir(args.log_folder, args.algo, args.env)
-        plan["run_dir"] = run_dir
-    try:
-        model, venv, callbacks, eval_cb, budget = _setup(args, hp, run_dir, resume)
-    except BaseException as err:
-        if not resume:  # nothing of value yet: leave no folder behind
-            _remove_run_dir(created)
-        if isinstance(err, RunError):
-            raise SystemExit(f"error: {err}") from None
-        if isinstance(err, ValueError | TypeError | FileNotFoundError | AssertionError):
-            where = (f"--resume {run_dir}" if resume else
-                     f"cannot build the {args.algo} model (the recipe with -params)")
-            raise SystemExit(f"error: {where}: {type(err).__name__}: {err}") from None
-        raise
-    algo, env_id, n_envs = args.algo, args.env, int(hp.get("n_envs", 1))
-    _, kwargs = split(hp, int(np.prod(venv.action_space.shape)))
-
-    progress = args.progress if args.progress is not None else sys.stderr.isatty()
-    remaining = args.n_timesteps - model.num_timesteps
+    ``extra_callbacks(eval_cb)`` (optional) returns callbacks that run after the evaluation
+    callback ``eval_cb`` (None without evaluations), e.g. a sweep's trial reporter; one with a
+    ``stop_reason`` string set names the rule that ended the run in the summary.
+    """
+    run_dir, created = _open_run_dir(plan)
+    model, venv, callbacks, eval_cb, budget = _setup_or_exit(plan, run_dir, created)
+    if extra_callbacks is not None:
+        callbacks = [*callbacks, *extra_callbacks(eval_cb)]
+    args, hp = plan["args"], plan["hp"]
     start_steps = model.num_timesteps
-    t0 = time.perf_counter()
-    print(f"run folder: {run_dir}  ({algo} on {env_id}, {n_envs} x {args.vec_env} env, "
-          f"seed {args.seed}, {remaining} steps to go)", flush=True)
-    if remaining > 0 and not interrupts.requested:
-        model.learn(
-            total_timesteps=remaining, callback=StoppableCallbackList(callbacks, interrupts),
-            progress_bar=progress, reset_num_timesteps=not resume,
-            tb_log_name=algo.upper(), log_interval=_log_interval(algo, kwargs, n_envs),
-        )
-    interrupted = interrupts.requested
-    signame = interrupts.signame
+    wall = _learn(plan, model, venv, callbacks, interrupts)
+    interrupted, signame = interrupts.requested, interrupts.signame
     if interrupted:
         print(f"\ninterrupted at {model.num_timesteps} steps ({signame}): saving", flush=True)
-    wall = time.perf_counter() - t0
-    _save(model, run_dir, env_id, algo in OFF_POLICY)
+    from agents import OFF_POLICY
+
+    _save(model, run_dir, args.env, args.algo in OFF_POLICY)
     interrupts.saved = True  # from now on a signal only skips the final evaluation
-    steps_done = model.num_timesteps - start_steps
-    summary: dict[str, Any] = {
-        "run_dir": str(run_dir),
-        "algo": algo,
-        "env": env_id,
-        "seed": args.seed,
-        "timesteps": int(model.num_timesteps),
-        "target_timesteps": int(args.n_timesteps),
-        "session_steps": int(steps_done),
-        "wall_time_s": round(wall, 1),
-        "steps_per_s": round(steps_done / wall, 1) if wall > 0 else None,
-        "interrupted": interrupted,
-        "budget_reached": bool(budget and budget.reached),
-        "stopped_by": _stop_reason(signame if interrupted else None, budget, eval_cb, model,
-                                   args),
-    }
-    if eval_cb is not None and eval_cb.best_timestep is not None:
-        summary["best_eval_success"] = eval_cb.best_key[0]
-        summary["best_eval_return"] = eval_cb.best_key[1]
-        summary["best_eval_timestep"] = eval_cb.best_timestep
-        if eval_cb.evaluations_successes:
-            summary["last_eval_success"] = float(np.mean(eval_cb.evaluations_successes[-1]))
+    stopped_by = _stop_reason(signame if interrupted else None, budget, eval_cb, model, args,
+                              callbacks)
+    summary = _run_summary(args, run_dir, model, start_steps, wall, interrupted, budget,
+                           stopped_by, eval_cb)
     if not interrupts.requested and args.summary_episodes > 0:
         try:
             with interrupts.abortable():
@@ -679,93 +637,214 @@ def _train(plan: dict[str, Any], interrupts) -> dict[str, Any]:
     from agents.callbacks import write_file, yaml_writer
 
     write_file(run_dir / "summary.yml", yaml_writer(_plain(_finite(summary))))
+    _close(venv, eval_cb)
+    print_summary(summary)
+    return summary
+
+
+def _open_run_dir(plan: dict[str, Any]) -> tuple[Path, list[Path]]:
+    """The run folder of ``plan`` and the folders created for it (none for a resume): the next
+    ``<env>_<N>`` of a new run, or ``plan["run_dir"]`` itself when ``plan["fixed_run_dir"]``
+    (a sweep's trial folder; an existing one is an error)."""
+    run_dir = plan["run_dir"]
+    if plan["resume"]:
+        _remove_stale_temp_files(run_dir)
+        return run_dir, []
+    if plan.get("fixed_run_dir"):
+        created = [d for d in (run_dir, *run_dir.parents) if not d.exists()]
+        run_dir.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            run_dir.mkdir()
+        except FileExistsError:
+            raise SystemExit(f"error: run folder {run_dir} exists already") from None
+        return run_dir, created
+    args = plan["args"]
+    run_dir, created = _create_run_dir(args.log_folder, args.algo, args.env)
+    plan["run_dir"] = run_dir
+    return run_dir, created
+
+
+def _setup_or_exit(plan: dict[str, Any], run_dir: Path, created: list[Path]):
+    """:func:`_setup`; a failure removes the new run folder and ends in a one-line
+    ``SystemExit`` for bad arguments (other errors propagate)."""
+    args, hp, resume = plan["args"], plan["hp"], plan["resume"]
+    try:
+        return _setup(args, hp, run_dir, resume)
+    except BaseException as err:
+        if not resume:  # nothing of value yet: leave no folder behind
+            _remove_run_dir(created)
+        if isinstance(err, RunError):
+            raise SystemExit(f"error: {err}") from None
+        if isinstance(err, ValueError | TypeError | FileNotFoundError | AssertionError):
+            where = (f"--resume {run_dir}" if resume else
+                     f"cannot build the {args.algo} model (the recipe with -params)")
+            raise SystemExit(f"error: {where}: {type(err).__name__}: {err}") from None
+        raise
+
+
+def _learn(plan: dict[str, Any], model, venv, callbacks: list, interrupts) -> float:
+    """``model.learn`` for the steps left to the run's total (none once a stop was requested);
+    return its wall time [s]."""
+    from agents.callbacks import StoppableCallbackList
+
+    args, hp, resume, run_dir = plan["args"], plan["hp"], plan["resume"], plan["run_dir"]
+    algo, n_envs = args.algo, int(hp.get("n_envs", 1))
+    _, kwargs = split(hp, int(np.prod(venv.action_space.shape)))
+    progress = args.progress if args.progress is not None else sys.stderr.isatty()
+    remaining = args.n_timesteps - model.num_timesteps
+    t0 = time.perf_counter()
+    print(f"run folder: {run_dir}  ({algo} on {args.env}, {n_envs} x {args.vec_env} env, "
+          f"seed {args.seed}, {remaining} steps to go)", flush=True)
+    if remaining > 0 and not interrupts.requested:
+        model.learn(
+            total_timesteps=remaining, callback=StoppableCallbackList(callbacks, interrupts),
+            progress_bar=progress, reset_num_timesteps=not resume,
+            tb_log_name=algo.upper(), log_interval=_log_interval(algo, kwargs, n_envs),
+        )
+    return time.perf_counter() - t0
+
+
+def _run_summary(args, run_dir: Path, model, start_steps: int, wall: float, interrupted: bool,
+                 budget, stopped_by: str, eval_cb) -> dict[str, Any]:
+    """The fields of ``summary.yml`` known once the model is saved (``wall`` [s])."""
+    steps_done = model.num_timesteps - start_steps
+    summary: dict[str, Any] = {
+        "run_dir": str(run_dir),
+        "algo": args.algo,
+        "env": args.env,
+        "seed": args.seed,
+        "timesteps": int(model.num_timesteps),
+        "target_timesteps": int(args.n_timesteps),
+        "session_steps": int(steps_done),
+        "wall_time_s": round(wall, 1),
+        "steps_per_s": round(steps_done / wall, 1) if wall > 0 else None,
+        "interrupted": interrupted,
+        "budget_reached": bool(budget and budget.reached),
+        "stopped_by": stopped_by,
+    }
+    if eval_cb is not None and eval_cb.best_timestep is not None:
+        summary["best_eval_success"] = eval_cb.best_key[0]
+        summary["best_eval_return"] = eval_cb.best_key[1]
+        summary["best_eval_timestep"] = eval_cb.best_timestep
+        if eval_cb.evaluations_successes:
+            summary["last_eval_success"] = float(np.mean(eval_cb.evaluations_successes[-1]))
+    return summary
+
+
+def _close(venv, eval_cb) -> None:
+    """Close the training and evaluation envs (subprocess workers may be gone already)."""
     try:
         venv.close()
         if eval_cb is not None:
             eval_cb.eval_env.close()
     except (BrokenPipeError, EOFError):
         pass
-    print_summary(summary)
-    return summary
 
 
 def _setup(args, hp: dict, run_dir: Path, resume: bool):
     """The training env, the model (new or loaded) and the callbacks; writes args/config."""
+    session = 0
+    if resume:
+        session = 1 + sum(1 for _ in run_dir.glob("resume*.monitor.csv"))
+    monitor = run_dir / ("monitor.csv" if session == 0 else f"resume{session}.monitor.csv")
+    norm_kwargs = _normalize_kwargs(hp)
+    model_path = vecnorm_path = None
+    if resume:
+        model_path, vecnorm_path = _resume_sources(args, run_dir, norm_kwargs)
+    residual = getattr(args, "residual", None)
+    venv = make_venv(args.env, int(hp.get("n_envs", 1)), args.vec_env,
+                     args.seed + 7919 * session, args.env_kwargs, monitor_file=monitor,
+                     normalize=norm_kwargs, normalize_path=vecnorm_path, residual=residual)
+    if resume:
+        model = _load_model(args, hp, run_dir, venv, model_path)
+    else:
+        model = _new_model(args, hp, run_dir, venv)
+    model.verbose = args.verbose
+    callbacks, eval_cb, budget = _callbacks(args, hp, run_dir, resume, session, norm_kwargs)
+    return model, venv, callbacks, eval_cb, budget
+
+
+def _resume_sources(args, run_dir: Path, norm_kwargs: dict | None) -> tuple[Path, Path | None]:
+    """The model a resume loads and its VecNormalize file (None: start new statistics, or
+    :class:`RunError` when the run normalises and ``--fresh-normalization`` was not given)."""
+    model_path, vecnorm_path = latest_model(run_dir, args.env)
+    problem = vecnormalize_problem(vecnorm_path)
+    if problem is None:
+        return model_path, vecnorm_path
+    if norm_kwargs is not None and not args.fresh_normalization:
+        raise RunError(
+            f"--resume {run_dir}: the run normalises (config.yml: normalize) but "
+            f"{vecnorm_path.name}, the statistics of {model_path.name}, is {problem}; "
+            "restore it, or pass --fresh-normalization to start new statistics")
+    if norm_kwargs is not None:
+        print(f"resume: {vecnorm_path.name} is {problem}; --fresh-normalization: "
+              "starting new VecNormalize statistics")
+    return model_path, None
+
+
+def _new_model(args, hp: dict, run_dir: Path, venv):
+    """A new model of the recipe; writes ``config.yml`` and ``args.yml``."""
+    from agents import ALGOS
+    from agents.callbacks import write_files, yaml_writer
+
+    settings, kwargs = split(hp, int(np.prod(venv.action_space.shape)))
+    model = ALGOS[args.algo](settings["policy"], venv, seed=args.seed, device=args.device,
+                             tensorboard_log=str(run_dir / "tb"), verbose=args.verbose,
+                             **kwargs)
+    write_files([(run_dir / "config.yml", yaml_writer(_plain(hp))),
+                 (run_dir / "args.yml",
+                  yaml_writer(_plain({**vars(args), "run_dir": str(run_dir)})))])
+    return model
+
+
+def _load_model(args, hp: dict, run_dir: Path, venv, model_path: Path):
+    """The resumed model with its replay buffer (off-policy; an empty one when it does not
+    match the model or is damaged); the new total goes into ``config.yml`` and ``args.yml``."""
     from agents import ALGOS, OFF_POLICY
+    from agents.callbacks import write_files, yaml_writer
+
+    with quiet_load():
+        model = ALGOS[args.algo].load(str(model_path), env=venv, device=args.device,
+                                      tensorboard_log=str(run_dir / "tb"))
+    buffer = run_dir / "replay_buffer.pkl"
+    if args.algo in OFF_POLICY:
+        if buffer.is_file() and model_path.name == f"{env_name(args.env)}.zip":
+            try:
+                model.load_replay_buffer(str(buffer))
+            except Exception as err:  # a damaged pickle: train on, with an empty buffer
+                print(f"resume: {buffer.name} is damaged ({type(err).__name__}: {err}); "
+                      "starting it empty")
+        else:
+            print(f"resume: no replay buffer matching {model_path.name}; starting it empty")
+    print(f"resume: {model_path} at {model.num_timesteps} steps -> {args.n_timesteps}")
+    # the new total becomes the run's target for a later --resume
+    saved = _read_mapping(run_dir / "args.yml")
+    saved["n_timesteps"] = hp["n_timesteps"] = int(args.n_timesteps)
+    write_files([(run_dir / "config.yml", yaml_writer(_plain(hp))),
+                 (run_dir / "args.yml", yaml_writer(_plain(saved)))])
+    return model
+
+
+def _callbacks(args, hp: dict, run_dir: Path, resume: bool, session: int,
+               norm_kwargs: dict | None):
+    """The run's callbacks (episode statistics, evaluation, checkpoints, wall-time budget),
+    the evaluation callback and the budget (None where not asked for)."""
     from agents.callbacks import (
         AtomicCheckpointCallback,
         EpisodeInfoCallback,
         SuccessEvalCallback,
         WallTimeLimit,
         save_model,
-        write_files,
-        yaml_writer,
     )
 
-    algo, env_id = args.algo, args.env
     n_envs = int(hp.get("n_envs", 1))
-    session = 0
-    if resume:
-        session = 1 + sum(1 for _ in run_dir.glob("resume*.monitor.csv"))
-    monitor = run_dir / ("monitor.csv" if session == 0 else f"resume{session}.monitor.csv")
-    norm_kwargs = _normalize_kwargs(hp)
-
-    model_path = vecnorm_path = None
-    if resume:
-        model_path, vecnorm_path = latest_model(run_dir, env_id)
-        problem = vecnormalize_problem(vecnorm_path)
-        if problem is not None:
-            if norm_kwargs is not None and not args.fresh_normalization:
-                raise RunError(
-                    f"--resume {run_dir}: the run normalises (config.yml: normalize) but "
-                    f"{vecnorm_path.name}, the statistics of {model_path.name}, is {problem}; "
-                    "restore it, or pass --fresh-normalization to start new statistics")
-            if norm_kwargs is not None:
-                print(f"resume: {vecnorm_path.name} is {problem}; --fresh-normalization: "
-                      "starting new VecNormalize statistics")
-            vecnorm_path = None
-    seed = args.seed
-    residual = getattr(args, "residual", None)
-    venv = make_venv(env_id, n_envs, args.vec_env, seed + 7919 * session, args.env_kwargs,
-                     monitor_file=monitor, normalize=norm_kwargs, normalize_path=vecnorm_path,
-                     residual=residual)
-    n_actions = int(np.prod(venv.action_space.shape))
-    settings, kwargs = split(hp, n_actions)
-
-    if resume:
-        with quiet_load():
-            model = ALGOS[algo].load(str(model_path), env=venv, device=args.device,
-                                     tensorboard_log=str(run_dir / "tb"))
-        buffer = run_dir / "replay_buffer.pkl"
-        if algo in OFF_POLICY:
-            if buffer.is_file() and model_path.name == f"{env_name(env_id)}.zip":
-                try:
-                    model.load_replay_buffer(str(buffer))
-                except Exception as err:  # a damaged pickle: train on, with an empty buffer
-                    print(f"resume: {buffer.name} is damaged ({type(err).__name__}: {err}); "
-                          "starting it empty")
-            else:
-                print(f"resume: no replay buffer matching {model_path.name}; starting it empty")
-        print(f"resume: {model_path} at {model.num_timesteps} steps -> {args.n_timesteps}")
-        # the new total becomes the run's target for a later --resume
-        saved = _read_mapping(run_dir / "args.yml")
-        saved["n_timesteps"] = hp["n_timesteps"] = int(args.n_timesteps)
-        write_files([(run_dir / "config.yml", yaml_writer(_plain(hp))),
-                     (run_dir / "args.yml", yaml_writer(_plain(saved)))])
-    else:
-        model = ALGOS[algo](settings["policy"], venv, seed=seed, device=args.device,
-                            tensorboard_log=str(run_dir / "tb"), verbose=args.verbose, **kwargs)
-        write_files([(run_dir / "config.yml", yaml_writer(_plain(hp))),
-                     (run_dir / "args.yml",
-                      yaml_writer(_plain({**vars(args), "run_dir": str(run_dir)})))])
-    model.verbose = args.verbose
-
     callbacks = [EpisodeInfoCallback()]
     eval_cb = None
     if args.eval_freq > 0:
         n_eval = max(1, args.eval_episodes)
-        eval_env = make_venv(env_id, n_eval, args.vec_env, seed + 10_000 + session, args.env_kwargs,
-                             normalize=norm_kwargs, training=False, residual=residual)
+        eval_env = make_venv(args.env, n_eval, args.vec_env, args.seed + 10_000 + session,
+                             args.env_kwargs, normalize=norm_kwargs, training=False,
+                             residual=getattr(args, "residual", None))
         stop = getattr(args, "stop_success", 0.0) or 0.0
         eval_cb = SuccessEvalCallback(
             eval_env, n_eval_episodes=n_eval, eval_freq=max(args.eval_freq // n_envs, 1),
@@ -786,10 +865,10 @@ def _setup(args, hp: dict, run_dir: Path, resume: bool):
     if args.max_minutes:
         budget = WallTimeLimit(60.0 * args.max_minutes)
         callbacks.append(budget)
-    return model, venv, callbacks, eval_cb, budget
+    return callbacks, eval_cb, budget
 
 
-def _stop_reason(signame, budget, eval_cb, model, args) -> str:
+def _stop_reason(signame, budget, eval_cb, model, args, callbacks=()) -> str:
     """Which rule ended the session: the one-line answer of the end summary."""
     if signame:
         return f"interrupted ({'Ctrl-C' if signame == 'SIGINT' else signame})"
@@ -800,6 +879,9 @@ def _stop_reason(signame, budget, eval_cb, model, args) -> str:
         return f"time budget (--max-minutes {args.max_minutes:g})"
     if model.num_timesteps >= args.n_timesteps:
         return f"step budget (-n {args.n_timesteps})"
+    for callback in callbacks:
+        if getattr(callback, "stop_reason", None):
+            return callback.stop_reason
     return "callback"
 
 
