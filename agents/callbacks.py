@@ -389,7 +389,7 @@ class SuccessEvalCallback(EvalCallback):
             self._wall_offset + time.perf_counter() - getattr(self, "_t0", time.perf_counter()))
         if self.log_path is not None:
             self._write_log()
-        success, key = self._ranking(len(self.evaluations_timesteps) - 1)
+        success, key = self.ranking(len(self.evaluations_timesteps) - 1)
         if key > self.best_key:
             self.best_key = key
             self.best_timestep = int(self.num_timesteps)
@@ -407,7 +407,7 @@ class SuccessEvalCallback(EvalCallback):
             return False
         return continue_training
 
-    def _ranking(self, k: int) -> tuple[float, tuple[float, float]]:
+    def ranking(self, k: int) -> tuple[float, tuple[float, float]]:
         """(success rate or NaN when the env reports none, the ranking key (success, return))
         of evaluation k."""
         have = len(self.evaluations_successes) == len(self.evaluations_timesteps)
@@ -452,7 +452,7 @@ class SuccessEvalCallback(EvalCallback):
         self._wall_offset = max(finite) if finite else 0.0
         self.best_key, self.best_timestep, self.solved_streak = (-np.inf, -np.inf), None, 0
         for k, t in enumerate(self.evaluations_timesteps):
-            success, key = self._ranking(k)
+            success, key = self.ranking(k)
             if key > self.best_key:
                 self.best_key, self.best_timestep = key, int(t)
             solved = self.stop_success is not None and success >= self.stop_success

@@ -92,6 +92,11 @@ def config_path(algo: str, config_dir: Path | str | None = None) -> Path:
     return Path(config_dir or CONFIG_DIR) / f"{algo}.yml"
 
 
+def search_space_path(algo: str, config_dir: Path | str | None = None) -> Path:
+    """``configs/search/<algo>.yml``: the search space of ``train.py --optimize``."""
+    return Path(config_dir or CONFIG_DIR) / "search" / f"{algo}.yml"
+
+
 def load_hyperparams(
     algo: str, env_id: str, config_dir: Path | str | None = None, path: Path | str | None = None
 ) -> dict[str, Any]:
@@ -99,6 +104,24 @@ def load_hyperparams(
     path = Path(path) if path else config_path(algo, config_dir)
     if not path.is_file():
         raise FileNotFoundError(f"no hyperparameter file for algo {algo!r}: {path} is missing")
+    return _env_block(path, env_id)
+
+
+def load_search_space(
+    algo: str, env_id: str, config_dir: Path | str | None = None, path: Path | str | None = None
+) -> dict[str, Any]:
+    """The search space of ``algo`` for ``env_id`` (same layout as a recipe: the env's block over
+    ``default``); its entries are read by :mod:`agents.tune`."""
+    path = Path(path) if path else search_space_path(algo, config_dir)
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"no search space for algo {algo!r}: {path} is missing (write one like "
+            f"{search_space_path('sac', config_dir)}, or pass --search-space FILE)")
+    return _env_block(path, env_id)
+
+
+def _env_block(path: Path, env_id: str) -> dict[str, Any]:
+    """The ``env_id`` block of a file keyed by env id, laid over its ``default`` block."""
     with open(path) as f:
         blocks = yaml.safe_load(f) or {}
     if not isinstance(blocks, dict):
@@ -141,6 +164,23 @@ def validate(hyperparams: dict[str, Any], algo: str, algo_class, source: str = "
             f"{source}: policy_kwargs must be a YAML mapping (strings are not eval'ed), "
             f"got {hyperparams['policy_kwargs']!r}"
         )
+
+
+def set_dotted(hyperparams: dict[str, Any], dotted: str, value) -> None:
+    """Set ``hyperparams[a][b][c] = value`` for ``dotted = "a.b.c"``, copying each mapping on the
+    way (the caller's nested mappings are not changed) and creating missing ones; a non-mapping
+    on the way is a ``ValueError`` naming the path."""
+    keys = dotted.split(".")
+    node = hyperparams
+    for depth, key in enumerate(keys[:-1]):
+        child = node.get(key)
+        if child is None:
+            child = {}
+        elif not isinstance(child, dict):
+            raise ValueError(f"{dotted}: {'.'.join(keys[:depth + 1])} is {child!r}, not a mapping")
+        node[key] = child = dict(child)
+        node = child
+    node[keys[-1]] = value
 
 
 def merge_env_kwargs(base: dict | None, over: dict | None) -> dict:

@@ -80,6 +80,7 @@ from agents.hyperparams import (
     load_hyperparams,
     merge_env_kwargs,
     parse_key_values,
+    set_dotted,
     split,
     validate,
 )
@@ -141,7 +142,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summary-episodes", type=int, default=10,
                    help="episodes of the final evaluation, >= 0 (0: none)")
     p.add_argument("--verbose", type=int, default=1, help="0: quiet, 1: SB3's tables")
+    _add_sweep_arguments(p)
     return p
+
+
+def _add_sweep_arguments(p: argparse.ArgumentParser) -> None:
+    """rl-baselines3-zoo's flags of a hyperparameter sweep (:mod:`agents.tune`; the ``tune``
+    extra). ``-n`` is then each trial's step budget."""
+    g = p.add_argument_group("hyperparameter sweep (--optimize; pip install -e \".[tune]\")")
+    g.add_argument("-optimize", "--optimize", "--optimize-hyperparameters", dest="optimize",
+                   action="store_true", help="run an Optuna study over configs/search/<algo>.yml")
+    g.add_argument("--n-trials", type=int, default=10, help="trials this worker runs, >= 1")
+    g.add_argument("--n-jobs", type=int, default=1,
+                   help="trials run at once in threads of this process, >= 1 (Optuna's n_jobs; "
+                        "start more worker processes on the same --storage instead)")
+    g.add_argument("--storage", default=None, metavar="URL",
+                   help="Optuna storage: an RDB URL (postgresql+psycopg://user@host/db, "
+                        "sqlite:///file.db) or a journal file path (default: "
+                        "<log-folder>/<algo>/<study-name>/optuna.journal)")
+    g.add_argument("--study-name", default=None,
+                   help="the study (default: <algo>_<env>); workers on one study share it")
+    g.add_argument("--trial-minutes", type=float, default=None,
+                   help="wall-time budget of each trial in minutes, > 0 (default: none)")
+    g.add_argument("--sampler", choices=("tpe", "random"), default="tpe", help="Optuna sampler")
+    g.add_argument("--pruner", choices=("median", "none"), default="median",
+                   help="prune a trial whose evaluation falls below the median of earlier "
+                        "trials' at the same step")
+    g.add_argument("--n-startup-trials", type=int, default=5,
+                   help="trials sampled at random and never pruned before TPE and the pruner "
+                        "start, >= 0")
+    g.add_argument("--sampler-seed", type=int, default=None,
+                   help="seed of the sampler (default: random; give each worker its own)")
+    g.add_argument("--search-space", default=None, metavar="FILE",
+                   help="search-space YAML (default: configs/search/<algo>.yml)")
 
 
 # --- value checks -----------------------------------------------------------------------------
@@ -489,9 +522,14 @@ def _check_saved_args(saved: dict, path: Path) -> None:
 
 
 # --- the run ----------------------------------------------------------------------------------
-def prepare(args: argparse.Namespace) -> dict[str, Any]:
+def prepare(args: argparse.Namespace, sampled: dict[str, Any] | None = None) -> dict[str, Any]:
     """Resolve and check the arguments and hyperparameters of a new or resumed run; nothing is
-    written (``ValueError`` / ``FileNotFoundError`` with a one-line message)."""
+    written (``ValueError`` / ``FileNotFoundError`` with a one-line message).
+
+    ``sampled`` (a sweep's trial, :mod:`agents.tune`) maps dotted paths (``gamma``,
+    ``policy_kwargs.net_arch``, ``env_kwargs.reward.guidance_max_speed``) to values laid over
+    the recipe and ``-params`` of a new run.
+    """
     from agents import ALGOS
 
     check_cli(args)
@@ -503,11 +541,14 @@ def prepare(args: argparse.Namespace) -> dict[str, Any]:
     if isinstance(overrides.get("env_kwargs"), dict) and isinstance(hp.get("env_kwargs"), dict):
         overrides["env_kwargs"] = merge_env_kwargs(hp["env_kwargs"], overrides["env_kwargs"])
     hp.update(overrides)
+    for dotted, value in (sampled or {}).items():
+        set_dotted(hp, dotted, value)
     if args.n_timesteps > 0:
         hp["n_timesteps"] = args.n_timesteps
     if args.n_envs > 0:
         hp["n_envs"] = args.n_envs
-    source = f"{args.conf_file or f'configs/{args.algo}.yml'} (with -params)"
+    source = (f"{args.conf_file or f'configs/{args.algo}.yml'} (with -params"
+              + (f" and the trial's {', '.join(sampled)})" if sampled else ")"))
     validate(hp, args.algo, ALGOS[args.algo], source)
     check_hyperparams(hp, source)
     if args.seed < 0:
@@ -966,6 +1007,10 @@ def print_summary(summary: dict) -> None:
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = build_parser().parse_args(argv)
     os.environ.setdefault("OMP_NUM_THREADS", str(max(1, args.threads)))
+    if args.optimize:
+        from agents.tune import optimize
+
+        return optimize(args)
     return train(args)
 
 
