@@ -37,6 +37,7 @@ import copy
 import math
 import shlex
 import socket
+import time
 from pathlib import Path
 from typing import Any
 
@@ -336,12 +337,30 @@ def make_storage(storage: str | None, study_dir: Path):
     journal file: ``storage`` as a path, or ``<study folder>/optuna.journal``."""
     optuna = _optuna()
     if storage and "://" in storage:
-        return optuna.storages.RDBStorage(storage, heartbeat_interval=60, grace_period=180)
+        return _rdb_storage(optuna, storage)
     from optuna.storages.journal import JournalFileBackend
 
     path = Path(storage) if storage else study_dir / "optuna.journal"
     path.parent.mkdir(parents=True, exist_ok=True)
     return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
+
+
+#: Tries to open an RDB storage: workers started together on an empty database race to create
+#: Optuna's tables, and all but one see a duplicate-key error once.
+RDB_TRIES = 5
+
+
+def _rdb_storage(optuna, url: str):
+    """``RDBStorage(url)`` (heartbeats mark a dead worker's trial failed), tried again after the
+    error of a worker that lost the race to create the tables."""
+    from sqlalchemy.exc import IntegrityError, ProgrammingError
+
+    for attempt in range(RDB_TRIES - 1):
+        try:
+            return optuna.storages.RDBStorage(url, heartbeat_interval=60, grace_period=180)
+        except (IntegrityError, ProgrammingError):
+            time.sleep(1.0 + attempt)
+    return optuna.storages.RDBStorage(url, heartbeat_interval=60, grace_period=180)
 
 
 def check_sweep(args: argparse.Namespace) -> None:
