@@ -36,6 +36,7 @@ PYPROJECT = tomllib.loads((REPO / "pyproject.toml").read_text())
 PROJECT_FILES = ("pyproject.toml", "README.md", "formation_env", "agents", "configs")
 SCENARIOS = sorted(p.name for p in (REPO / "configs" / "envs").glob("*.yml"))
 RECIPES = sorted(p.name for p in (REPO / "configs").glob("*.yml"))
+SEARCH_SPACES = sorted(p.name for p in (REPO / "configs" / "search").glob("*.yml"))
 
 
 def _run(cmd, cwd, env=None, timeout=600):
@@ -103,6 +104,7 @@ def test_wheel_contents(wheel):
         sac = yaml.safe_load(zf.read("agents/recipes/sac.yml"))
     assert {f"formation_env/scenarios/{n}" for n in SCENARIOS} <= names
     assert {f"agents/recipes/{n}" for n in RECIPES} <= names
+    assert SEARCH_SPACES and {f"agents/recipes/search/{n}" for n in SEARCH_SPACES} <= names
     assert not any(n.startswith("agents/recipes/envs/") for n in names)  # envs once, not twice
     assert "formation_env/py.typed" in names
     assert {"formation_env/config.py", "formation_env/dynamics/kernel.py",
@@ -131,15 +133,17 @@ print(hyperparams.CONFIG_DIR)
 print(sorted(config.available_scenarios()))
 print(gym.make("Formation6DOF-v0", scenario="seed").unwrapped.config.name)
 print(sorted(hyperparams.load_hyperparams("sac", "Formation6DOF-v0")))
+print(hyperparams.search_space_path("sac").is_file())
 """
     env = {**os.environ, "PYTHONPATH": str(site)}
-    lines = _run([sys.executable, "-c", code], cwd=cwd, env=env).strip().splitlines()[-6:]
+    lines = _run([sys.executable, "-c", code], cwd=cwd, env=env).strip().splitlines()[-7:]
     assert lines[0] == str(site / "formation_env" / "__init__.py")
     assert lines[1] == str(site / "formation_env" / "scenarios")
     assert lines[2] == str(site / "agents" / "recipes")
     assert lines[3] == str(sorted(Path(n).stem for n in SCENARIOS))
     assert lines[4] == "seed"
     assert "env_kwargs" in lines[5]
+    assert lines[6] == "True"  # configs/search/sac.yml as agents/recipes/search/sac.yml
 
 
 # --- slow: a real install into a fresh venv, the console scripts ------------------------------
