@@ -25,6 +25,8 @@ checkpoint; a damaged zip is skipped with a one-line note) with its step count, 
 statistics and replay buffer; ``-n`` then sets the new *total*. A run whose config normalises
 but whose statistics file is missing or damaged is refused unless ``--fresh-normalization``.
 
+``--optimize`` runs a hyperparameter sweep of such runs instead (:mod:`agents.tune`).
+
 Ctrl-C and SIGTERM (:class:`agents.callbacks.Interrupts`) only set a flag; nothing is raised
 inside SB3, torch or pickle:
 
@@ -144,6 +146,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--verbose", type=int, default=1, help="0: quiet, 1: SB3's tables")
     _add_sweep_arguments(p)
     return p
+
+
+#: The fields of the sweep's flags (:func:`_add_sweep_arguments`): not written to ``args.yml``.
+SWEEP_KEYS = ("optimize", "n_trials", "n_jobs", "storage", "study_name", "trial_minutes",
+              "sampler", "pruner", "n_startup_trials", "sampler_seed", "search_space")
 
 
 def _add_sweep_arguments(p: argparse.ArgumentParser) -> None:
@@ -833,8 +840,9 @@ def _new_model(args, hp: dict, run_dir: Path, venv):
                              tensorboard_log=str(run_dir / "tb"), verbose=args.verbose,
                              **kwargs)
     write_files([(run_dir / "config.yml", yaml_writer(_plain(hp))),
-                 (run_dir / "args.yml",
-                  yaml_writer(_plain({**vars(args), "run_dir": str(run_dir)})))])
+                 (run_dir / "args.yml", yaml_writer(_plain({
+                     **{k: v for k, v in vars(args).items() if k not in SWEEP_KEYS},
+                     "run_dir": str(run_dir)})))])
     return model
 
 

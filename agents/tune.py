@@ -47,16 +47,13 @@ from stable_baselines3.common.callbacks import BaseCallback
 from agents.hyperparams import load_search_space, parse_key_values, search_space_path
 from agents.train import (
     SEED_MAX,
+    SWEEP_KEYS,
     _plain,
     _train,
     check_cli,
     env_name,
     prepare,
 )
-
-#: The sweep's own command-line fields, left out of each trial's ``args.yml``.
-SWEEP_KEYS = ("optimize", "n_trials", "n_jobs", "storage", "study_name", "trial_minutes",
-              "sampler", "pruner", "n_startup_trials", "sampler_seed", "search_space")
 
 #: Mean returns are squashed by ``tanh(return / RETURN_SCALE)``; the returns of this task's
 #: evaluations run from about -10,000 (untrained) to +1,500 (solved, little fuel).

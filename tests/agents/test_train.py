@@ -293,3 +293,13 @@ def test_resume_removes_stale_temporary_files(run_copy):
     main(resume_args(run_copy, 500))
     assert not stale.exists() and not scratch.exists()
     assert_run_intact(run_copy)
+
+
+def test_args_yml_holds_the_run_flags_not_the_sweep_flags(sac_run):
+    """``args.yml`` records what a resume and the evaluation read; the flags of ``--optimize``
+    (:data:`agents.train.SWEEP_KEYS`) are not a run's."""
+    from agents.train import SWEEP_KEYS
+
+    args = yaml.safe_load((sac_run / "args.yml").read_text())
+    assert {"algo", "env", "seed", "n_timesteps", "env_kwargs", "eval_freq"} <= set(args)
+    assert not set(SWEEP_KEYS) & set(args)
