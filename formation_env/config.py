@@ -394,6 +394,8 @@ class TaskConfig(_Section):
         success_position, success_velocity: tolerances [m], [m/s], > 0.
         success_attitude_deg, success_rate_deg: tolerances [deg], [deg/s], > 0.
         success_hold_time: the tolerances must hold this long [s], in [0, 1e6].
+        max_episode_steps: the time limit [steps of ``dt``], an integer in [1, 1e9]: the episode
+            is truncated after this many steps (every adapter reads it).
     """
 
     _path = "task"
@@ -415,9 +417,12 @@ class TaskConfig(_Section):
     success_attitude_deg: float = 1.0
     success_rate_deg: float = 0.1
     success_hold_time: float = 300.0
+    max_episode_steps: int = 2000
 
     def __post_init__(self):
         p = self._path
+        _set(self, "max_episode_steps",
+             _integer(f"{p}.max_episode_steps", self.max_episode_steps, 1, 10**9))
         _set(self, "start_position",
              _vector(f"{p}.start_position", self.start_position, 3, -1e5, 1e5, "m"))
         for name, hi, unit in (

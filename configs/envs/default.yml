@@ -59,6 +59,7 @@ task:
   success_attitude_deg: 1.0         # deg
   success_rate_deg: 0.1             # deg/s
   success_hold_time: 300.0          # s
+  max_episode_steps: 2000           # steps of dt: the time limit (truncation)
 reward:
   guidance_position_gain: 0.04      # 1/s:  v_c = -sat(0.04 e_p, 0.3 m/s)
   guidance_max_speed: 0.3           # m/s
