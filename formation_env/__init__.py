@@ -12,7 +12,8 @@ import sys
 from gymnasium.envs.registration import register, registry
 
 ENV_ID = "Formation6DOF-v0"
-#: The registered time limit [steps] (2000 steps of 1 s).
+#: The default time limit [steps] (2000 steps of 1 s): the default of ``task.max_episode_steps``,
+#: at which the env truncates its episodes itself (the registration adds no ``TimeLimit``).
 MAX_EPISODE_STEPS = 2000
 
 if ENV_ID not in registry:
@@ -20,7 +21,6 @@ if ENV_ID not in registry:
         id=ENV_ID,
         entry_point="formation_env.envs.formation:Formation6DOFEnv",
         vector_entry_point="formation_env.envs.vector:Formation6DOFVectorEnv",
-        max_episode_steps=MAX_EPISODE_STEPS,
     )
 
 if "rl_zoo3.exp_manager" in sys.modules:  # imported by rl_zoo3.train --gym-packages formation_env

@@ -2,47 +2,20 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 
 from formation_env import core
 from formation_env.config import EnvConfig, make_config
+from formation_env.envs.spec import TERM_KEYS, AdapterSpec, Plant
 
-_TERM_KEYS = tuple("reward_" + name for name in core.TERM_NAMES)
-
-
-def make_infos(res: core.Step, rows=None) -> list[dict[str, Any]]:
-    """One info dict per env (row) of a :class:`core.Step`, with Python scalars."""
-    st = res.state
-    if rows is None:
-        R, X, T = res.record.tolist(), st.x.copy(), st.target.copy()
-        S, C, D = res.is_success.tolist(), res.reason.tolist(), st.delta_v.tolist()
-    else:
-        rows = list(rows)
-        R = res.record[rows].tolist()
-        X, T = st.x[rows], st.target[rows]  # fancy indexing: fresh copies; infos hold row views
-        S, C = res.is_success[rows].tolist(), res.reason[rows].tolist()
-        D = st.delta_v[rows].tolist()
-    t0, t1 = core.R_TERMS0, core.R_TERMS0 + core.N_TERMS
-    out = []
-    for k, r in enumerate(R):
-        info = dict(zip(_TERM_KEYS, r[t0:t1]))
-        info["position_error"] = r[core.R_POS_ERR]
-        info["velocity_error"] = r[core.R_VEL_ERR]
-        info["attitude_error"] = r[core.R_ATT_ERR]
-        info["rate_error"] = r[core.R_RATE_ERR]
-        info["distance_to_leader"] = r[core.R_DIST_LEADER]
-        info["delta_v"] = D[k]
-        info["is_success"] = S[k]
-        info["termination"] = core.reason_names(C[k])
-        info["state"] = X[k]
-        info["target"] = T[k]
-        out.append(info)
-    return out
-
+#: Action dtypes that need no conversion beyond a float64 copy (the common, fast case).
+_FLOAT_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 
 class Formation6DOFEnv(gym.Env):
     r"""Leader-follower spacecraft formation flying, full 6-DOF: fly the follower to a pose.
@@ -145,9 +118,12 @@ class Formation6DOFEnv(gym.Env):
     leader), escape (farther than ``escape_radius`` = 1 km from the target), tumbling
     (abs(w_r) > ``max_rate`` = 1 rad/s) or a non-finite state (the last finite state is kept).
     ``info["termination"]`` names the cause. Truncated by the time limit: 2000 steps of 1 s
-    (``max_episode_steps`` at registration). ``info["is_success"]``: position error <= 1 m,
-    speed <= 1 cm/s, attitude error <= 1 deg and rate <= 0.1 deg/s, all held over the last
-    300 s (``task.success_*``); read it at the episode's end.
+    (``task.max_episode_steps``; the env truncates itself, Gymnasium's ``TimeLimit`` is not
+    needed). ``gym.make(..., max_episode_steps=N)`` still adds ``TimeLimit(N)`` on top, which
+    can only shorten the episodes; lengthen them with ``task={"max_episode_steps": N}``.
+    ``info["is_success"]``: position error <= 1 m, speed <= 1 cm/s, attitude error <= 1 deg and
+    rate <= 0.1 deg/s, all held over the last 300 s (``task.success_*``); read it at the
+    episode's end.
 
     Calling ``step()`` again after ``terminated = True`` without ``reset()`` is a caller error
     that Gymnasium leaves undefined; here it does what Gymnasium's classic-control envs
@@ -201,10 +177,16 @@ class Formation6DOFEnv(gym.Env):
     ``options['state'][19:23] (relative quaternion q_r)``) and what is allowed, before the env
     changes.
 
-    Attributes other code relies on: ``config`` (EnvConfig), ``model_params`` (ModelParams),
-    ``params`` (packed parameter vector), ``state`` (26,), ``target_p`` (3,), ``target_q`` (4,),
-    ``action_scale`` (6,) the actuator limits (action 1), ``action_exponent`` (the action map
-    ``u = action_scale * sign(a) |a|^k``), ``dt`` [s].
+    The public model interface is ``env.unwrapped.plant``
+    (:class:`~formation_env.envs.spec.Plant`: configuration, physical state, target, packed
+    physics parameters, actuator limits and action map, ``dt``, time limit, batch-first with one
+    row); the vector and SB3 adapters have the same ``plant`` with one row per env. Other
+    attributes: ``config`` (EnvConfig), ``adapter_spec``
+    (:class:`~formation_env.envs.spec.AdapterSpec`: spaces, time limit, info layout, seeding
+    rule), ``model_params`` (ModelParams), ``params`` (the packed parameter vector),
+    ``state`` (26,), ``target_p`` (3,), ``target_q`` (4,), ``action_scale`` (6,) the actuator
+    limits (action 1), ``action_exponent`` (the action map ``u = action_scale * sign(a) |a|^k``),
+    ``dt`` [s].
 
     ## Version History
     * v0: initial version (physics core of the seed paper with its corrections, docs/model.md;
@@ -214,6 +196,14 @@ class Formation6DOFEnv(gym.Env):
       once, where it used to pay the terminal penalty again; bad reset options, states, seeds
       and actions (complex, strings, objects) raise a clear error instead of failing inside the
       compiled code or being silently converted.
+    * v0, later revision (same ID; episodes unchanged: truncated at step 2000 by default with
+      the same ``info``): the time limit is ``task.max_episode_steps`` and the env truncates
+      itself. The registration no longer adds Gymnasium's ``TimeLimit`` wrapper
+      (``gym.spec("Formation6DOF-v0").max_episode_steps`` is None; ``env.spec.max_episode_steps``
+      of a made env is still the limit, 2000 by default), so ``gym.make(...,
+      max_episode_steps=N)`` can shorten episodes but no longer lengthen them past
+      ``task.max_episode_steps`` (nor ``-1`` remove the limit). ``env.unwrapped.plant`` is the
+      public model interface.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
@@ -231,18 +221,19 @@ class Formation6DOFEnv(gym.Env):
             )
         self.config: EnvConfig = make_config(scenario, **overrides)
         self.render_mode = render_mode
-        self._p = core.make_params(self.config)
-        self.model_params = self.config.scenario.model_params()
+        self.adapter_spec = spec = AdapterSpec(self.config)
+        self._p = spec.core_params
+        self.model_params = spec.model_params
         self.params = self._p.model
-        self.action_scale = self._p.action_scale.copy()
-        self.action_exponent = self._p.action_exponent
-        self.dt = self._p.dt
-        low, high = core.observation_bounds(self._p)
-        self.observation_space = spaces.Box(low, high, dtype=np.float32)
-        self.action_space = spaces.Box(-1.0, 1.0, (6,), dtype=np.float32)
+        self.action_scale = spec.action_scale.copy()
+        self.action_exponent = spec.action_exponent
+        self.dt = spec.dt
+        self.observation_space = spec.observation_space
+        self.action_space = spec.action_space
+        self._limit = spec.max_episode_steps or math.inf  # the time limit [steps]
+        self._steps = 0
         self._state: core.State | None = None
-        self._model_1 = np.ascontiguousarray(self._p.model[None, :])
-        self._p1 = self._p._replace(model=self._model_1)
+        self._p1 = self._p._replace(model=np.ascontiguousarray(self._p.model[None, :]))
         self._history: list | None = None
         self._renderer = None
         self._ended: str | None = None  # the termination cause once terminated, until reset
@@ -253,6 +244,26 @@ class Formation6DOFEnv(gym.Env):
         if self._state is None:
             raise RuntimeError("call reset() before using the environment's state")
         return self._state
+
+    @property
+    def plant(self) -> Plant:
+        """The physical model and state, one row (:class:`~formation_env.envs.spec.Plant`)."""
+        return self.adapter_spec.plant(self._need_reset())
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        """Gymnasium's EnvSpec (set by ``gym.make``); its ``max_episode_steps`` is the env's own
+        time limit when the registration gives none."""
+        return self._env_spec
+
+    @spec.setter
+    def spec(self, value: EnvSpec | None):
+        if value is not None and value.max_episode_steps is None:
+            value = dataclasses.replace(value,
+                                        max_episode_steps=self.adapter_spec.max_episode_steps)
+        self._env_spec = value
+
+    _env_spec: EnvSpec | None = None
 
     @property
     def state(self) -> np.ndarray:
@@ -283,6 +294,7 @@ class Formation6DOFEnv(gym.Env):
             st = core.from_physical(x0, self._p, st.target)
         res = core.evaluate_initial(st, self._p1)
         self._state = res.state
+        self._steps = 0
         self._ended = None
         self._warned_after_end = False
         if self.render_mode is not None:
@@ -293,9 +305,14 @@ class Formation6DOFEnv(gym.Env):
     def step(self, action):
         if self._state is None:
             raise RuntimeError("call reset() before step()")
-        action = core.check_action(action, 1, single=True)
+        if type(action) is np.ndarray and action.shape == (6,) and action.dtype in _FLOAT_DTYPES:
+            action = action.astype(np.float64).reshape(1, 6)  # valid as it is: skip the checks
+        else:
+            action = core.check_action(action, 1, single=True)
         res = core.step(self._state, action, self._p1)
         self._state = res.state
+        self._steps += 1
+        truncated = self._steps >= self._limit
         if self._history is not None:
             self._record(res)
         if self.render_mode == "human":
@@ -305,7 +322,7 @@ class Formation6DOFEnv(gym.Env):
             terminated = bool(res.terminated[0])
             if terminated:
                 self._ended = info["termination"]
-            return res.observation[0], float(res.reward[0]), terminated, False, info
+            return res.observation[0], float(res.reward[0]), terminated, truncated, info
         # stepped past termination without reset: as Gymnasium's classic-control envs do
         if not self._warned_after_end:
             gym.logger.warn(
@@ -314,14 +331,14 @@ class Formation6DOFEnv(gym.Env):
                 "'terminated = True' -- any further steps are undefined behavior."
             )
             self._warned_after_end = True
-        for key in _TERM_KEYS:
+        for key in TERM_KEYS:
             info[key] = 0.0
         info["is_success"] = False
         info["termination"] = self._ended
-        return res.observation[0], 0.0, True, False, info
+        return res.observation[0], 0.0, True, truncated, info
 
     def _info(self, res: core.Step):
-        return make_infos(res)[0]
+        return self.adapter_spec.infos(res)[0]
 
     # --- rendering -------------------------------------------------------------------------
     def _record(self, res: core.Step):

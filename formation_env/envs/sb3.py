@@ -30,7 +30,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 from formation_env import core
 from formation_env.config import make_config
 from formation_env.envs.batch import FormationBatch
-from formation_env.envs.formation import Formation6DOFEnv, make_infos
+from formation_env.envs.spec import TASK_LIMIT, AdapterSpec, Plant
 
 _MINIMAL_KEYS = ("is_success", "termination", "position_error", "attitude_error", "delta_v")
 _PER_ENV = {"state": "x", "target": "target"}
@@ -43,8 +43,8 @@ class FormationSB3VecEnv(VecEnv):
         num_envs: number of envs, an int >= 1.
         seed: seed of the first reset (env i gets seed + i), an int >= 0; ``None``: random.
             ``seed()`` sets the seeds of the next ``reset()``, as in SB3.
-        max_episode_steps: time limit [steps], an int >= 1 or ``None`` (no limit); default 2000
-            (the registered one).
+        max_episode_steps: time limit [steps], an int >= 1, ``None`` (no limit) or ``"task"``
+            (the default: ``task.max_episode_steps``, 2000 by default).
         full_info: a bool (``TypeError`` otherwise): every info key of the single env
             (default); ``False`` keeps only ``is_success``, ``termination``,
             ``position_error``, ``attitude_error``, ``delta_v`` and the SB3 keys (cheaper with
@@ -56,29 +56,28 @@ class FormationSB3VecEnv(VecEnv):
         self,
         num_envs: int,
         seed: int | None = None,
-        max_episode_steps: int | None = 2000,
+        max_episode_steps: int | str | None = TASK_LIMIT,
         full_info: bool = True,
         **env_kwargs,
     ):
         num_envs = core.check_count(num_envs, "num_envs")
         seed = core.check_seed(seed)
-        max_episode_steps = core.check_count(max_episode_steps, "max_episode_steps", optional=True)
         full_info = core.check_bool(full_info, "full_info")
         render_mode = env_kwargs.pop("render_mode", None)
         if render_mode is not None:
             raise ValueError("FormationSB3VecEnv does not render (render_mode must be None)")
         scenario = env_kwargs.pop("scenario", "default")
         self.config = make_config(scenario, **env_kwargs)
-        self._batch = FormationBatch(self.config, num_envs, max_episode_steps)
-        single = Formation6DOFEnv(self.config)
+        self.adapter_spec = spec = AdapterSpec(self.config, max_episode_steps)
+        self._batch = FormationBatch(spec, num_envs)
         self.render_mode = None
-        super().__init__(self._batch.num_envs, single.observation_space, single.action_space)
-        self.action_scale = single.action_scale
-        self.action_exponent = single.action_exponent
-        self.dt = single.dt
-        self.model_params = single.model_params
-        self.params = single.params
-        self.max_episode_steps = self._batch.max_episode_steps
+        super().__init__(self._batch.num_envs, spec.observation_space, spec.action_space)
+        self.action_scale = spec.action_scale
+        self.action_exponent = spec.action_exponent
+        self.dt = spec.dt
+        self.model_params = spec.model_params
+        self.params = spec.core_params.model
+        self.max_episode_steps = spec.max_episode_steps
         self.full_info = bool(full_info)
         if seed is not None:
             self.seed(seed)
@@ -135,8 +134,13 @@ class FormationSB3VecEnv(VecEnv):
                 self.reset_infos[i] = reset_infos[k]
         return obs, rewards, done, infos
 
+    @property
+    def plant(self) -> Plant:
+        """The envs' physical model and state (:class:`~formation_env.envs.spec.Plant`)."""
+        return self._batch.plant()
+
     def _infos(self, res) -> list[dict[str, Any]]:
-        infos = make_infos(res)
+        infos = self.adapter_spec.infos(res)
         if not self.full_info:
             infos = [{k: info[k] for k in _MINIMAL_KEYS} for info in infos]
         return infos

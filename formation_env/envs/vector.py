@@ -11,8 +11,8 @@ from gymnasium.vector.utils import batch_space
 
 from formation_env import core
 from formation_env.config import EnvConfig, make_config
-from formation_env.envs.batch import FormationBatch, batch_info, take
-from formation_env.envs.formation import Formation6DOFEnv
+from formation_env.envs.batch import FormationBatch, take
+from formation_env.envs.spec import TASK_LIMIT, AdapterSpec, Plant
 
 
 class Formation6DOFVectorEnv(VectorEnv):
@@ -41,8 +41,9 @@ class Formation6DOFVectorEnv(VectorEnv):
 
     Args:
         num_envs: number of envs, an int >= 1.
-        max_episode_steps: time limit, an int >= 1 or None (``make_vec`` passes the registered
-            2000).
+        max_episode_steps: time limit, an int >= 1, None (no limit) or ``"task"`` (the
+            default: ``task.max_episode_steps``, 2000 by default); ``make_vec(...,
+            max_episode_steps=N)`` passes N.
         render_mode: must be ``None`` (render a single env instead).
         autoreset_mode: an :class:`~gymnasium.vector.AutoresetMode` or its value string.
         scenario, **overrides: as for the single env.
@@ -56,7 +57,7 @@ class Formation6DOFVectorEnv(VectorEnv):
     def __init__(
         self,
         num_envs: int = 1,
-        max_episode_steps: int | None = 2000,
+        max_episode_steps: int | str | None = TASK_LIMIT,
         render_mode: str | None = None,
         autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
         scenario: str | EnvConfig | dict = "default",
@@ -73,19 +74,20 @@ class Formation6DOFVectorEnv(VectorEnv):
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         self.config = make_config(scenario, **overrides)
         self.render_mode = None
-        self._batch = FormationBatch(self.config, num_envs, max_episode_steps)
+        self.adapter_spec = spec = AdapterSpec(self.config, max_episode_steps)
+        self._batch = FormationBatch(spec, num_envs)
         self.num_envs = self._batch.num_envs
-        self.max_episode_steps = self._batch.max_episode_steps
-        single = Formation6DOFEnv(self.config)
-        self.single_observation_space = single.observation_space
-        self.single_action_space = single.action_space
+        self.max_episode_steps = spec.max_episode_steps
+        self.single_observation_space = spec.observation_space
+        self.single_action_space = spec.action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self.action_scale = single.action_scale
-        self.action_exponent = single.action_exponent
-        self.dt = single.dt
-        self.model_params = single.model_params
-        self.params = single.params
+        self.action_scale = spec.action_scale
+        self.action_exponent = spec.action_exponent
+        self.dt = spec.dt
+        self.model_params = spec.model_params
+        self.params = spec.core_params.model
+        self._info = spec.batched_info
         self._prev_done = np.zeros(self.num_envs, dtype=np.bool_)
         self._obs: np.ndarray | None = None
 
@@ -93,6 +95,11 @@ class Formation6DOFVectorEnv(VectorEnv):
     def np_random_seed(self) -> tuple[int | None, ...]:
         """The seed of each env's generator."""
         return tuple(self._batch.seeds)
+
+    @property
+    def plant(self) -> Plant:
+        """The envs' physical model and state (:class:`~formation_env.envs.spec.Plant`)."""
+        return self._batch.plant()
 
     @property
     def state(self) -> np.ndarray:
@@ -135,7 +142,7 @@ class Formation6DOFVectorEnv(VectorEnv):
             res = b.reset_all()
             self._prev_done[:] = False
             self._obs = res.observation
-            return self._obs.copy(), batch_info(self.num_envs, None, res)
+            return self._obs.copy(), self._info(self.num_envs, None, res)
         if not mask.any():
             raise ValueError("options['reset_mask'] must contain at least one True value")
         idx = np.flatnonzero(mask)
@@ -146,7 +153,7 @@ class Formation6DOFVectorEnv(VectorEnv):
         obs = self._obs.copy()
         obs[idx] = res.observation
         self._obs = obs
-        return obs.copy(), batch_info(self.num_envs, idx, res)
+        return obs.copy(), self._info(self.num_envs, idx, res)
 
     def step(self, actions):
         b = self._batch
@@ -167,7 +174,7 @@ class Formation6DOFVectorEnv(VectorEnv):
                 term = term.copy()
                 term[idx] = False
                 trunc[idx] = False
-            info = batch_info(n, None, res)
+            info = self._info(n, None, res)
             self._prev_done = term | trunc
         elif mode == AutoresetMode.SAME_STEP:
             res, trunc = b.step(actions)
@@ -183,11 +190,11 @@ class Formation6DOFVectorEnv(VectorEnv):
                 fmask = np.zeros(n, dtype=np.bool_)
                 fmask[idx] = True
                 info["final_obs"], info["_final_obs"] = final_obs, fmask.copy()
-                info["final_info"] = batch_info(n, idx, take(res, idx))
+                info["final_info"] = self._info(n, idx, take(res, idx))
                 info["_final_info"] = fmask.copy()
                 sub = b.reset_rows(idx)
                 res = _merge(res, idx, sub)
-            info.update(batch_info(n, None, res))
+            info.update(self._info(n, None, res))
             obs = res.observation
         else:
             if self._prev_done.any():
@@ -199,7 +206,7 @@ class Formation6DOFVectorEnv(VectorEnv):
             term = res.terminated
             reward = res.reward.copy()
             obs = res.observation
-            info = batch_info(n, None, res)
+            info = self._info(n, None, res)
             self._prev_done = term | trunc
         self._obs = obs
         return obs.copy(), reward, term.copy(), trunc.copy(), info

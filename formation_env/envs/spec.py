@@ -1,0 +1,233 @@
+"""What every adapter of Formation6DOF-v0 is built from, and the public model interface.
+
+:class:`AdapterSpec` is computed once from an :class:`~formation_env.config.EnvConfig`. The
+single env (:mod:`formation_env.envs.formation`), the Gymnasium vector env
+(:mod:`formation_env.envs.vector`) and the SB3 VecEnv (:mod:`formation_env.envs.sb3`) each hold
+one and take from it, and from nowhere else:
+
+* the observation and action spaces (one env's);
+* the time limit :attr:`AdapterSpec.max_episode_steps`: ``task.max_episode_steps`` unless a
+  vector adapter's ``max_episode_steps`` argument overrides it (``None``: no limit). Every
+  adapter truncates its episodes itself at that step count;
+* the info layout: :data:`INFO_KEYS`, one dict per env (:meth:`AdapterSpec.infos`, the single
+  env's and SB3's) or Gymnasium's batched layout (:meth:`AdapterSpec.batched_info`);
+* the seeding rule: env i of n reset with ``seed`` is seeded with ``seed + i``
+  (:meth:`AdapterSpec.seed_list`), its generator is gymnasium's ``seeding.np_random`` of that
+  seed (what ``gymnasium.Env.reset(seed=...)`` makes; :func:`generator`), and its start state is
+  drawn from that generator alone (:meth:`AdapterSpec.start`);
+* :meth:`AdapterSpec.plant`: the :class:`Plant` of a batch of core states -- what every adapter
+  exposes as ``plant`` (``env.unwrapped.plant``) for model-based controllers, the evaluation,
+  MPC and the fuel floor.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+
+from formation_env import core
+from formation_env.config import EnvConfig
+from formation_env.dynamics import layout as L
+
+#: ``max_episode_steps`` of :class:`AdapterSpec` (and of the vector adapters) by default: the
+#: configuration's ``task.max_episode_steps``.
+TASK_LIMIT = "task"
+
+#: The info keys taken from the columns of :attr:`core.Step.record`, and those columns.
+_RECORD_INFO = (
+    *(("reward_" + name, core.R_TERMS0 + j) for j, name in enumerate(core.TERM_NAMES)),
+    ("position_error", core.R_POS_ERR),
+    ("velocity_error", core.R_VEL_ERR),
+    ("attitude_error", core.R_ATT_ERR),
+    ("rate_error", core.R_RATE_ERR),
+    ("distance_to_leader", core.R_DIST_LEADER),
+)
+_RECORD_KEYS = tuple(key for key, _ in _RECORD_INFO)
+_RECORD_COLS = np.array([col for _, col in _RECORD_INFO])
+if np.array_equal(_RECORD_COLS, np.arange(_RECORD_COLS[0], _RECORD_COLS[0] + len(_RECORD_COLS))):
+    _RECORD_COLS = slice(int(_RECORD_COLS[0]), int(_RECORD_COLS[0]) + len(_RECORD_COLS))  # a view
+#: Every info key, in order: the reward terms (``reward_*``), ``position_error`` [m],
+#: ``velocity_error`` [m/s], ``attitude_error`` [deg], ``rate_error`` [deg/s],
+#: ``distance_to_leader`` [m], ``delta_v`` [m/s], ``is_success``, ``termination`` (the cause's
+#: name, ``""`` while running), ``state`` (26,) and ``target`` (7,).
+INFO_KEYS = (*_RECORD_KEYS, "delta_v", "is_success", "termination", "state", "target")
+#: The reward-term keys of an info (zeroed by the single env after the end of an episode).
+TERM_KEYS = _RECORD_KEYS[: core.N_TERMS]
+_REASON_NAMES = np.array([core.reason_names(c) for c in range(2 ** len(core.REASONS))],
+                         dtype=object)
+
+
+def generator(seed: int | None) -> tuple[np.random.Generator, int]:
+    """``(generator, seed)`` of an env seeded with ``seed`` (None: fresh entropy, whose seed is
+    returned), as ``gymnasium.Env.reset(seed=seed)`` makes them."""
+    return seeding.np_random(seed)
+
+
+@dataclass(frozen=True)
+class Plant:
+    """The controlled envs' physical model and state, batch-first (n envs): the public model
+    interface of every adapter (``env.unwrapped.plant``; a snapshot, its arrays are copies).
+
+    Attributes:
+        config: the envs' configuration.
+        state: (n, 26) physical states [SI] (:mod:`formation_env.dynamics.layout`).
+        target_p: (n, 3) desired relative position p_d [m], LVLH.
+        target_q: (n, 4) desired relative attitude q_d, follower body relative to leader body.
+        packed_model: (n, PARAM_SIZE) the packed physics parameters (``model_params.pack()``),
+            what :mod:`formation_env.dynamics` (kernel and model) takes.
+        model_params: the :class:`~formation_env.dynamics.params.ModelParams` behind them.
+        action_scale: (6,) the actuator limits [N, N, N, N m, N m, N m] (action 1 maps to them).
+        action_exponent: k of the action map ``u = action_scale * sign(a) |a|^k``.
+        dt: control step [s].
+        max_episode_steps: the time limit [steps] (None: no limit).
+    """
+
+    config: EnvConfig
+    state: np.ndarray
+    target_p: np.ndarray
+    target_q: np.ndarray
+    packed_model: np.ndarray
+    model_params: Any
+    action_scale: np.ndarray
+    action_exponent: float
+    dt: float
+    max_episode_steps: int | None
+
+    @property
+    def num_envs(self) -> int:
+        return self.state.shape[0]
+
+    @classmethod
+    def stack(cls, plants) -> Plant:
+        """One Plant of the envs of ``plants`` (all of one configuration and time limit), e.g.
+        those of the single envs of an SB3 ``DummyVecEnv``; ValueError if they differ."""
+        plants = list(plants)
+        first = plants[0]
+        for p in plants[1:]:
+            if p.config != first.config or p.max_episode_steps != first.max_episode_steps:
+                raise ValueError("Plant.stack: the envs differ in configuration or time limit")
+        if len(plants) == 1:
+            return first
+        return cls(
+            first.config,
+            *(np.concatenate([getattr(p, name) for p in plants])
+              for name in ("state", "target_p", "target_q", "packed_model")),
+            first.model_params, first.action_scale, first.action_exponent, first.dt,
+            first.max_episode_steps,
+        )
+
+
+class AdapterSpec:
+    """Spaces, time limit, info layout, seeding rule and plant of Formation6DOF-v0 envs of one
+    configuration (see the module docstring), derived once.
+
+    Args:
+        config: the validated configuration.
+        max_episode_steps: the time limit [steps]: an int >= 1, ``None`` (no limit) or
+            :data:`TASK_LIMIT` (default: ``config.task.max_episode_steps``).
+
+    Attributes:
+        config, max_episode_steps: as given (the limit resolved).
+        core_params: the core's :class:`~formation_env.core.Params` of ``config``.
+        model_params: the physics parameters (:class:`~formation_env.dynamics.params.ModelParams`).
+        observation_space, action_space: one env's spaces.
+        action_scale (6,), action_exponent, dt: the action map and the control step [s].
+    """
+
+    def __init__(self, config: EnvConfig, max_episode_steps: int | str | None = TASK_LIMIT):
+        if isinstance(max_episode_steps, str) and max_episode_steps == TASK_LIMIT:
+            max_episode_steps = config.task.max_episode_steps
+        self.max_episode_steps = core.check_count(max_episode_steps, "max_episode_steps",
+                                                  optional=True)
+        self.config = config
+        self.core_params = p = core.make_params(config)
+        self.model_params = config.scenario.model_params()
+        low, high = core.observation_bounds(p)
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (6,), dtype=np.float32)
+        self.action_scale = p.action_scale.copy()
+        self.action_exponent = p.action_exponent
+        self.dt = p.dt
+
+    # --- time limit --------------------------------------------------------------------------
+    def truncated(self, steps: np.ndarray) -> np.ndarray:
+        """(n,) bool: which envs, ``steps`` (n,) into their episodes, hit the time limit."""
+        if self.max_episode_steps is None:
+            return np.zeros(steps.shape, dtype=np.bool_)
+        return steps >= self.max_episode_steps
+
+    # --- seeding -----------------------------------------------------------------------------
+    def seed_list(self, seed, n: int) -> list[int | None]:
+        """The validated per-env seeds of ``seed`` for n envs: ``None`` (n Nones), an int >= 0
+        (env i gets seed + i) or a sequence of n ints >= 0 / Nones; else TypeError /
+        ValueError."""
+        allowed = f"an int >= 0, a list of num_envs = {n} ints (or Nones), or None"
+        if seed is None:
+            return [None] * n
+        if isinstance(seed, int | np.integer) and not isinstance(seed, bool | np.bool_):
+            if seed < 0:
+                raise ValueError(f"seed must be {allowed}, got {seed}")
+            return [int(seed) + i for i in range(n)]
+        if isinstance(seed, str | bytes | Mapping) or not isinstance(seed, Iterable):
+            raise TypeError(
+                f"seed must be {allowed}, got {type(seed).__name__} {core._short(seed)}"
+            )
+        seeds = list(seed)
+        if len(seeds) != n:
+            raise ValueError(f"a list of seeds must have num_envs = {n} entries, got {len(seeds)}")
+        return [core.check_seed(s, f"seed[{i}]") for i, s in enumerate(seeds)]
+
+    def start(self, seed: int) -> core.State:
+        """The start state (one row) of the episode of an env reset with ``seed``."""
+        return core.initial(generator(core.check_seed(seed))[0], self.core_params, 1)
+
+    # --- info layout -------------------------------------------------------------------------
+    def infos(self, res: core.Step) -> list[dict[str, Any]]:
+        """One info dict (:data:`INFO_KEYS`) per env (row) of ``res``, with Python scalars; the
+        ``state`` and ``target`` arrays are rows of fresh copies."""
+        st = res.state
+        rec = res.record[:, _RECORD_COLS].tolist()
+        dv, ok, why = st.delta_v.tolist(), res.is_success.tolist(), res.reason.tolist()
+        x, tg = st.x.copy(), st.target.copy()
+        names = _REASON_NAMES
+        return [dict(zip(INFO_KEYS, (*rec[k], dv[k], ok[k], names[why[k]], x[k], tg[k])))
+                for k in range(len(rec))]
+
+    def batched_info(self, n: int, rows, res: core.Step) -> dict[str, Any]:
+        """The infos of ``res`` (a Step whose rows are envs ``rows`` of n, or all n envs when
+        ``rows`` is None) in ``SyncVectorEnv``'s layout: each key of :data:`INFO_KEYS` an
+        (n, ...) array with a ``_key`` bool mask."""
+        st = res.state
+        values = (*np.ascontiguousarray(res.record[:, _RECORD_COLS].T), st.delta_v,
+                  res.is_success, _REASON_NAMES[res.reason], st.x, st.target)
+        info = {}
+        if rows is None:
+            masks = np.ones((len(INFO_KEYS), n), dtype=np.bool_)
+            for k, (key, v) in enumerate(zip(INFO_KEYS, values)):
+                info[key], info["_" + key] = (v if k < len(_RECORD_KEYS) else v.copy()), masks[k]
+            return info
+        mask = np.zeros(n, dtype=np.bool_)
+        mask[rows] = True
+        for key, v in zip(INFO_KEYS, values):
+            fill = None if v.dtype == object else 0
+            arr = np.full((n, *v.shape[1:]), fill, dtype=v.dtype)
+            arr[rows] = v
+            info[key], info["_" + key] = arr, mask.copy()
+        return info
+
+    # --- the plant ---------------------------------------------------------------------------
+    def plant(self, state: core.State) -> Plant:
+        """The :class:`Plant` of the envs in core state ``state`` (copies of its arrays)."""
+        n = state.x.shape[0]
+        model = self.core_params.model
+        return Plant(
+            self.config, state.x.copy(), state.target[:, :3].copy(), state.target[:, 3:].copy(),
+            np.broadcast_to(model[-1] if model.ndim == 2 else model, (n, L.PARAM_SIZE)),
+            self.model_params, self.action_scale.copy(), self.action_exponent, self.dt,
+            self.max_episode_steps,
+        )
