@@ -19,9 +19,11 @@ inverse of the env's action map ``sign(a) |a|^k``):
 
 The controllers need the *physical* state, which the observation does not carry exactly:
 construct one with the env it controls (a ``gymnasium.Env``, a Gymnasium ``VectorEnv`` or an
-SB3 ``VecEnv``, wrappers allowed) and it reads ``state``, ``params``, ``target_p``, ``target_q``
-and ``action_scale`` from the env's unwrapped core at every ``predict`` call; the ``observation``
-argument only fixes the output's shape. The math is batched over the envs of a vector env::
+SB3 ``VecEnv``, wrappers allowed) and it reads the env's public model interface,
+``env.unwrapped.plant`` (:class:`~formation_env.envs.spec.Plant`: state, target, packed physics
+parameters, actuator limits and action map), at every ``predict`` call (:class:`PlantSource`);
+the ``observation`` argument only fixes the output's shape. The math is batched over the envs of
+a vector env::
 
     env = gym.make("Formation6DOF-v0")
     ctrl = PDPlusController(env)
@@ -31,18 +33,14 @@ argument only fixes the output's shape. The math is batched over the envs of a v
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from formation_env.dynamics import layout as L
-from formation_env.dynamics.frames import quat_conj, quat_mul, quat_to_rotvec
+from formation_env.dynamics.frames import quat_conj, quat_mul, quat_to_dcm, quat_to_rotvec
 from formation_env.dynamics.model import system_matrices
+from formation_env.envs.spec import Plant
 
-_FIELDS = ("state", "params", "target_p", "target_q", "action_scale", "action_exponent")
-_NDIM = {"state": 1, "params": 1, "target_p": 1, "target_q": 1, "action_scale": 1,
-         "action_exponent": 0}
-
+__all__ = ["PDPlusController", "Plant", "PlantSource", "SlidingSurfaceController"]
 
 def _mv(A, x):
     return np.einsum("...ij,...j->...i", A, x)
@@ -63,49 +61,30 @@ def sat_norm_rate(z, z_dot, limit):
     return np.where(inside, z_dot, limit / np.maximum(norm, 1e-300) * (z_dot - radial))
 
 
-@dataclass
-class Plant:
-    """The physical quantities of the controlled envs, batch-first (n envs)."""
+class PlantSource:
+    """Where a controller reads its :class:`~formation_env.envs.spec.Plant`: the Formation
+    adapters' ``env.unwrapped.plant`` (single env, Gymnasium vector env, SB3 VecEnv; wrappers
+    allowed), or -- for an SB3 ``DummyVecEnv`` / ``SubprocVecEnv`` of single Formation envs --
+    their plants stacked. ``spec`` is the envs' :class:`~formation_env.envs.spec.AdapterSpec`
+    (configuration, time limit), readable before the first reset; calling the source returns the
+    current plant. TypeError for an env that is not a Formation env."""
 
-    state: np.ndarray  # (n, 26)
-    params: np.ndarray  # (n, PARAM_SIZE)
-    target_p: np.ndarray  # (n, 3) [m]
-    target_q: np.ndarray  # (n, 4)
-    action_scale: np.ndarray  # (n, 6) [N, N m], the limits (action 1)
-    action_exponent: np.ndarray  # (n,) k of the env's action map u = scale sign(a) |a|^k
-
-
-def _stack(values, name):
-    arr = np.asarray(values, dtype=float)
-    return arr[None] if arr.ndim == _NDIM[name] else arr
-
-
-def read_plant(env) -> Plant:
-    """Read :class:`Plant` from a gymnasium Env, a Gymnasium VectorEnv or an SB3 VecEnv."""
-    from stable_baselines3.common.vec_env import VecEnv
-
-    values = {}
-    if isinstance(env, VecEnv):
-        # FormationSB3VecEnv: per-env ``state`` and ``target`` (7,) = [p_d, q_d]; other
-        # attributes shared. DummyVecEnv / SubprocVecEnv: the single envs' attributes.
-        values["state"] = _stack(np.stack(env.get_attr("state")), "state")
-        try:
-            target = np.stack(env.get_attr("target"))
-            values["target_p"], values["target_q"] = target[:, :3], target[:, 3:7]
-        except AttributeError:
-            values["target_p"] = np.stack(env.get_attr("target_p"))
-            values["target_q"] = np.stack(env.get_attr("target_q"))
-        for name in ("params", "action_scale", "action_exponent"):
-            values[name] = _stack(np.stack(env.get_attr(name)), name)
-    else:
+    def __init__(self, env):
         base = env.unwrapped
-        for name in _FIELDS:
-            values[name] = _stack(getattr(base, name), name)
-    n = values["state"].shape[0]
-    for name in _FIELDS:
-        if values[name].shape[0] != n:
-            values[name] = np.broadcast_to(values[name], (n, *values[name].shape[1:]))
-    return Plant(**values)
+        if isinstance(getattr(type(base), "plant", None), property):
+            self.spec = base.adapter_spec
+            self._read = lambda: base.plant
+        elif hasattr(env, "get_attr") and hasattr(env, "env_method"):  # an SB3 VecEnv of envs
+            try:
+                self.spec = env.get_attr("adapter_spec", [0])[0]
+            except AttributeError:
+                raise TypeError(f"{type(env).__name__}'s envs are not Formation envs") from None
+            self._read = lambda: Plant.stack(env.get_attr("plant"))
+        else:
+            raise TypeError(f"{type(env).__name__} is not a Formation env (it has no plant)")
+
+    def __call__(self) -> Plant:
+        return self._read()
 
 
 class _ModelBasedController:
@@ -113,14 +92,14 @@ class _ModelBasedController:
 
     def __init__(self, env, compensate_perturbations: bool = True):
         self.env = env
+        self.plant = PlantSource(env)
         self.compensate_perturbations = compensate_perturbations
 
     # --- SB3 policy interface -------------------------------------------------------------
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         """``(action, state)`` as SB3 policies return it; ``observation`` gives the shape only
         (the controller reads the physical state from its env)."""
-        plant = read_plant(self.env)
-        action = self.action(plant).astype(np.float32)
+        action = self.action(self.plant()).astype(np.float32)
         if observation is not None and np.ndim(observation) == 1:
             action = action[0]
         return action, state
@@ -136,19 +115,19 @@ class _ModelBasedController:
     def action(self, plant: Plant) -> np.ndarray:
         """The normalised, saturated action (n, 6) for the env's action space."""
         u = self.input(plant)
-        body = plant.params[:, L.FORCE_FRAME] == L.FORCE_FRAMES.index("body")
+        body = plant.packed_model[:, L.FORCE_FRAME] == L.FORCE_FRAMES.index("body")
         if np.any(body):
             # the model's force is in LVLH axes; the actuator's are the follower's body axes
-            R = self._terms["att"]["R_l_lb"] @ _dcm(plant.state[:, L.Q_R])
+            R = self._terms["att"]["R_l_lb"] @ quat_to_dcm(plant.state[:, L.Q_R])
             f_body = np.einsum("nji,nj->ni", R, u[:, :3])
             u[:, :3] = np.where(body[:, None], f_body, u[:, :3])
         frac = np.clip(u / plant.action_scale, -1.0, 1.0)
-        k = plant.action_exponent[:, None]
-        return np.where(k == 1.0, frac, np.sign(frac) * np.abs(frac) ** (1.0 / k))
+        k = plant.action_exponent
+        return frac if k == 1.0 else np.sign(frac) * np.abs(frac) ** (1.0 / k)
 
     def _model(self, plant: Plant):
         zero = np.zeros((plant.state.shape[0], 6))
-        terms = system_matrices(plant.state, zero, plant.params)
+        terms = system_matrices(plant.state, zero, plant.packed_model)
         self._terms = terms
         x = plant.state
         p, v, q, w = x[:, L.P], x[:, L.V], x[:, L.Q_R], x[:, L.W_R]
@@ -157,12 +136,6 @@ class _ModelBasedController:
         W = terms["W"] if self.compensate_perturbations else np.zeros_like(terms["W"])
         bias = _mv(terms["D"][:, :, :3], p) + terms["n"] - W  # D [p; 0] + n - W
         return terms, p - plant.target_p, v, q_e, w, bias
-
-
-def _dcm(q):
-    from formation_env.dynamics.frames import quat_to_dcm
-
-    return quat_to_dcm(q)
 
 
 class PDPlusController(_ModelBasedController):

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from collections.abc import Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -102,6 +103,20 @@ class EpisodeMonitor(VecMonitor):
         return obs, rewards, dones, new_infos
 
 
+def time_limit_in_task(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """``env_kwargs`` with an int ``max_episode_steps`` moved into ``task.max_episode_steps`` for
+    Formation envs (other envs' kwargs as they are): the env's own time limit, which every
+    adapter and its ``plant`` report, where ``gym.make`` would add a ``TimeLimit`` wrapper that
+    only the outermost ``spec`` shows (and that cannot lengthen an episode past the task's)."""
+    kwargs = dict(env_kwargs)
+    limit, task = kwargs.get("max_episode_steps"), kwargs.get("task")
+    if (is_formation(env_id) and isinstance(limit, int) and not isinstance(limit, bool)
+            and (task is None or isinstance(task, Mapping))):
+        del kwargs["max_episode_steps"]
+        kwargs["task"] = {**(task or {}), "max_episode_steps": limit}
+    return kwargs
+
+
 def _make_thunk(env_id: str, env_kwargs: dict[str, Any], render_mode=None, worker=False):
     def thunk():
         if worker:  # a SubprocVecEnv worker: Ctrl-C reaches the whole process group, and the
@@ -127,7 +142,7 @@ def make_raw_venv(
 ) -> VecEnv:
     """``n_envs`` copies of ``env_id`` as an SB3 VecEnv of kind ``vec_env``, seeded, unwrapped."""
     import_env_package(env_id)
-    env_kwargs = dict(env_kwargs or {})
+    env_kwargs = time_limit_in_task(env_id, env_kwargs or {})
     kind = resolve_vec_env(vec_env, env_id)
     if kind == "batched":
         from formation_env.envs.sb3 import FormationSB3VecEnv

@@ -39,19 +39,23 @@ from typing import Any
 import numpy as np
 import yaml
 
-from agents.envs import DEFAULT_ENV, VEC_ENVS, make_venv, quiet_load
-
-#: info keys for the pose errors and delta-v; the first one an info has is used.
-POSITION_ERROR_KEYS = ("position_error", "pos_error", "position_error_m")
-ATTITUDE_ERROR_KEYS = ("attitude_error", "attitude_error_deg", "att_error")
-DELTA_V_KEYS = ("delta_v",)
+from agents.envs import DEFAULT_ENV, VEC_ENVS, make_venv, quiet_load, time_limit_in_task
 
 
-def _first(info, keys):
-    for key in keys:
-        if key in info and np.ndim(info[key]) == 0:
-            return float(info[key])
-    return math.nan
+def _scalar(info, key):
+    """``info[key]`` as a float, NaN where the env's info has no such scalar."""
+    value = info.get(key)
+    return float(value) if value is not None and np.ndim(value) == 0 else math.nan
+
+
+def _source(venv):
+    """The :class:`agents.controllers.PlantSource` of a Formation venv, None for other envs."""
+    from agents.controllers import PlantSource
+
+    try:
+        return PlantSource(venv)
+    except TypeError:
+        return None
 
 
 @dataclass
@@ -77,8 +81,10 @@ def run_episodes(policy, venv, deterministic: bool = True, dt: float = 1.0) -> l
     """Play one episode in each env of the SB3 VecEnv ``venv`` with ``policy.predict``."""
     n = venv.num_envs
     obs = venv.reset()
-    reset_infos = list(getattr(venv, "reset_infos", None) or [{} for _ in range(n)])
-    targets = _targets(venv)
+    # the innermost VecEnv's reset infos (a wrapper's own ``reset_infos`` are empty dicts)
+    reset_infos = list(getattr(venv.unwrapped, "reset_infos", None) or [{} for _ in range(n)])
+    source = _source(venv)
+    plant = source() if source is not None else None
     rec = [{"s": [], "pe": [], "ae": [], "a": [], "r": []} for _ in range(n)]
     for i in range(n):
         s = reset_infos[i].get("state") if i < len(reset_infos) else None
@@ -98,8 +104,8 @@ def run_episodes(policy, venv, deterministic: bool = True, dt: float = 1.0) -> l
             r = rec[i]
             if "state" in info:
                 r["s"].append(np.asarray(info["state"], dtype=float))
-            r["pe"].append(_first(info, POSITION_ERROR_KEYS))
-            r["ae"].append(_first(info, ATTITUDE_ERROR_KEYS))
+            r["pe"].append(_scalar(info, "position_error"))
+            r["ae"].append(_scalar(info, "attitude_error"))
             r["a"].append(np.asarray(actions[i], dtype=float))
             r["r"].append(float(rewards[i]))
             if dones[i]:
@@ -109,7 +115,7 @@ def run_episodes(policy, venv, deterministic: bool = True, dt: float = 1.0) -> l
     for i in range(n):
         r, info = rec[i], done_info[i] or {}
         steps = len(r["r"])
-        terminated = bool(info.get("terminated", not info.get("TimeLimit.truncated", False)))
+        terminated = not info.get("TimeLimit.truncated", False)
         episodes.append(
             Episode(
                 t=dt * np.arange(1, steps + 1),
@@ -120,24 +126,13 @@ def run_episodes(policy, venv, deterministic: bool = True, dt: float = 1.0) -> l
                 rewards=np.array(r["r"]),
                 success=bool(info.get("is_success", False)),
                 terminated=terminated,
-                delta_v=_first(info, DELTA_V_KEYS),
-                target_p=None if targets is None else targets[0][i],
-                target_q=None if targets is None else targets[1][i],
+                delta_v=_scalar(info, "delta_v"),
+                target_p=None if plant is None else plant.target_p[i],
+                target_q=None if plant is None else plant.target_q[i],
                 final_info={k: v for k, v in info.items() if np.ndim(v) == 0},
             )
         )
     return episodes
-
-
-def _targets(venv):
-    """(target_p (n, 3), target_q (n, 4)) of a Formation venv right after reset, or None."""
-    try:
-        from agents.controllers import read_plant
-
-        plant = read_plant(venv)
-    except (AttributeError, KeyError, TypeError, ValueError):
-        return None
-    return plant.target_p, plant.target_q
 
 
 def settling_time(ep: Episode, tol_position: float, tol_attitude: float) -> float:
@@ -188,20 +183,17 @@ def summarize(metrics: list[dict]) -> dict:
 
 def success_tolerances(venv) -> tuple[float, float]:
     """(position [m], attitude [deg]) success tolerances of a Formation env (1 m, 1 deg else)."""
-    try:
-        config = venv.get_attr("config")[0]
-        return float(config.task.success_position), float(config.task.success_attitude_deg)
-    except (AttributeError, KeyError, TypeError, ValueError):
+    source = _source(venv)
+    if source is None:
         return 1.0, 1.0
+    task = source.spec.config.task
+    return float(task.success_position), float(task.success_attitude_deg)
 
 
 def evaluate(policy, venv, deterministic=True, tail=300.0):
     """Run one episode per env of ``venv``; return (summary dict, episodes, per-episode list)."""
-    dt = 1.0
-    try:
-        dt = float(venv.get_attr("dt")[0])
-    except (AttributeError, KeyError, TypeError, ValueError):
-        pass
+    source = _source(venv)
+    dt = 1.0 if source is None else float(source.spec.dt)
     t0 = time.perf_counter()
     episodes = run_episodes(policy, venv, deterministic=deterministic, dt=dt)
     wall = time.perf_counter() - t0
@@ -456,10 +448,11 @@ def render_frames(policy_factory, env_id, env_kwargs, seed, n_frames, out: Path,
     import gymnasium as gym
 
     plt = _plt()
-    env = gym.make(env_id, render_mode="rgb_array", **(env_kwargs or {}))
+    env = gym.make(env_id, render_mode="rgb_array",
+                   **time_limit_in_task(env_id, env_kwargs or {}))
     policy = policy_factory(env)
     obs, _ = env.reset(seed=seed)
-    horizon = env.spec.max_episode_steps or 2000
+    horizon = _time_limit(env)
     keep = set(np.linspace(0, horizon - 1, n_frames).round().astype(int).tolist())
     folder = out / "frames"
     folder.mkdir(parents=True, exist_ok=True)
@@ -485,6 +478,19 @@ def render_frames(policy_factory, env_id, env_kwargs, seed, n_frames, out: Path,
     return paths
 
 
+def _time_limit(env) -> int:
+    """The episode length [steps] of a single env: a Formation env's ``plant.max_episode_steps``
+    (its task's limit where it has none), else Gymnasium's ``spec.max_episode_steps``; 2000
+    (Formation's default) where neither says."""
+    from formation_env import MAX_EPISODE_STEPS
+
+    source = _source(env)
+    if source is not None:
+        return source.spec.max_episode_steps or source.spec.config.task.max_episode_steps
+    spec = getattr(env, "spec", None)
+    return getattr(spec, "max_episode_steps", None) or MAX_EPISODE_STEPS
+
+
 # --- fuel floor -------------------------------------------------------------------------------
 def floor_ratios(episodes: list[Episode], metrics: list[dict], venv, seed: int,
                  cache=None) -> dict:
@@ -495,21 +501,18 @@ def floor_ratios(episodes: list[Episode], metrics: list[dict], venv, seed: int,
     delta-v / floor), None where it cannot be computed (no ``opt`` extra, not a Formation env,
     an infeasible floor)."""
     out = {"delta_v_floor": None, "delta_v_floor_ratio": None}
+    source = _source(venv)
     try:
         from agents import optimal
 
         optimal._require_cvxpy()
-        config = venv.get_attr("config")[0]
-    except (ImportError, AttributeError, KeyError, TypeError, ValueError) as err:
+        if source is None:
+            raise TypeError(f"{type(venv.unwrapped).__name__} is not a Formation env")
+    except (ImportError, TypeError) as err:
         print(f"  no fuel floor: {err}")
         return out
-    try:
-        n_steps = int(venv.get_attr("max_episode_steps")[0] or 0)
-    except (AttributeError, KeyError, TypeError, ValueError, IndexError):
-        n_steps = 0
-    from formation_env import MAX_EPISODE_STEPS
-
-    n_steps = n_steps or MAX_EPISODE_STEPS
+    config = source.spec.config
+    n_steps = source.spec.max_episode_steps or config.task.max_episode_steps
     t0 = time.perf_counter()
     floors, ratios, solved = [], [], 0
     for i, (ep, m) in enumerate(zip(episodes, metrics)):

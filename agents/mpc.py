@@ -40,32 +40,7 @@ import numpy as np
 
 from agents import optimal
 from agents.controllers import PDPlusController, Plant, _ModelBasedController
-from formation_env import MAX_EPISODE_STEPS
 from formation_env.dynamics import layout as L
-
-
-def _env_config(env):
-    from stable_baselines3.common.vec_env import VecEnv
-
-    if isinstance(env, VecEnv):
-        return env.get_attr("config")[0]
-    return env.unwrapped.config
-
-
-def _episode_steps(env) -> int:
-    from stable_baselines3.common.vec_env import VecEnv
-
-    try:
-        if isinstance(env, VecEnv):
-            try:
-                n = env.get_attr("max_episode_steps")[0]
-            except AttributeError:
-                n = env.get_attr("spec")[0].max_episode_steps
-        else:
-            n = getattr(env.unwrapped, "max_episode_steps", None) or env.spec.max_episode_steps
-    except (AttributeError, KeyError, TypeError, IndexError):
-        n = None
-    return int(n) if n else MAX_EPISODE_STEPS
 
 
 class _Episode:
@@ -92,7 +67,8 @@ class MPCController(_ModelBasedController):
         block: length [steps] of the coarse intervals after the first K steps.
         margin_p, margin_v: the success tolerances are tightened to these fractions.
         soft_weight: penalty [m/s of delta-v] per metre of ball violation (and per cm/s).
-        n_steps: the episode length (default: the env's time limit).
+        n_steps: the episode length [steps] (default: the env's time limit, its plant's
+            ``max_episode_steps``, or ``task.max_episode_steps`` for an env without one).
         backend: ``"clarabel"`` (the conic program handed to Clarabel directly, the default:
             about twice as fast) or ``"cvxpy"`` (the same program modelled with cvxpy).
     """
@@ -105,10 +81,12 @@ class MPCController(_ModelBasedController):
         self.replan_every, self.block = int(replan_every), int(block)
         self.margin_p, self.margin_v, self.soft_weight = margin_p, margin_v, soft_weight
         self.backend = backend
-        self.config = _env_config(env)
+        spec = self.plant.spec
+        self.config = spec.config
         if self.config.scenario.actuators.force_frame != "lvlh":
             raise ValueError("MPCController needs forces in LVLH axes (force_frame: lvlh)")
-        self.n_steps = int(n_steps or _episode_steps(env))
+        self.n_steps = int(n_steps or spec.max_episode_steps
+                           or self.config.task.max_episode_steps)
         self.transfer_tpl = optimal.Transfer.from_config(
             self.config, np.zeros(L.STATE_SIZE), np.zeros(7), self.n_steps)
         self._pd = PDPlusController(env)

@@ -60,7 +60,6 @@ from pathlib import Path
 
 import numpy as np
 
-from formation_env import MAX_EPISODE_STEPS, core
 from formation_env.config import EnvConfig, make_config
 from formation_env.dynamics import kernel
 from formation_env.dynamics import layout as L
@@ -214,10 +213,15 @@ def linearize(x0, prm, n_steps: int, dt: float = 1.0, substeps: int = 2) -> LTVM
                     leader=nodes, mass=float(prm[L.M_F]), Ac=Ac)
 
 
-def model_for(config: EnvConfig, x0, n_steps: int = MAX_EPISODE_STEPS) -> LTVModel:
-    """:func:`linearize` for an env configuration."""
+def _steps(config: EnvConfig, n_steps: int | None) -> int:
+    """``n_steps``, or the task's time limit (``task.max_episode_steps``) when None."""
+    return int(config.task.max_episode_steps if n_steps is None else n_steps)
+
+
+def model_for(config: EnvConfig, x0, n_steps: int | None = None) -> LTVModel:
+    """:func:`linearize` for an env configuration (``n_steps`` None: the task's time limit)."""
     sc = config.scenario
-    return linearize(x0, sc.model_params().pack(), n_steps, sc.dt, sc.substeps)
+    return linearize(x0, sc.model_params().pack(), _steps(config, n_steps), sc.dt, sc.substeps)
 
 
 # --- the convex program ------------------------------------------------------------------------
@@ -238,16 +242,17 @@ class Transfer:
     max_force: np.ndarray  # (3,) [N] per axis
 
     @classmethod
-    def from_config(cls, config: EnvConfig, x0, target, n_steps: int = MAX_EPISODE_STEPS,
+    def from_config(cls, config: EnvConfig, x0, target, n_steps: int | None = None,
                     hold_time: float | None = None):
         """The env's task: the success tolerances held over the last ``success_hold_time`` s
-        (or ``hold_time``) of an ``n_steps`` episode, from the physical state x0 (26,)."""
+        (or ``hold_time``) of an ``n_steps`` episode (None: the task's time limit), from the
+        physical state x0 (26,)."""
         task, sc = config.task, config.scenario
         hold = task.success_hold_time if hold_time is None else hold_time
         x0 = np.asarray(x0, dtype=float)
         return cls(
             x0=x0[_PV].copy(), p_d=np.asarray(target, dtype=float)[:3].copy(),
-            n_steps=int(n_steps), hold_steps=max(1, math.ceil(hold / sc.dt - 1e-9)),
+            n_steps=_steps(config, n_steps), hold_steps=max(1, math.ceil(hold / sc.dt - 1e-9)),
             tol_p=float(task.success_position), tol_v=float(task.success_velocity),
             max_force=np.full(3, float(sc.actuators.max_force)),
         )
@@ -487,26 +492,30 @@ def solve_transfer(model: LTVModel, tr: Transfer, block: int = 1, verbose: bool 
 
 # --- episodes --------------------------------------------------------------------------------
 def episode_start(config: EnvConfig, seed: int):
-    """(x0 (26,), target (7,)) of the episode an env reset with ``seed`` starts (as the
-    single env, the vector envs and the evaluation draw it: one generator per env seed)."""
-    from gymnasium.utils import seeding
+    """(x0 (26,), target (7,)) of the episode an env reset with ``seed`` starts (the adapters'
+    seeding rule, :meth:`formation_env.envs.spec.AdapterSpec.start`)."""
+    from formation_env.envs.spec import AdapterSpec
 
-    rng, _ = seeding.np_random(int(seed))
-    st = core.initial(rng, core.make_params(config), 1)
+    st = AdapterSpec(config).start(int(seed))
     return st.x[0].copy(), st.target[0].copy()
 
 
-def fuel_floor(config: EnvConfig, x0, target, n_steps: int = MAX_EPISODE_STEPS,
+def fuel_floor(config: EnvConfig, x0, target, n_steps: int | None = None,
                block: int = 1, hold_time: float | None = None, tol_scale: float = 1.0):
-    """(Solution, LTVModel, Transfer) of the fuel-optimal transfer of one episode."""
+    """(Solution, LTVModel, Transfer) of the fuel-optimal transfer of one episode of
+    ``n_steps`` steps (None: the task's time limit)."""
+    n_steps = _steps(config, n_steps)
     model = model_for(config, x0, n_steps)
     tr = Transfer.from_config(config, x0, target, n_steps, hold_time)
     return solve_transfer(model, tr, block, tol_scale=tol_scale), model, tr
 
 
 def config_key(config: EnvConfig, n_steps: int) -> str:
-    """Hash of what the floor depends on: physics, task, episode length, formulation."""
+    """Hash of what the floor depends on: physics, task, episode length, formulation (the
+    task's time limit enters as ``n_steps`` alone, so the keys of floors cached before the task
+    had one are kept)."""
     d = config.to_dict()
+    d["task"].pop("max_episode_steps", None)
     blob = json.dumps({"scenario": d["scenario"], "task": d["task"], "n_steps": int(n_steps),
                        "version": FLOOR_VERSION}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
@@ -522,14 +531,16 @@ def cache_dir(cache: str | os.PathLike | None = None) -> Path:
 
 
 def episode_floor(config: EnvConfig, seed: int, x0=None, target=None,
-                  n_steps: int = MAX_EPISODE_STEPS, cache=None) -> dict:
-    """The floor of the episode of env seed ``seed`` (its start drawn from the seed unless x0
-    and target are given), from the cache when it holds the same start, else solved and
-    stored. Returns ``{"seed", "delta_v", "status", "solve_s", "cached"}`` (delta_v NaN when
-    the transfer is infeasible, e.g. episodes too short to reach the target)."""
+                  n_steps: int | None = None, cache=None) -> dict:
+    """The floor of the ``n_steps`` episode (None: the task's time limit) of env seed ``seed``
+    (its start drawn from the seed unless x0 and target are given), from the cache when it
+    holds the same start, else solved and stored. Returns ``{"seed", "delta_v", "status",
+    "solve_s", "cached"}`` (delta_v NaN when the transfer is infeasible, e.g. episodes too short
+    to reach the target)."""
     if x0 is None or target is None:
         x0, target = episode_start(config, seed)
     x0, target = np.asarray(x0, dtype=float), np.asarray(target, dtype=float)
+    n_steps = _steps(config, n_steps)
     folder = cache_dir(cache) / config_key(config, n_steps)
     path = folder / f"seed_{int(seed)}.json"
     if path.is_file():
@@ -561,7 +572,7 @@ def episode_floor(config: EnvConfig, seed: int, x0=None, target=None,
             "status": sol.status, "solve_s": sol.solve_s, "cached": False}
 
 
-def floors(config: EnvConfig, seeds, starts=None, n_steps: int = MAX_EPISODE_STEPS,
+def floors(config: EnvConfig, seeds, starts=None, n_steps: int | None = None,
            cache=None, progress=None) -> list[dict]:
     """:func:`episode_floor` for each seed (``starts``: optional (x0, target) pairs)."""
     out = []
@@ -583,18 +594,18 @@ def replay(config: EnvConfig, seed: int, forces, x0=None, n_steps: int | None = 
     import gymnasium as gym
 
     import formation_env  # noqa: F401
-    from agents.controllers import PDPlusController, read_plant
+    from agents.controllers import PDPlusController
 
     forces = np.asarray(forces, dtype=float)
     n = len(forces) if n_steps is None else n_steps
-    env = gym.make("Formation6DOF-v0", scenario=config, max_episode_steps=n)
+    env = gym.make("Formation6DOF-v0", scenario=config, task={"max_episode_steps": int(n)})
     pd = PDPlusController(env)
     _, info = env.reset(seed=int(seed), options=None if x0 is None else {"state": x0})
     hold = max(1, math.ceil(config.task.success_hold_time / config.scenario.dt - 1e-9))
-    scale = env.unwrapped.action_scale
+    scale = env.unwrapped.plant.action_scale
     pe, sp, ae, re = [], [], [], []
     for k in range(n):
-        torque = pd.input(read_plant(env))[0, 3:]
+        torque = pd.input(pd.plant())[0, 3:]
         action = np.r_[forces[k] / scale[:3], np.clip(torque / scale[3:], -1, 1)]
         _, _, terminated, truncated, info = env.step(action)
         pe.append(info["position_error"])

@@ -8,7 +8,7 @@ import pytest
 
 import formation_env  # noqa: F401  (registers the env)
 from agents import CONTROLLERS
-from agents.controllers import PDPlusController, read_plant, sat_norm, sat_norm_rate
+from agents.controllers import PDPlusController, PlantSource, sat_norm, sat_norm_rate
 from formation_env.envs.sb3 import FormationSB3VecEnv
 
 
@@ -74,7 +74,7 @@ def test_batched_equals_single():
 def test_gymnasium_vector_env():
     envs = gym.make_vec("Formation6DOF-v0", num_envs=2, vectorization_mode="vector_entry_point")
     obs, _ = envs.reset(seed=0)
-    plant = read_plant(envs)
+    plant = envs.unwrapped.plant
     assert plant.state.shape == (2, 26) and plant.target_q.shape == (2, 4)
     action, state = PDPlusController(envs).predict(obs, state=None, episode_start=None)
     assert action.shape == (2, 6) and state is None
@@ -88,3 +88,43 @@ def test_saturation_helpers():
     h = 1e-7
     fd = (sat_norm(z + h * zd, 1.0) - sat_norm(z - h * zd, 1.0)) / (2 * h)
     np.testing.assert_allclose(sat_norm_rate(z, zd, 1.0), fd, atol=1e-6)
+
+
+def test_one_plant_interface_on_every_adapter():
+    """The single env, the Gymnasium vector env, the SB3 VecEnv (wrapped too) and a DummyVecEnv
+    of single envs give the same plant for the same seeds, and PD+ the same action."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    n, seed = 2, 21
+    singles = [gym.make("Formation6DOF-v0") for _ in range(n)]
+    for i, env in enumerate(singles):
+        env.reset(seed=seed + i)
+    vec = gym.make_vec("Formation6DOF-v0", num_envs=n, vectorization_mode="vector_entry_point")
+    vec.reset(seed=seed)
+    sb3 = VecNormalize(FormationSB3VecEnv(n, seed=seed))
+    sb3.reset()
+    dummy = DummyVecEnv([lambda: gym.make("Formation6DOF-v0")] * n)
+    dummy.seed(seed)
+    dummy.reset()
+    plants = [PlantSource(e)() for e in (vec, sb3, dummy)]
+    one = [PlantSource(e)() for e in singles]
+    assert one[0].num_envs == 1 and one[0].state.shape == (1, 26)
+    for p in plants:
+        assert p.num_envs == n and p.packed_model.shape == (n, one[0].packed_model.shape[1])
+        np.testing.assert_array_equal(p.state, np.concatenate([q.state for q in one]))
+        np.testing.assert_array_equal(p.target_q, np.concatenate([q.target_q for q in one]))
+        np.testing.assert_array_equal(p.action_scale, [0.5] * 3 + [1e-4] * 3)
+        assert p.max_episode_steps == 2000 and p.dt == 1.0 and p.config == one[0].config
+    actions = [PDPlusController(e).predict(np.zeros((n, 27)))[0] for e in (vec, sb3, dummy)]
+    single = np.stack([PDPlusController(e).predict(np.zeros(27))[0] for e in singles])
+    for a in actions:
+        np.testing.assert_array_equal(a, single)
+
+
+def test_plant_source_refuses_other_envs():
+    with pytest.raises(TypeError, match="not a Formation env"):
+        PlantSource(gym.make("Pendulum-v1"))
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    with pytest.raises(TypeError, match="not Formation envs"):
+        PlantSource(DummyVecEnv([lambda: gym.make("Pendulum-v1")]))
