@@ -47,3 +47,23 @@ def test_evaluate_controller_with_frames(tmp_path):
     assert summary["episodes"] == 2 and summary["length"] == 300
     assert summary["final_position_error"] < summary["mean_position_error"]
     assert (out / "trajectory_fig3.png").is_file()
+
+
+def test_episode_states_start_at_the_reset_state():
+    """run_episodes records the start state from the innermost VecEnv's reset infos (the episode
+    monitor's own are empty): T + 1 states, the first the seed's start."""
+    import numpy as np
+
+    from agents.controllers import PDPlusController
+    from agents.envs import make_venv
+    from agents.evaluate import run_episodes
+    from formation_env.envs.spec import AdapterSpec
+
+    venv = make_venv("Formation6DOF-v0", 2, "batched", 30, {"max_episode_steps": 5})
+    episodes = run_episodes(PDPlusController(venv), venv)
+    spec = AdapterSpec(venv.get_attr("config")[0])
+    assert spec.max_episode_steps == 5  # --env-kwargs max_episode_steps is the task's limit
+    for i, ep in enumerate(episodes):
+        assert ep.states.shape == (6, 26) and len(ep.t) == 5
+        np.testing.assert_array_equal(ep.states[0], spec.start(30 + i).x[0])
+        assert not np.array_equal(ep.states[1], ep.states[0])

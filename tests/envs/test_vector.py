@@ -167,3 +167,67 @@ def test_sb3_algorithm_runs_on_it():
     model.learn(64)
     assert venv.get_attr("state", [0])[0].shape == (26,)
     assert venv.env_is_wrapped(Monitor) == [False] * 4
+
+
+def _truncation_steps(step, n_steps):
+    """The 1-based steps at which ``step()`` reports truncation (for env 0 of a vector env)."""
+    out = []
+    for t in range(1, n_steps + 1):
+        truncated = np.asarray(step()[3]).reshape(-1)[0]
+        if truncated:
+            out.append(t)
+    return out
+
+
+def test_time_limit_is_the_tasks_in_every_adapter():
+    task = {"max_episode_steps": 7}
+    zero = np.zeros(6, dtype=np.float32)
+    env = gym.make("Formation6DOF-v0", task=task)
+    assert env.spec.max_episode_steps == 7
+    env.reset(seed=0)
+    assert _truncation_steps(lambda: env.step(zero), 9) == [7, 8, 9]  # as TimeLimit does
+    vec = gym.make_vec("Formation6DOF-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                       task=task)
+    vec.reset(seed=0)
+    assert vec.unwrapped.max_episode_steps == 7
+    assert _truncation_steps(lambda: vec.step(np.zeros((2, 6))), 9) == [7]  # then auto-reset
+    sb3 = FormationSB3VecEnv(2, seed=0, task=task)
+    sb3.reset()
+    ends = [t for t in range(1, 16) if sb3.step(np.zeros((2, 6)))[3][0]["TimeLimit.truncated"]]
+    assert ends == [7, 14]
+    # an explicit limit of the vector adapters overrides the task's; gym.make's shortens it
+    assert Formation6DOFVectorEnv(2, max_episode_steps=5, task=task).max_episode_steps == 5
+    assert FormationSB3VecEnv(2, max_episode_steps=None, task=task).max_episode_steps is None
+    short = gym.make("Formation6DOF-v0", task=task, max_episode_steps=4)
+    short.reset(seed=0)
+    assert short.spec.max_episode_steps == 4
+    assert _truncation_steps(lambda: short.step(zero), 5)[:1] == [4]
+
+
+def test_default_truncation_at_step_2000_as_the_registered_time_limit_did():
+    """The env truncates itself at 2000 steps, exactly as the TimeLimit wrapper of the former
+    registration did (same outputs at every step), with no TimeLimit in its wrappers."""
+    ours = gym.make("Formation6DOF-v0")
+    ref = gym.make("Formation6DOF-v0", max_episode_steps=2000)  # the former registration's
+    assert "TimeLimit" not in str(ours) and "TimeLimit" in str(ref)
+    assert ours.spec.max_episode_steps == 2000
+    assert gym.spec("Formation6DOF-v0").max_episode_steps is None  # the env's own limit
+    _same(ours.reset(seed=4), ref.reset(seed=4), "reset")
+    a = np.full(6, 0.01, dtype=np.float32)
+    for t in range(1, 2001):
+        out = ours.step(a)
+        _same(out, ref.step(a), f"step {t}")
+        assert out[3] == (t == 2000)
+
+
+def test_vector_adapters_build_no_single_env(monkeypatch):
+    from formation_env.envs.formation import Formation6DOFEnv
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("an adapter built a single env")
+
+    monkeypatch.setattr(Formation6DOFEnv, "__init__", refuse)
+    vec = Formation6DOFVectorEnv(3)
+    sb3 = FormationSB3VecEnv(3)
+    assert vec.single_observation_space == sb3.observation_space
+    assert vec.single_action_space == sb3.action_space
