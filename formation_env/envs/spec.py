@@ -191,12 +191,13 @@ class AdapterSpec:
         """One info dict (:data:`INFO_KEYS`) per env (row) of ``res``, with Python scalars; the
         ``state`` and ``target`` arrays are rows of fresh copies."""
         st = res.state
-        rec = res.record[:, _RECORD_COLS].tolist()
-        dv, ok, why = st.delta_v.tolist(), res.is_success.tolist(), res.reason.tolist()
+        dv, ok, why = st.delta_v, res.is_success, res.reason
         x, tg = st.x.copy(), st.target.copy()
-        names = _REASON_NAMES
-        return [dict(zip(INFO_KEYS, (*rec[k], dv[k], ok[k], names[why[k]], x[k], tg[k])))
-                for k in range(len(rec))]
+        out = []
+        for k, values in enumerate(res.record[:, _RECORD_COLS].tolist()):
+            values += (float(dv[k]), bool(ok[k]), _REASON_NAMES[why[k]], x[k], tg[k])
+            out.append(dict(zip(INFO_KEYS, values)))
+        return out
 
     def batched_info(self, n: int, rows, res: core.Step) -> dict[str, Any]:
         """The infos of ``res`` (a Step whose rows are envs ``rows`` of n, or all n envs when
