@@ -624,85 +624,72 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv=None) -> dict:
+@dataclass
+class _Target:
+    """What ``main`` evaluates: the policy and its venv, and how to name and render it."""
+
+    name: str
+    policy: Any
+    venv: Any
+    out: Path
+    env_id: str
+    env_kwargs: dict
+    policy_factory: Any  # env -> policy, for the rendered single env
+    run_dir: Path | None = None
+    obs_fn: Any = None  # raw observation -> the policy's (a run's VecNormalize)
+
+
+def _controller_target(args, cli_kwargs) -> _Target:
     from agents import CONTROLLERS
-    from agents.hyperparams import merge_env_kwargs, parse_key_values
+
+    env_id = args.env or DEFAULT_ENV
+    venv = make_venv(env_id, args.episodes, args.vec_env, args.seed, cli_kwargs)
+    make = CONTROLLERS[args.target]
+    return _Target(args.target, make(venv), venv, args.out or Path("logs") / "eval" / args.target,
+                   env_id, cli_kwargs, make)
+
+
+def _run_target(args, cli_kwargs) -> _Target:
+    from agents import CONTROLLERS
+    from agents.hyperparams import merge_env_kwargs
     from agents.residual import ResidualPolicy
 
-    args = build_parser().parse_args(argv)
-    cli_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
-    target = args.target
-    obs_fn = None
-    if target in CONTROLLERS:
-        env_id = args.env or DEFAULT_ENV
-        env_kwargs = cli_kwargs
-        venv = make_venv(env_id, args.episodes, args.vec_env, args.seed, env_kwargs)
-        policy = CONTROLLERS[target](venv)
-        name, run_dir = target, None
-        out = args.out or Path("logs") / "eval" / target
-
-        def policy_factory(env):
-            return CONTROLLERS[target](env)
-
-    else:
-        run_dir = Path(target)
-        if not (run_dir / "args.yml").is_file():
-            raise SystemExit(
-                f"{target!r} is neither a controller ({', '.join(CONTROLLERS)}) nor a run folder "
-                "(no args.yml)"
-            )
-        try:
-            run_args, _ = read_run(run_dir)
-        except ValueError as err:
-            raise SystemExit(f"error: {err}") from None
-        env_id = args.env or run_args["env"]
-        env_kwargs = merge_env_kwargs(run_args.get("env_kwargs"), cli_kwargs)
-        residual = run_args.get("residual")
-
-        def factory(vecnorm_path):
-            return make_venv(
-                env_id,
-                args.episodes,
-                args.vec_env,
-                args.seed,
-                env_kwargs,
-                normalize={} if vecnorm_path else None,
-                normalize_path=vecnorm_path,
-                training=False,
-                residual=residual,
-            )
-
-        try:
-            policy, venv, path = load_policy(run_dir, factory, args.load, args.device)
-        except (ValueError, FileNotFoundError) as err:
-            raise SystemExit(f"error: {err}") from None
-        name = f"{run_args['algo']} {path.stem}"
-        out = args.out or run_dir / "eval"
-        model = policy
-        vecnorm = getattr(venv, "obs_rms", None) and venv
-
-        def policy_factory(env):
-            return ResidualPolicy(model, env, **residual) if residual else model
-
-        if vecnorm:
-            obs_fn = vecnorm.normalize_obs
-    out.mkdir(parents=True, exist_ok=True)
-    summary, episodes, metrics = evaluate(
-        policy, venv, deterministic=not args.stochastic, tail=args.tail
-    )
-    if not args.no_floor:
-        summary.update(floor_ratios(episodes, metrics, venv, args.seed, args.floor_cache))
-    venv.close()
-    summary["target"] = str(target)
-    summary["env"] = env_id
-    print(format_summary(name, summary))
-    with open(out / f"{args.prefix}evaluation.yml", "w") as f:
-        yaml.safe_dump(
-            {"summary": _clean(summary), "episodes": [_clean(m) for m in metrics]},
-            f,
-            sort_keys=False,
+    run_dir = Path(args.target)
+    if not (run_dir / "args.yml").is_file():
+        raise SystemExit(
+            f"{args.target!r} is neither a controller ({', '.join(CONTROLLERS)}) nor a run "
+            "folder (no args.yml)"
         )
-    written = [out / f"{args.prefix}evaluation.yml"]
+    try:
+        run_args, _ = read_run(run_dir)
+    except ValueError as err:
+        raise SystemExit(f"error: {err}") from None
+    env_id = args.env or run_args["env"]
+    env_kwargs = merge_env_kwargs(run_args.get("env_kwargs"), cli_kwargs)
+    residual = run_args.get("residual")
+
+    def factory(vecnorm_path):
+        return make_venv(env_id, args.episodes, args.vec_env, args.seed, env_kwargs,
+                         normalize={} if vecnorm_path else None, normalize_path=vecnorm_path,
+                         training=False, residual=residual)
+
+    try:
+        model, venv, path = load_policy(run_dir, factory, args.load, args.device)
+    except (ValueError, FileNotFoundError) as err:
+        raise SystemExit(f"error: {err}") from None
+    vecnorm = getattr(venv, "obs_rms", None) and venv
+
+    def policy_factory(env):
+        return ResidualPolicy(model, env, **residual) if residual else model
+
+    return _Target(f"{run_args['algo']} {path.stem}", model, venv, args.out or run_dir / "eval",
+                   env_id, env_kwargs, policy_factory, run_dir,
+                   vecnorm.normalize_obs if vecnorm else None)
+
+
+def _write_figures(args, target: _Target, summary, episodes, metrics) -> list[Path]:
+    """The PNG figures (unless ``--no-plots``) and ``--frames``; the paths written."""
+    out, name, written = target.out, target.name, []
     if not args.no_plots:
         best = int(np.argmax([m["return"] for m in metrics])) if metrics else 0
         if episodes:
@@ -713,16 +700,44 @@ def main(argv=None) -> dict:
             args.prefix,
         )
         written += [p] if p else []
-        if run_dir is not None:
-            p = plot_learning_curve(run_dir, out, args.prefix)
+        if target.run_dir is not None:
+            p = plot_learning_curve(target.run_dir, out, args.prefix)
             written += [p] if p else []
     if args.frames > 0:
         try:
-            written += render_frames(
-                policy_factory, env_id, env_kwargs, args.seed, args.frames, out, obs_fn
-            )
+            written += render_frames(target.policy_factory, target.env_id, target.env_kwargs,
+                                     args.seed, args.frames, out, target.obs_fn)
         except Exception as err:  # rendering is optional: report and go on
             print(f"  no frames: {type(err).__name__}: {err}")
+    return written
+
+
+def main(argv=None) -> dict:
+    from agents import CONTROLLERS
+    from agents.hyperparams import parse_key_values
+
+    args = build_parser().parse_args(argv)
+    cli_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
+    make_target = _controller_target if args.target in CONTROLLERS else _run_target
+    target = make_target(args, cli_kwargs)
+    target.out.mkdir(parents=True, exist_ok=True)
+    summary, episodes, metrics = evaluate(
+        target.policy, target.venv, deterministic=not args.stochastic, tail=args.tail
+    )
+    if not args.no_floor:
+        summary.update(floor_ratios(episodes, metrics, target.venv, args.seed, args.floor_cache))
+    target.venv.close()
+    summary["target"] = str(args.target)
+    summary["env"] = target.env_id
+    print(format_summary(target.name, summary))
+    path = target.out / f"{args.prefix}evaluation.yml"
+    with open(path, "w") as f:
+        yaml.safe_dump(
+            {"summary": _clean(summary), "episodes": [_clean(m) for m in metrics]},
+            f,
+            sort_keys=False,
+        )
+    written = [path, *_write_figures(args, target, summary, episodes, metrics)]
     print(
         "  wrote "
         + ", ".join(str(p) for p in written[:4])

@@ -216,6 +216,36 @@ def _rgb_copy(buffer):
     return out
 
 
+def _build_axes(fig):
+    """The renderer's three axes on ``fig``: the 3D view, the position and attitude errors."""
+    from matplotlib.ticker import LogLocator, MaxNLocator, NullLocator
+
+    ax3 = fig.add_axes((-0.02, 0.10, 0.56, 0.84), projection="3d")
+    ax3.set_box_aspect((1, 1, 1), zoom=0.92)
+    ax3.view_init(elev=25, azim=-60)
+    ax3.set_xlabel("x radial [m]", fontsize=8, labelpad=2)
+    ax3.set_ylabel("y along-track [m]", fontsize=8, labelpad=2)
+    ax3.set_zlabel("z normal [m]", fontsize=8, labelpad=2)
+    ax3.tick_params(labelsize=7, pad=0)
+    ax_p = fig.add_axes((0.615, 0.56, 0.37, 0.30))
+    ax_a = fig.add_axes((0.615, 0.11, 0.37, 0.30), sharex=ax_p)
+    ax_p.tick_params(labelbottom=False, labelsize=7)
+    ax_a.tick_params(labelsize=7)
+    for a, label in ((ax_p, "position error [m]"), (ax_a, "attitude error [deg]")):
+        a.set_yscale("log")
+        a.yaxis.set_major_locator(LogLocator(base=10.0, numticks=8))
+        a.yaxis.set_minor_locator(NullLocator())  # dozens of minor ticks: slow to draw
+        a.set_ylabel(label, fontsize=8)
+        a.grid(True, which="major", alpha=0.3)
+    ax_a.xaxis.set_major_locator(MaxNLocator(6))
+    for a in (ax3, ax_p, ax_a):
+        a.patch.set_visible(False)  # white anyway; so that it covers nothing of the base
+    for axis in (ax3.xaxis, ax3.yaxis, ax3.zaxis):
+        axis.set_major_locator(MaxNLocator(5))
+    ax_a.set_xlabel("time [s]", fontsize=8)
+    return ax3, ax_p, ax_a
+
+
 class FormationRenderer:
     """Draws episode histories into fixed-size RGB frames; ``human=True`` also shows each frame
     in a pyplot window.
@@ -238,41 +268,23 @@ class FormationRenderer:
 
     # --- figure -------------------------------------------------------------------------------
     def _build(self):
+        """The figure: axes, static artists, moving artists, legends (in this order)."""
         from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.collections import LineCollection
         from matplotlib.figure import Figure
-        from matplotlib.lines import Line2D
-        from matplotlib.ticker import LogLocator, MaxNLocator, NullLocator
 
-        task = self.config.task
         w, h = self.size
         fig = Figure(figsize=(w / _DPI, h / _DPI), dpi=_DPI, facecolor="white")
         FigureCanvasAgg(fig)
-        ax3 = fig.add_axes((-0.02, 0.10, 0.56, 0.84), projection="3d")
-        ax3.set_box_aspect((1, 1, 1), zoom=0.92)
-        ax3.view_init(elev=25, azim=-60)
-        ax3.set_xlabel("x radial [m]", fontsize=8, labelpad=2)
-        ax3.set_ylabel("y along-track [m]", fontsize=8, labelpad=2)
-        ax3.set_zlabel("z normal [m]", fontsize=8, labelpad=2)
-        ax3.tick_params(labelsize=7, pad=0)
-        ax_p = fig.add_axes((0.615, 0.56, 0.37, 0.30))
-        ax_a = fig.add_axes((0.615, 0.11, 0.37, 0.30), sharex=ax_p)
-        ax_p.tick_params(labelbottom=False, labelsize=7)
-        ax_a.tick_params(labelsize=7)
-        for a, label in ((ax_p, "position error [m]"), (ax_a, "attitude error [deg]")):
-            a.set_yscale("log")
-            a.yaxis.set_major_locator(LogLocator(base=10.0, numticks=8))
-            a.yaxis.set_minor_locator(NullLocator())  # dozens of minor ticks: slow to draw
-            a.set_ylabel(label, fontsize=8)
-            a.grid(True, which="major", alpha=0.3)
-        ax_a.xaxis.set_major_locator(MaxNLocator(6))
-        for a in (ax3, ax_p, ax_a):
-            a.patch.set_visible(False)  # white anyway; so that it covers nothing of the base
-        for axis in (ax3.xaxis, ax3.yaxis, ax3.zaxis):
-            axis.set_major_locator(MaxNLocator(5))
-        ax_a.set_xlabel("time [s]", fontsize=8)
+        ax3, ax_p, ax_a = _build_axes(fig)
+        tol_p, tol_a = self._build_static(fig, ax3, ax_p, ax_a)
+        self._build_moving(fig, ax3, ax_p, ax_a)
+        self._build_legends(fig, ax_p, ax_a, tol_p, tol_a)
+        self._fig, self._ax3, self._ax_p, self._ax_a = fig, ax3, ax_p, ax_a
+        self._base = self._bg = self._bg_key = None
 
-        # static artists (drawn into the background)
+    def _build_static(self, fig, ax3, ax_p, ax_a):
+        """The artists drawn into the background; returns the two tolerance lines."""
+        task = self.config.task
         u, v = np.mgrid[0 : 2 * np.pi : 13j, 0 : np.pi : 7j]
         r = task.keep_out_radius
         ax3.plot_wireframe(
@@ -289,9 +301,15 @@ class FormationRenderer:
         fig.text(0.99, 0.935, f"success: position error <= {task.success_position:g} m, "
                  f"attitude error <= {task.success_attitude_deg:g} deg (and rates), held "
                  f"{task.success_hold_time:g} s", ha="right", va="top", fontsize=7, color="0.3")
+        return tol_p, tol_a
 
-        # moving artists, drawn per frame in this order. The 3D ones are 2D artists on points
-        # projected here with the 3D axes' projection (one projection for all, no re-layout).
+    def _build_moving(self, fig, ax3, ax_p, ax_a):
+        """The moving artists, drawn per frame in this order. The 3D ones are 2D artists on
+        points projected here with the 3D axes' projection (one projection for all, no
+        re-layout)."""
+        from matplotlib.collections import LineCollection
+        from matplotlib.lines import Line2D
+
         anim = dict(animated=True)
         on3 = dict(transform=ax3.transData, **anim)
         self._path = Line2D([], [], color="0.25", lw=1.0, **on3)
@@ -317,7 +335,12 @@ class FormationRenderer:
             for s in "db" for k, c in enumerate("xyz")
         ]
 
-        # legends (static): outside the data areas, so nothing moving covers them
+    def _build_legends(self, fig, ax_p, ax_a, tol_p, tol_a):
+        """The legends (static): outside the data areas, so nothing moving covers them."""
+        from matplotlib.lines import Line2D
+
+        task = self.config.task
+        r = task.keep_out_radius
         handles = [
             Line2D([], [], color="0.25", lw=1.0, label="follower path"),
             Line2D([], [], marker="o", ls="none", ms=4, mfc="none", mec="0.25", label="start"),
@@ -340,8 +363,6 @@ class FormationRenderer:
             tol.set_label(f"success tolerance {tval:g} {unit}")
             a.legend(handles=[err, tol], loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=2,
                      fontsize=7, frameon=False, borderaxespad=0.2)
-        self._fig, self._ax3, self._ax_p, self._ax_a = fig, ax3, ax_p, ax_a
-        self._base = self._bg = self._bg_key = None
 
     def _figure(self):
         if self._fig is None:
