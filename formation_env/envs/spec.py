@@ -140,7 +140,10 @@ class AdapterSpec:
     """
 
     def __init__(self, config: EnvConfig, max_episode_steps: int | str | None = TASK_LIMIT):
-        if isinstance(max_episode_steps, str) and max_episode_steps == TASK_LIMIT:
+        if isinstance(max_episode_steps, str):
+            if max_episode_steps != TASK_LIMIT:
+                raise TypeError(f"max_episode_steps must be an int >= 1, None or {TASK_LIMIT!r} "
+                                f"(the task's), got str {core._short(max_episode_steps)}")
             max_episode_steps = config.task.max_episode_steps
         self.max_episode_steps = core.check_count(max_episode_steps, "max_episode_steps",
                                                   optional=True)

@@ -457,3 +457,14 @@ def test_steps_after_termination_through_gym_make():
         _, r, terminated, _, info = env.step(a)
     assert r == 0.0 and terminated and info["reward_terminal"] == 0.0
     assert info["termination"] == "tumbling"
+
+
+def test_time_limit_argument_names_the_task_default():
+    for cls in (FormationSB3VecEnv, Formation6DOFVectorEnv):
+        with pytest.raises(TypeError, match=r"max_episode_steps must be an int >= 1, None or "
+                                            r"'task' \(the task's\), got str 'tasks'"):
+            cls(2, max_episode_steps="tasks")
+        assert cls(2, max_episode_steps="task").max_episode_steps == 2000
+    with pytest.raises(ValueError, match=r"task.max_episode_steps must be an integer in "
+                                         r"\[1, 1000000000\], got 0"):
+        Formation6DOFEnv(task={"max_episode_steps": 0})
