@@ -25,8 +25,22 @@ def _pair(mode, **kwargs):
     return ours, ref
 
 
+_ZOO_KEYS = ("TimeLimit.truncated", "_TimeLimit.truncated")
+
+
+def _plain(out):
+    """``out`` without the info key that rl_zoo3's patched TimeLimit adds at the limit (when
+    tests/agents/test_zoo.py has imported rl_zoo3 into this process): the env truncates itself
+    and adds no such key, so only the TimeLimit-wrapped reference would have it."""
+    if isinstance(out, tuple):
+        return tuple(_plain(v) for v in out)
+    if isinstance(out, dict):
+        return {k: _plain(v) for k, v in out.items() if k not in _ZOO_KEYS}
+    return out
+
+
 def _same(a, b, what):
-    assert data_equivalence(a, b, exact=True), what
+    assert data_equivalence(_plain(a), _plain(b), exact=True), what
 
 
 @pytest.mark.parametrize("mode", list(AutoresetMode))
