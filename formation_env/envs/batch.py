@@ -6,15 +6,27 @@ counters and the time limit, all by the rules of one
 :class:`~formation_env.envs.formation.Formation6DOFEnv` with the same seed produces: the compiled
 step treats every row independently, and start states are drawn env by env from that env's own
 generator.
+
+Drawing start states has a large fixed cost per call (:func:`formation_env.core.initial_from`,
+about 0.4 ms, against about 5 us per state), so an auto-reset that finds an env with no start
+state drawn ahead draws the next :data:`DRAW_AHEAD` start states of every such env in one call
+and keeps those not used now for their next episodes. This changes no result: each env's
+generator serves only its own start states, in episode order, and every row of a draw equals a
+draw of that row alone.
 """
 
 from __future__ import annotations
+
+from collections import deque
 
 import numpy as np
 
 from formation_env import core
 from formation_env.dynamics import layout as L
 from formation_env.envs.spec import AdapterSpec, generator
+
+#: Start states an auto-reset draws ahead for an env (the first for this episode) [episodes].
+DRAW_AHEAD = 8
 
 
 class FormationBatch:
@@ -36,6 +48,8 @@ class FormationBatch:
         self.seeds: list[int | None] = [None] * n
         self.state: core.State | None = None
         self.steps = np.zeros(n, dtype=np.int64)
+        # per env: start states (x (26,), target (7,)) of its next episodes, drawn ahead
+        self._ahead: list[deque] = [deque() for _ in range(n)]
 
     # --- seeding and resets ------------------------------------------------------------------
     def seed_list(self, seed) -> list[int | None]:
@@ -48,13 +62,30 @@ class FormationBatch:
         for i, s in enumerate(self.seed_list(seed)):
             if s is not None or self.rngs[i] is None:
                 self.rngs[i], self.seeds[i] = generator(s)
+                self._ahead[i].clear()
 
-    def _draw(self, idx) -> core.State:
-        return core.initial_from([self.rngs[i] for i in idx], self.base)
+    def _draw(self, idx, draw_ahead: int = DRAW_AHEAD) -> core.State:
+        """The start states of the next episodes of envs ``idx``: those drawn ahead, else drawn
+        now -- ``draw_ahead`` each for every env that has none ahead (one call for all)."""
+        if any(not self._ahead[i] for i in idx):
+            need = [i for i in range(self.num_envs) if not self._ahead[i]] if draw_ahead > 1 \
+                else [i for i in idx if not self._ahead[i]]
+            ahead = core.initial_from([self.rngs[i] for _ in range(draw_ahead) for i in need],
+                                      self.base)
+            for k in range(draw_ahead):  # row k len(need) + j: episode k of env need[j]
+                for j, i in enumerate(need):
+                    r = k * len(need) + j
+                    self._ahead[i].append((ahead.x[r], ahead.target[r]))
+        starts = [self._ahead[i].popleft() for i in idx]
+        x = np.array([x for x, _ in starts])
+        target = np.array([t for _, t in starts])
+        n = len(starts)
+        return core.State(x, target, np.zeros(n, dtype=np.int64), np.zeros(n))
 
     def reset_all(self) -> core.Step:
-        """Draw a start state for every env (generators already seeded)."""
-        st = self._draw(range(self.num_envs))
+        """Start every env's next episode (generators already seeded; one draw for those with
+        none drawn ahead: a full reset is rare, an auto-reset is not)."""
+        st = self._draw(range(self.num_envs), draw_ahead=1)
         res = core.evaluate_initial(st, self.params)
         self.state = res.state
         self.steps[:] = 0

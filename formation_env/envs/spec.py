@@ -207,19 +207,22 @@ class AdapterSpec:
         ``rows`` is None) in ``SyncVectorEnv``'s layout: each key of :data:`INFO_KEYS` an
         (n, ...) array with a ``_key`` bool mask."""
         st = res.state
-        values = (*np.ascontiguousarray(res.record[:, _RECORD_COLS].T), st.delta_v,
-                  res.is_success, _REASON_NAMES[res.reason], st.x, st.target)
+        tail = (st.delta_v, res.is_success, _REASON_NAMES[res.reason], st.x, st.target)
+        n_rec = len(_RECORD_KEYS)
         info = {}
         if rows is None:
             masks = np.ones((len(INFO_KEYS), n), dtype=np.bool_)
-            for k, (key, v) in enumerate(zip(INFO_KEYS, values)):
-                info[key], info["_" + key] = (v if k < len(_RECORD_KEYS) else v.copy()), masks[k]
+            cols = np.ascontiguousarray(res.record[:, _RECORD_COLS].T)  # each key one row
+            for k, key in enumerate(_RECORD_KEYS):
+                info[key], info["_" + key] = cols[k], masks[k]
+            for k, (key, v) in enumerate(zip(INFO_KEYS[n_rec:], tail), n_rec):
+                info[key], info["_" + key] = v.copy(), masks[k]
             return info
         mask = np.zeros(n, dtype=np.bool_)
         mask[rows] = True
-        for key, v in zip(INFO_KEYS, values):
-            fill = None if v.dtype == object else 0
-            arr = np.full((n, *v.shape[1:]), fill, dtype=v.dtype)
+        for key, v in zip(INFO_KEYS, (*res.record[:, _RECORD_COLS].T, *tail)):
+            shape = (n, *v.shape[1:])
+            arr = np.full(shape, None) if v.dtype == object else np.zeros(shape, v.dtype)
             arr[rows] = v
             info[key], info["_" + key] = arr, mask.copy()
         return info

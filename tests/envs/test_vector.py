@@ -245,3 +245,21 @@ def test_vector_adapters_build_no_single_env(monkeypatch):
     sb3 = FormationSB3VecEnv(3)
     assert vec.single_observation_space == sb3.observation_space
     assert vec.single_action_space == sb3.action_space
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_start_states_drawn_ahead_change_nothing(mode):
+    """More auto-resets than batch.DRAW_AHEAD per env, then a full reset that keeps the
+    generators, then a reseed of one env: still the sync vector env of single envs."""
+    from formation_env.envs.batch import DRAW_AHEAD
+
+    kw = dict(num_envs=3, task={"max_episode_steps": 2})
+    ours = gym.make_vec("Formation6DOF-v0", vectorization_mode="vector_entry_point",
+                        autoreset_mode=mode, **kw)
+    ref = gym.make_vec("Formation6DOF-v0", vectorization_mode="sync",
+                       vector_kwargs={"autoreset_mode": mode}, **kw)
+    a = np.full((3, 6), 0.2, dtype=np.float32)
+    for seed in (3, None, [None, 17, None]):
+        _same(ours.reset(seed=seed), ref.reset(seed=seed), f"reset {seed}")
+        for t in range(3 * (DRAW_AHEAD + 2)):
+            _same(ours.step(a), ref.step(a), f"step {t} after reset {seed}")
