@@ -47,8 +47,8 @@ class ResidualVecEnv(VecEnvWrapper):
     """A VecEnv whose actions are corrections to a controller's (see the module docstring).
 
     ``venv`` is the raw formation VecEnv (batched, dummy or subproc): the controller reads the
-    physical state from it before each step (with ``subproc``, a few ``get_attr`` round trips
-    per step: correct, slower than ``batched``).
+    physical state from it before each step (its ``plant``; with ``subproc``, one ``get_attr``
+    round trip per step: correct, slower than ``batched``).
     """
 
     def __init__(self, venv: VecEnv, controller: str = "pd", scale: float = 0.2):

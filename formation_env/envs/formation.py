@@ -17,6 +17,7 @@ from formation_env.envs.spec import TERM_KEYS, AdapterSpec, Plant
 #: Action dtypes that need no conversion beyond a float64 copy (the common, fast case).
 _FLOAT_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 
+
 class Formation6DOFEnv(gym.Env):
     r"""Leader-follower spacecraft formation flying, full 6-DOF: fly the follower to a pose.
 

@@ -68,10 +68,11 @@ def generator(seed: int | None) -> tuple[np.random.Generator, int]:
     return seeding.np_random(seed)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Plant:
     """The controlled envs' physical model and state, batch-first (n envs): the public model
-    interface of every adapter (``env.unwrapped.plant``; a snapshot, its arrays are copies).
+    interface of every adapter (``env.unwrapped.plant``; a snapshot: the state and targets are
+    copies, ``packed_model`` a read-only view).
 
     Attributes:
         config: the envs' configuration.
