@@ -39,19 +39,23 @@ from typing import Any
 import numpy as np
 import yaml
 
-from agents.envs import DEFAULT_ENV, VEC_ENVS, make_venv, quiet_load
-
-#: info keys for the pose errors and delta-v; the first one an info has is used.
-POSITION_ERROR_KEYS = ("position_error", "pos_error", "position_error_m")
-ATTITUDE_ERROR_KEYS = ("attitude_error", "attitude_error_deg", "att_error")
-DELTA_V_KEYS = ("delta_v",)
+from agents.envs import DEFAULT_ENV, VEC_ENVS, make_venv, quiet_load, time_limit_in_task
 
 
-def _first(info, keys):
-    for key in keys:
-        if key in info and np.ndim(info[key]) == 0:
-            return float(info[key])
-    return math.nan
+def _scalar(info, key):
+    """``info[key]`` as a float, NaN where the env's info has no such scalar."""
+    value = info.get(key)
+    return float(value) if value is not None and np.ndim(value) == 0 else math.nan
+
+
+def _source(venv):
+    """The :class:`agents.controllers.PlantSource` of a Formation venv, None for other envs."""
+    from agents.controllers import PlantSource
+
+    try:
+        return PlantSource(venv)
+    except TypeError:
+        return None
 
 
 @dataclass
@@ -77,8 +81,10 @@ def run_episodes(policy, venv, deterministic: bool = True, dt: float = 1.0) -> l
     """Play one episode in each env of the SB3 VecEnv ``venv`` with ``policy.predict``."""
     n = venv.num_envs
     obs = venv.reset()
-    reset_infos = list(getattr(venv, "reset_infos", None) or [{} for _ in range(n)])
-    targets = _targets(venv)
+    # the innermost VecEnv's reset infos (a wrapper's own ``reset_infos`` are empty dicts)
+    reset_infos = list(getattr(venv.unwrapped, "reset_infos", None) or [{} for _ in range(n)])
+    source = _source(venv)
+    plant = source() if source is not None else None
     rec = [{"s": [], "pe": [], "ae": [], "a": [], "r": []} for _ in range(n)]
     for i in range(n):
         s = reset_infos[i].get("state") if i < len(reset_infos) else None
@@ -98,8 +104,8 @@ def run_episodes(policy, venv, deterministic: bool = True, dt: float = 1.0) -> l
             r = rec[i]
             if "state" in info:
                 r["s"].append(np.asarray(info["state"], dtype=float))
-            r["pe"].append(_first(info, POSITION_ERROR_KEYS))
-            r["ae"].append(_first(info, ATTITUDE_ERROR_KEYS))
+            r["pe"].append(_scalar(info, "position_error"))
+            r["ae"].append(_scalar(info, "attitude_error"))
             r["a"].append(np.asarray(actions[i], dtype=float))
             r["r"].append(float(rewards[i]))
             if dones[i]:
@@ -109,7 +115,7 @@ def run_episodes(policy, venv, deterministic: bool = True, dt: float = 1.0) -> l
     for i in range(n):
         r, info = rec[i], done_info[i] or {}
         steps = len(r["r"])
-        terminated = bool(info.get("terminated", not info.get("TimeLimit.truncated", False)))
+        terminated = not info.get("TimeLimit.truncated", False)
         episodes.append(
             Episode(
                 t=dt * np.arange(1, steps + 1),
@@ -120,24 +126,13 @@ def run_episodes(policy, venv, deterministic: bool = True, dt: float = 1.0) -> l
                 rewards=np.array(r["r"]),
                 success=bool(info.get("is_success", False)),
                 terminated=terminated,
-                delta_v=_first(info, DELTA_V_KEYS),
-                target_p=None if targets is None else targets[0][i],
-                target_q=None if targets is None else targets[1][i],
+                delta_v=_scalar(info, "delta_v"),
+                target_p=None if plant is None else plant.target_p[i],
+                target_q=None if plant is None else plant.target_q[i],
                 final_info={k: v for k, v in info.items() if np.ndim(v) == 0},
             )
         )
     return episodes
-
-
-def _targets(venv):
-    """(target_p (n, 3), target_q (n, 4)) of a Formation venv right after reset, or None."""
-    try:
-        from agents.controllers import read_plant
-
-        plant = read_plant(venv)
-    except (AttributeError, KeyError, TypeError, ValueError):
-        return None
-    return plant.target_p, plant.target_q
 
 
 def settling_time(ep: Episode, tol_position: float, tol_attitude: float) -> float:
@@ -188,20 +183,17 @@ def summarize(metrics: list[dict]) -> dict:
 
 def success_tolerances(venv) -> tuple[float, float]:
     """(position [m], attitude [deg]) success tolerances of a Formation env (1 m, 1 deg else)."""
-    try:
-        config = venv.get_attr("config")[0]
-        return float(config.task.success_position), float(config.task.success_attitude_deg)
-    except (AttributeError, KeyError, TypeError, ValueError):
+    source = _source(venv)
+    if source is None:
         return 1.0, 1.0
+    task = source.spec.config.task
+    return float(task.success_position), float(task.success_attitude_deg)
 
 
 def evaluate(policy, venv, deterministic=True, tail=300.0):
     """Run one episode per env of ``venv``; return (summary dict, episodes, per-episode list)."""
-    dt = 1.0
-    try:
-        dt = float(venv.get_attr("dt")[0])
-    except (AttributeError, KeyError, TypeError, ValueError):
-        pass
+    source = _source(venv)
+    dt = 1.0 if source is None else float(source.spec.dt)
     t0 = time.perf_counter()
     episodes = run_episodes(policy, venv, deterministic=deterministic, dt=dt)
     wall = time.perf_counter() - t0
@@ -456,10 +448,11 @@ def render_frames(policy_factory, env_id, env_kwargs, seed, n_frames, out: Path,
     import gymnasium as gym
 
     plt = _plt()
-    env = gym.make(env_id, render_mode="rgb_array", **(env_kwargs or {}))
+    env = gym.make(env_id, render_mode="rgb_array",
+                   **time_limit_in_task(env_id, env_kwargs or {}))
     policy = policy_factory(env)
     obs, _ = env.reset(seed=seed)
-    horizon = env.spec.max_episode_steps or 2000
+    horizon = _time_limit(env)
     keep = set(np.linspace(0, horizon - 1, n_frames).round().astype(int).tolist())
     folder = out / "frames"
     folder.mkdir(parents=True, exist_ok=True)
@@ -485,6 +478,19 @@ def render_frames(policy_factory, env_id, env_kwargs, seed, n_frames, out: Path,
     return paths
 
 
+def _time_limit(env) -> int:
+    """The episode length [steps] of a single env: a Formation env's ``plant.max_episode_steps``
+    (its task's limit where it has none), else Gymnasium's ``spec.max_episode_steps``; 2000
+    (Formation's default) where neither says."""
+    from formation_env import MAX_EPISODE_STEPS
+
+    source = _source(env)
+    if source is not None:
+        return source.spec.max_episode_steps or source.spec.config.task.max_episode_steps
+    spec = getattr(env, "spec", None)
+    return getattr(spec, "max_episode_steps", None) or MAX_EPISODE_STEPS
+
+
 # --- fuel floor -------------------------------------------------------------------------------
 def floor_ratios(episodes: list[Episode], metrics: list[dict], venv, seed: int,
                  cache=None) -> dict:
@@ -495,21 +501,18 @@ def floor_ratios(episodes: list[Episode], metrics: list[dict], venv, seed: int,
     delta-v / floor), None where it cannot be computed (no ``opt`` extra, not a Formation env,
     an infeasible floor)."""
     out = {"delta_v_floor": None, "delta_v_floor_ratio": None}
+    source = _source(venv)
     try:
         from agents import optimal
 
         optimal._require_cvxpy()
-        config = venv.get_attr("config")[0]
-    except (ImportError, AttributeError, KeyError, TypeError, ValueError) as err:
+        if source is None:
+            raise TypeError(f"{type(venv.unwrapped).__name__} is not a Formation env")
+    except (ImportError, TypeError) as err:
         print(f"  no fuel floor: {err}")
         return out
-    try:
-        n_steps = int(venv.get_attr("max_episode_steps")[0] or 0)
-    except (AttributeError, KeyError, TypeError, ValueError, IndexError):
-        n_steps = 0
-    from formation_env import MAX_EPISODE_STEPS
-
-    n_steps = n_steps or MAX_EPISODE_STEPS
+    config = source.spec.config
+    n_steps = source.spec.max_episode_steps or config.task.max_episode_steps
     t0 = time.perf_counter()
     floors, ratios, solved = [], [], 0
     for i, (ep, m) in enumerate(zip(episodes, metrics)):
@@ -621,85 +624,72 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv=None) -> dict:
+@dataclass
+class _Target:
+    """What ``main`` evaluates: the policy and its venv, and how to name and render it."""
+
+    name: str
+    policy: Any
+    venv: Any
+    out: Path
+    env_id: str
+    env_kwargs: dict
+    policy_factory: Any  # env -> policy, for the rendered single env
+    run_dir: Path | None = None
+    obs_fn: Any = None  # raw observation -> the policy's (a run's VecNormalize)
+
+
+def _controller_target(args, cli_kwargs) -> _Target:
     from agents import CONTROLLERS
-    from agents.hyperparams import merge_env_kwargs, parse_key_values
+
+    env_id = args.env or DEFAULT_ENV
+    venv = make_venv(env_id, args.episodes, args.vec_env, args.seed, cli_kwargs)
+    make = CONTROLLERS[args.target]
+    return _Target(args.target, make(venv), venv, args.out or Path("logs") / "eval" / args.target,
+                   env_id, cli_kwargs, make)
+
+
+def _run_target(args, cli_kwargs) -> _Target:
+    from agents import CONTROLLERS
+    from agents.hyperparams import merge_env_kwargs
     from agents.residual import ResidualPolicy
 
-    args = build_parser().parse_args(argv)
-    cli_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
-    target = args.target
-    obs_fn = None
-    if target in CONTROLLERS:
-        env_id = args.env or DEFAULT_ENV
-        env_kwargs = cli_kwargs
-        venv = make_venv(env_id, args.episodes, args.vec_env, args.seed, env_kwargs)
-        policy = CONTROLLERS[target](venv)
-        name, run_dir = target, None
-        out = args.out or Path("logs") / "eval" / target
-
-        def policy_factory(env):
-            return CONTROLLERS[target](env)
-
-    else:
-        run_dir = Path(target)
-        if not (run_dir / "args.yml").is_file():
-            raise SystemExit(
-                f"{target!r} is neither a controller ({', '.join(CONTROLLERS)}) nor a run folder "
-                "(no args.yml)"
-            )
-        try:
-            run_args, _ = read_run(run_dir)
-        except ValueError as err:
-            raise SystemExit(f"error: {err}") from None
-        env_id = args.env or run_args["env"]
-        env_kwargs = merge_env_kwargs(run_args.get("env_kwargs"), cli_kwargs)
-        residual = run_args.get("residual")
-
-        def factory(vecnorm_path):
-            return make_venv(
-                env_id,
-                args.episodes,
-                args.vec_env,
-                args.seed,
-                env_kwargs,
-                normalize={} if vecnorm_path else None,
-                normalize_path=vecnorm_path,
-                training=False,
-                residual=residual,
-            )
-
-        try:
-            policy, venv, path = load_policy(run_dir, factory, args.load, args.device)
-        except (ValueError, FileNotFoundError) as err:
-            raise SystemExit(f"error: {err}") from None
-        name = f"{run_args['algo']} {path.stem}"
-        out = args.out or run_dir / "eval"
-        model = policy
-        vecnorm = getattr(venv, "obs_rms", None) and venv
-
-        def policy_factory(env):
-            return ResidualPolicy(model, env, **residual) if residual else model
-
-        if vecnorm:
-            obs_fn = vecnorm.normalize_obs
-    out.mkdir(parents=True, exist_ok=True)
-    summary, episodes, metrics = evaluate(
-        policy, venv, deterministic=not args.stochastic, tail=args.tail
-    )
-    if not args.no_floor:
-        summary.update(floor_ratios(episodes, metrics, venv, args.seed, args.floor_cache))
-    venv.close()
-    summary["target"] = str(target)
-    summary["env"] = env_id
-    print(format_summary(name, summary))
-    with open(out / f"{args.prefix}evaluation.yml", "w") as f:
-        yaml.safe_dump(
-            {"summary": _clean(summary), "episodes": [_clean(m) for m in metrics]},
-            f,
-            sort_keys=False,
+    run_dir = Path(args.target)
+    if not (run_dir / "args.yml").is_file():
+        raise SystemExit(
+            f"{args.target!r} is neither a controller ({', '.join(CONTROLLERS)}) nor a run "
+            "folder (no args.yml)"
         )
-    written = [out / f"{args.prefix}evaluation.yml"]
+    try:
+        run_args, _ = read_run(run_dir)
+    except ValueError as err:
+        raise SystemExit(f"error: {err}") from None
+    env_id = args.env or run_args["env"]
+    env_kwargs = merge_env_kwargs(run_args.get("env_kwargs"), cli_kwargs)
+    residual = run_args.get("residual")
+
+    def factory(vecnorm_path):
+        return make_venv(env_id, args.episodes, args.vec_env, args.seed, env_kwargs,
+                         normalize={} if vecnorm_path else None, normalize_path=vecnorm_path,
+                         training=False, residual=residual)
+
+    try:
+        model, venv, path = load_policy(run_dir, factory, args.load, args.device)
+    except (ValueError, FileNotFoundError) as err:
+        raise SystemExit(f"error: {err}") from None
+    vecnorm = getattr(venv, "obs_rms", None) and venv
+
+    def policy_factory(env):
+        return ResidualPolicy(model, env, **residual) if residual else model
+
+    return _Target(f"{run_args['algo']} {path.stem}", model, venv, args.out or run_dir / "eval",
+                   env_id, env_kwargs, policy_factory, run_dir,
+                   vecnorm.normalize_obs if vecnorm else None)
+
+
+def _write_figures(args, target: _Target, summary, episodes, metrics) -> list[Path]:
+    """The PNG figures (unless ``--no-plots``) and ``--frames``; the paths written."""
+    out, name, written = target.out, target.name, []
     if not args.no_plots:
         best = int(np.argmax([m["return"] for m in metrics])) if metrics else 0
         if episodes:
@@ -710,16 +700,44 @@ def main(argv=None) -> dict:
             args.prefix,
         )
         written += [p] if p else []
-        if run_dir is not None:
-            p = plot_learning_curve(run_dir, out, args.prefix)
+        if target.run_dir is not None:
+            p = plot_learning_curve(target.run_dir, out, args.prefix)
             written += [p] if p else []
     if args.frames > 0:
         try:
-            written += render_frames(
-                policy_factory, env_id, env_kwargs, args.seed, args.frames, out, obs_fn
-            )
+            written += render_frames(target.policy_factory, target.env_id, target.env_kwargs,
+                                     args.seed, args.frames, out, target.obs_fn)
         except Exception as err:  # rendering is optional: report and go on
             print(f"  no frames: {type(err).__name__}: {err}")
+    return written
+
+
+def main(argv=None) -> dict:
+    from agents import CONTROLLERS
+    from agents.hyperparams import parse_key_values
+
+    args = build_parser().parse_args(argv)
+    cli_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
+    make_target = _controller_target if args.target in CONTROLLERS else _run_target
+    target = make_target(args, cli_kwargs)
+    target.out.mkdir(parents=True, exist_ok=True)
+    summary, episodes, metrics = evaluate(
+        target.policy, target.venv, deterministic=not args.stochastic, tail=args.tail
+    )
+    if not args.no_floor:
+        summary.update(floor_ratios(episodes, metrics, target.venv, args.seed, args.floor_cache))
+    target.venv.close()
+    summary["target"] = str(args.target)
+    summary["env"] = target.env_id
+    print(format_summary(target.name, summary))
+    path = target.out / f"{args.prefix}evaluation.yml"
+    with open(path, "w") as f:
+        yaml.safe_dump(
+            {"summary": _clean(summary), "episodes": [_clean(m) for m in metrics]},
+            f,
+            sort_keys=False,
+        )
+    written = [path, *_write_figures(args, target, summary, episodes, metrics)]
     print(
         "  wrote "
         + ", ".join(str(p) for p in written[:4])
