@@ -421,7 +421,7 @@ def check_state(x, params: Params, name: str = "state", *, single: bool = False)
         "sin(angle to r_l)",
         sin,
     )
-    if model[L.LEADER_MODE] != 0 and model[L.USE_DRAG] != 0:
+    if model[L.LEADER_MODE] == L.FREE and model[L.USE_DRAG] != 0:
         # the compiled drag derivative of a free leader divides by its air-relative speed
         air = _norms(v - model[L.WE] * np.stack([-r[:, 1], r[:, 0], np.zeros(len(r))], axis=1))
         check(

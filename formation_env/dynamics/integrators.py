@@ -102,8 +102,8 @@ def density_bodies(prm):
     then moves it and its LVLH frame) or rigid with the drag torque on."""
     if prm[L.USE_DRAG] == 0.0:
         return False, False
-    rigid = int(prm[L.LEADER_ATTITUDE]) == L.LEADER_ATTITUDES.index("rigid")
-    leader = prm[L.LEADER_MODE] != 0.0 or (rigid and prm[L.USE_DRAG_TORQUE] != 0.0)
+    rigid = int(prm[L.LEADER_ATTITUDE]) == L.ATT_RIGID
+    leader = prm[L.LEADER_MODE] == L.FREE or (rigid and prm[L.USE_DRAG_TORQUE] != 0.0)
     return bool(leader), True
 
 

@@ -3,7 +3,8 @@
 The same equations as the matrix form in :mod:`formation_env.dynamics.model` (the readable
 reference, which the tests hold this kernel equal to), written out in scalars so that one
 derivative costs well under a microsecond. Vectors are tuples of three floats; nothing here
-allocates inside the per-env loop. Layouts: :mod:`formation_env.dynamics.layout`.
+allocates inside the per-env loop. Layouts: :mod:`formation_env.dynamics.layout`, read through
+its named constants (never bare indices).
 
 Why numba: measured on this project's 2-core machine, a numpy derivative of this size costs
 tens of microseconds in call overhead alone; the compiled one is about two orders faster and
@@ -15,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from formation_env.dynamics import layout as L
 from formation_env.dynamics.atmosphere import H0, RHO0, SCALE
 
 _CACHE = True
@@ -142,34 +144,50 @@ def _drag_acc(rho_atm, u, beta):
     return _scale(s, u)
 
 
-# --- the derivative --------------------------------------------------------------------------
-@njit(cache=_CACHE)
-def derivative(x, u, prm, dx):
-    """Write dx/dt of one state ``x`` (26,) under input ``u`` (6,), params ``prm`` into ``dx``."""
-    mu, RE, J2, wE = prm[0], prm[1], prm[2], prm[3]
-    m_f, m_l = prm[4], prm[5]
-    c_j2 = 1.5 * mu * J2 * RE * RE
-    use_j2 = prm[32] != 0.0
-    use_drag = prm[33] != 0.0
-    use_gg = prm[34] != 0.0
-    use_dtq = prm[35] != 0.0
-    free = prm[36] != 0.0
-    att_mode = int(prm[37])
-    body_force = prm[38] != 0.0
-    kz = (0.0, 0.0, 1.0)
+# --- named offsets of the packed vectors (formation_env.dynamics.layout) ---------------------
+_RL, _VL, _QL, _WL = L.R_L.start, L.V_L.start, L.Q_L.start, L.W_L.start
+_P, _V, _QR, _WR = L.P.start, L.V.start, L.Q_R.start, L.W_R.start
+_JF, _JL, _JINV_F, _JINV_L = L.J_F.start, L.J_L.start, L.JINV_F.start, L.JINV_L.start
+_CPF, _CPL = L.CP_F.start, L.CP_L.start
 
-    # leader orbit, ECI
-    rl = (x[0], x[1], x[2])
-    vl = (x[3], x[4], x[5])
+
+@njit(cache=_CACHE, inline="always")
+def _get3(x, o):
+    return (x[o], x[o + 1], x[o + 2])
+
+
+@njit(cache=_CACHE, inline="always")
+def _set3(dx, o, a):
+    dx[o], dx[o + 1], dx[o + 2] = a
+
+
+@njit(cache=_CACHE, inline="always")
+def _quat_rate(dx, o, q0, q1, q2, q3, w):
+    """dx[o:o+4] = 1/2 q (x) (0, w)."""
+    dx[o] = 0.5 * (-q1 * w[0] - q2 * w[1] - q3 * w[2])
+    dx[o + 1] = 0.5 * (q0 * w[0] + q2 * w[2] - q3 * w[1])
+    dx[o + 2] = 0.5 * (q0 * w[1] + q3 * w[0] - q1 * w[2])
+    dx[o + 3] = 0.5 * (q0 * w[2] + q1 * w[1] - q2 * w[0])
+
+
+# --- the derivative, block by block ------------------------------------------------------------
+@njit(cache=_CACHE, inline="always")
+def _leader_orbit(x, prm, free, use_j2, use_drag, c_j2, kz, dx):
+    """The leader's ECI translation (dx[R_L], dx[V_L]); returns r_l, v_l, |r_l|, the leader's
+    perturbing acceleration a_pl (acting only when free) and its time derivative j_pl, and the
+    leader's drag force fd_l (ECI, for the drag torque)."""
+    mu, RE, wE, m_l = prm[L.MU], prm[L.RE], prm[L.WE], prm[L.M_L]
+    rl = _get3(x, _RL)
+    vl = _get3(x, _VL)
     rn = _norm(rl)
     a_grav = _scale(-mu / rn**3, rl)
-    a_pl = (0.0, 0.0, 0.0)  # leader's perturbing acceleration (acts only when free)
-    j_pl = (0.0, 0.0, 0.0)  # and its time derivative
-    fd_l = (0.0, 0.0, 0.0)  # leader drag force (for the drag torque), ECI
+    a_pl = (0.0, 0.0, 0.0)
+    j_pl = (0.0, 0.0, 0.0)
+    fd_l = (0.0, 0.0, 0.0)
     if use_drag:
         rho_l, H_l = _density(rn - RE)
         ul = _sub(vl, _scale(wE, _cross(kz, rl)))
-        ad_l = _drag_acc(rho_l, ul, 0.5 * prm[25] / m_l)
+        ad_l = _drag_acc(rho_l, ul, 0.5 * prm[L.CDA_L] / m_l)
         fd_l = _scale(m_l, ad_l)
     if free:
         if use_j2:
@@ -180,15 +198,20 @@ def derivative(x, u, prm, dx):
             a_tot = _add(a_grav, a_pl)
             ud = _sub(a_tot, _scale(wE, _cross(kz, vl)))
             un = _norm(ul)
-            beta = 0.5 * prm[25] / m_l
+            beta = 0.5 * prm[L.CDA_L] / m_l
             rhod = -rho_l * (_dot(rl, vl) / rn) / H_l
             und = _dot(ul, ud) / un
             jd = _scale(-beta, _add(_scale(rhod * un + rho_l * und, ul), _scale(rho_l * un, ud)))
             j_pl = _add(j_pl, jd)
-    dx[0], dx[1], dx[2] = vl
-    dx[3], dx[4], dx[5] = _add(a_grav, a_pl)
+    _set3(dx, _RL, vl)
+    _set3(dx, _VL, _add(a_grav, a_pl))
+    return rl, vl, rn, a_pl, j_pl, fd_l
 
-    # LVLH frame and its angular velocity / acceleration (LVLH components)
+
+@njit(cache=_CACHE, inline="always")
+def _lvlh_frame(rl, vl, rn, a_pl, j_pl):
+    """LVLH axes (ECI), and the frame's angular velocity w and acceleration wd (LVLH
+    components); also r_dot, |h| and a_pl's LVLH components."""
     e_r = _scale(1.0 / rn, rl)
     hv = _cross(rl, vl)
     hn = _norm(hv)
@@ -202,54 +225,52 @@ def derivative(x, u, prm, dx):
     ah_d = _dot(j_pl, e_h) - wx * a_t
     wxd = rd * a_h / hn + rn * ah_d / hn - rn * a_h * hd / (hn * hn)
     wzd = a_t / rn - 2.0 * hn * rd / rn**3
-    w = (wx, 0.0, wz)
-    wd = (wxd, 0.0, wzd)
-    k_l = (e_r[2], e_t[2], e_h[2])  # Earth's pole in LVLH
+    return e_r, e_t, e_h, rd, hn, (wx, 0.0, wz), (wxd, 0.0, wzd), (a_r, a_t, a_h)
 
-    # leader attitude: w_l, alpha_l in leader body axes; R^l_lb as columns
-    if att_mode == 0:  # held on LVLH
-        wlb = w
-        alpha = wd
-        L0, L1, L2 = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
-        for i in range(6, 13):
+
+@njit(cache=_CACHE, inline="always")
+def _leader_attitude(x, prm, att_mode, use_gg, use_dtq, use_drag, rl, rn, fd_l, e_r, e_t, e_h,
+                     w, wd, dx):
+    """The leader's attitude (dx[Q_L], dx[W_L]); returns its body rate w_l and acceleration
+    alpha_l (leader body axes) and the columns of R^l_lb (leader body -> LVLH)."""
+    if att_mode == L.ATT_LVLH:  # held on LVLH
+        for i in range(_QL, _WL + 3):
             dx[i] = 0.0
-    else:
-        q0, q1, q2, q3 = x[6], x[7], x[8], x[9]
-        I0, I1, I2 = _quat_dcm(q0, q1, q2, q3)  # columns of R^i_lb
-        # R^l_lb = R^l_i R^i_lb: column j = (e_r . I_j, e_t . I_j, e_h . I_j)
-        L0 = (_dot(e_r, I0), _dot(e_t, I0), _dot(e_h, I0))
-        L1 = (_dot(e_r, I1), _dot(e_t, I1), _dot(e_h, I1))
-        L2 = (_dot(e_r, I2), _dot(e_t, I2), _dot(e_h, I2))
-        if att_mode == 1:  # held inertially
-            wlb = (0.0, 0.0, 0.0)
-            alpha = (0.0, 0.0, 0.0)
-        else:  # rigid body
-            wlb = (x[10], x[11], x[12])
-            tau_l = (0.0, 0.0, 0.0)
-            if use_gg:
-                rb = _rows(I0, I1, I2, rl)
-                tau_l = _add(tau_l, _scale(3.0 * mu / rn**5, _cross(rb, _matvec(prm, 15, rb))))
-            if use_dtq and use_drag:
-                fb = _rows(I0, I1, I2, fd_l)
-                tau_l = _add(tau_l, _cross((prm[29], prm[30], prm[31]), fb))
-            hl = _matvec(prm, 15, wlb)
-            alpha = _matvec(prm, 48, _add(_scale(-1.0, _cross(wlb, hl)), tau_l))
-        dx[6] = 0.5 * (-q1 * wlb[0] - q2 * wlb[1] - q3 * wlb[2])
-        dx[7] = 0.5 * (q0 * wlb[0] + q2 * wlb[2] - q3 * wlb[1])
-        dx[8] = 0.5 * (q0 * wlb[1] + q3 * wlb[0] - q1 * wlb[2])
-        dx[9] = 0.5 * (q0 * wlb[2] + q1 * wlb[1] - q2 * wlb[0])
-        dx[10], dx[11], dx[12] = alpha
+        return w, wd, (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
+    q0, q1, q2, q3 = x[_QL], x[_QL + 1], x[_QL + 2], x[_QL + 3]
+    I0, I1, I2 = _quat_dcm(q0, q1, q2, q3)  # columns of R^i_lb
+    # R^l_lb = R^l_i R^i_lb: column j = (e_r . I_j, e_t . I_j, e_h . I_j)
+    L0 = (_dot(e_r, I0), _dot(e_t, I0), _dot(e_h, I0))
+    L1 = (_dot(e_r, I1), _dot(e_t, I1), _dot(e_h, I1))
+    L2 = (_dot(e_r, I2), _dot(e_t, I2), _dot(e_h, I2))
+    if att_mode == L.ATT_INERTIAL:  # held inertially
+        wlb = (0.0, 0.0, 0.0)
+        alpha = (0.0, 0.0, 0.0)
+    else:  # rigid body
+        wlb = _get3(x, _WL)
+        tau_l = (0.0, 0.0, 0.0)
+        if use_gg:
+            rb = _rows(I0, I1, I2, rl)
+            tau_l = _add(tau_l, _scale(3.0 * prm[L.MU] / rn**5,
+                                       _cross(rb, _matvec(prm, _JL, rb))))
+        if use_dtq and use_drag:
+            fb = _rows(I0, I1, I2, fd_l)
+            tau_l = _add(tau_l, _cross(_get3(prm, _CPL), fb))
+        hl = _matvec(prm, _JL, wlb)
+        alpha = _matvec(prm, _JINV_L, _add(_scale(-1.0, _cross(wlb, hl)), tau_l))
+    _quat_rate(dx, _QL, q0, q1, q2, q3, wlb)
+    _set3(dx, _WL, alpha)
+    return wlb, alpha, L0, L1, L2
 
-    # relative attitude: R_r = R^lb_fb (columns), R^l_fb = R^l_lb R_r
-    s0, s1, s2, s3 = x[19], x[20], x[21], x[22]
-    C0, C1, C2 = _quat_dcm(s0, s1, s2, s3)
-    F0 = _cols(L0, L1, L2, C0)  # columns of R^l_fb
-    F1 = _cols(L0, L1, L2, C1)
-    F2 = _cols(L0, L1, L2, C2)
 
-    # relative translation, LVLH
-    p = (x[13], x[14], x[15])
-    pv = (x[16], x[17], x[18])
+@njit(cache=_CACHE, inline="always")
+def _relative_translation(x, u, prm, free, use_j2, use_drag, body_force, c_j2, rn, rd, hn, w,
+                          wd, k_l, a_rth, F0, F1, F2, dx):
+    """The follower's relative translation in LVLH (dx[P], dx[V]); returns its position rho
+    from the Earth's centre (LVLH axes), |rho| and its drag force fd_f (LVLH)."""
+    mu, RE, wE, m_f = prm[L.MU], prm[L.RE], prm[L.WE], prm[L.M_F]
+    p = _get3(x, _P)
+    pv = _get3(x, _V)
     rho = (rn + p[0], p[1], p[2])
     rf = _norm(rho)
     acc = _scale(-mu / rf**3, rho)
@@ -261,11 +282,11 @@ def derivative(x, u, prm, dx):
         vf = _add(_add((rd, hn / rn, 0.0), pv), _cross(w, p))
         uf = _sub(vf, _scale(wE, _cross(k_l, rho)))
         rho_f, _ = _density(rf - RE)
-        ad_f = _drag_acc(rho_f, uf, 0.5 * prm[24] / m_f)
+        ad_f = _drag_acc(rho_f, uf, 0.5 * prm[L.CDA_F] / m_f)
         acc = _add(acc, ad_f)
         fd_f = _scale(m_f, ad_f)
     if free:
-        acc = _sub(acc, (a_r, a_t, a_h))
+        acc = _sub(acc, a_rth)
     force = (u[0], u[1], u[2])
     if body_force:
         force = _cols(F0, F1, F2, force)
@@ -273,27 +294,58 @@ def derivative(x, u, prm, dx):
     acc = _sub(acc, _scale(2.0, _cross(w, pv)))
     acc = _sub(acc, _cross(wd, p))
     acc = _sub(acc, _cross(w, _cross(w, p)))
-    dx[13], dx[14], dx[15] = pv
-    dx[16], dx[17], dx[18] = acc
+    _set3(dx, _P, pv)
+    _set3(dx, _V, acc)
+    return rho, rf, fd_f
 
-    # relative rotation, follower body axes
-    wr = (x[23], x[24], x[25])
+
+@njit(cache=_CACHE, inline="always")
+def _relative_rotation(x, u, prm, use_gg, use_dtq, use_drag, rho, rf, fd_f, wlb, alpha, C0, C1,
+                       C2, F0, F1, F2, dx):
+    """The relative attitude and rate, follower body axes (dx[Q_R], dx[W_R])."""
+    wr = _get3(x, _WR)
     b = _rows(C0, C1, C2, wlb)  # R_r^T w_l
     wf = _add(wr, b)
     tau = (u[3], u[4], u[5])
     if use_gg:
         rb = _rows(F0, F1, F2, rho)  # R^fb_l rho
-        tau = _add(tau, _scale(3.0 * mu / rf**5, _cross(rb, _matvec(prm, 6, rb))))
+        tau = _add(tau, _scale(3.0 * prm[L.MU] / rf**5, _cross(rb, _matvec(prm, _JF, rb))))
     if use_dtq and use_drag:
-        tau = _add(tau, _cross((prm[26], prm[27], prm[28]), _rows(F0, F1, F2, fd_f)))
-    hf = _matvec(prm, 6, wf)
-    wfd = _matvec(prm, 39, _sub(tau, _cross(wf, hf)))
+        tau = _add(tau, _cross(_get3(prm, _CPF), _rows(F0, F1, F2, fd_f)))
+    hf = _matvec(prm, _JF, wf)
+    wfd = _matvec(prm, _JINV_F, _sub(tau, _cross(wf, hf)))
     wrd = _sub(_add(wfd, _cross(wr, b)), _rows(C0, C1, C2, alpha))
-    dx[19] = 0.5 * (-s1 * wr[0] - s2 * wr[1] - s3 * wr[2])
-    dx[20] = 0.5 * (s0 * wr[0] + s2 * wr[2] - s3 * wr[1])
-    dx[21] = 0.5 * (s0 * wr[1] + s3 * wr[0] - s1 * wr[2])
-    dx[22] = 0.5 * (s0 * wr[2] + s1 * wr[1] - s2 * wr[0])
-    dx[23], dx[24], dx[25] = wrd
+    _quat_rate(dx, _QR, x[_QR], x[_QR + 1], x[_QR + 2], x[_QR + 3], wr)
+    _set3(dx, _WR, wrd)
+
+
+@njit(cache=_CACHE)
+def derivative(x, u, prm, dx):
+    """Write dx/dt of one state ``x`` (STATE_SIZE,) under input ``u`` (6,), params ``prm``
+    (PARAM_SIZE,) into ``dx``."""
+    c_j2 = 1.5 * prm[L.MU] * prm[L.J2] * prm[L.RE] * prm[L.RE]
+    use_j2 = prm[L.USE_J2] != 0.0
+    use_drag = prm[L.USE_DRAG] != 0.0
+    use_gg = prm[L.USE_GG] != 0.0
+    use_dtq = prm[L.USE_DRAG_TORQUE] != 0.0
+    free = prm[L.LEADER_MODE] == L.FREE
+    att_mode = int(prm[L.LEADER_ATTITUDE])
+    body_force = prm[L.FORCE_FRAME] == L.FRAME_BODY
+    kz = (0.0, 0.0, 1.0)
+    rl, vl, rn, a_pl, j_pl, fd_l = _leader_orbit(x, prm, free, use_j2, use_drag, c_j2, kz, dx)
+    e_r, e_t, e_h, rd, hn, w, wd, a_rth = _lvlh_frame(rl, vl, rn, a_pl, j_pl)
+    k_l = (e_r[2], e_t[2], e_h[2])  # Earth's pole in LVLH
+    wlb, alpha, L0, L1, L2 = _leader_attitude(x, prm, att_mode, use_gg, use_dtq, use_drag, rl,
+                                              rn, fd_l, e_r, e_t, e_h, w, wd, dx)
+    # relative attitude: R_r = R^lb_fb (columns), R^l_fb = R^l_lb R_r
+    C0, C1, C2 = _quat_dcm(x[_QR], x[_QR + 1], x[_QR + 2], x[_QR + 3])
+    F0 = _cols(L0, L1, L2, C0)  # columns of R^l_fb
+    F1 = _cols(L0, L1, L2, C1)
+    F2 = _cols(L0, L1, L2, C2)
+    rho, rf, fd_f = _relative_translation(x, u, prm, free, use_j2, use_drag, body_force, c_j2,
+                                          rn, rd, hn, w, wd, k_l, a_rth, F0, F1, F2, dx)
+    _relative_rotation(x, u, prm, use_gg, use_dtq, use_drag, rho, rf, fd_f, wlb, alpha, C0, C1,
+                       C2, F0, F1, F2, dx)
 
 
 @njit(cache=_CACHE)
@@ -305,7 +357,7 @@ def derivative_batch(X, U, P, out):
 
 @njit(cache=_CACHE)
 def _normalize_quats(x):
-    for o in (6, 19):
+    for o in (_QL, _QR):
         n = np.sqrt(x[o] ** 2 + x[o + 1] ** 2 + x[o + 2] ** 2 + x[o + 3] ** 2)
         for j in range(4):
             x[o + j] /= n

@@ -60,8 +60,9 @@ def _broadcast(x, u, prm):
     return x, u, prm
 
 
-def _flag(prm, i):
-    return prm[:, i][:, None] != 0.0
+def _flag(prm, i, code=None):
+    """(n, 1) bool: prm[:, i] is on (non-zero), or equals ``code`` when given."""
+    return (prm[:, i][:, None] != 0.0) if code is None else (prm[:, i][:, None] == code)
 
 
 def leader_kinematics(x, prm):
@@ -78,7 +79,7 @@ def leader_kinematics(x, prm):
     rl, vl = x[:, L.R_L], x[:, L.V_L]
     rn = np.linalg.norm(rl, axis=-1, keepdims=True)
     ez = np.broadcast_to(_EZ, rl.shape)
-    use_drag, free = _flag(prm, L.USE_DRAG), _flag(prm, L.LEADER_MODE)
+    use_drag, free = _flag(prm, L.USE_DRAG), _flag(prm, L.LEADER_MODE, L.FREE)
     a_j2 = pert.j2_acceleration(rl, ez, mu, j2, re) * _flag(prm, L.USE_J2)
     j_j2 = pert.j2_jerk(rl, vl, ez, mu, j2, re) * _flag(prm, L.USE_J2)
     a_d = pert.drag_acceleration(rl, vl, ez, cda_l, m_l, we, re) * use_drag
@@ -129,13 +130,13 @@ def leader_attitude(x, prm, kin=None):
     tau_l = np.zeros((n, 3))
     q_il = x[:, L.Q_L]
     R_i_lb = quat_to_dcm(q_il)
-    held = mode == 0
+    held = mode == L.ATT_LVLH
     other = ~held
     R_lb[other] = (_mT(R_il) @ R_i_lb)[other]
-    inertial = mode == 1
+    inertial = mode == L.ATT_INERTIAL
     w_l[inertial] = 0.0
     alpha0[inertial] = 0.0
-    rigid = mode == 2
+    rigid = mode == L.ATT_RIGID
     if np.any(rigid):
         Jl = prm[:, L.J_L].reshape(n, 3, 3)
         Jl_inv = prm[:, L.JINV_L].reshape(n, 3, 3)
@@ -201,7 +202,7 @@ def system_matrices(x, u, prm):
     Wr = tq - _mv(Jf @ _mT(R_r) @ Jl_inv_, att["tau_l"])
 
     force = u[:, :3]
-    body = _flag(prm, L.FORCE_FRAME)
+    body = _flag(prm, L.FORCE_FRAME, L.FRAME_BODY)
     force = np.where(body, _mv(R_l_fb, force), force)
 
     M = np.zeros((n_env, 6, 6))
@@ -245,7 +246,7 @@ def derivative_reference(x, u, prm):
     dx[:, L.R_L] = x[:, L.V_L]
     dx[:, L.V_L] = kin["a_l_eci"]
     mode = prm[:, L.LEADER_ATTITUDE].astype(int)
-    moving = (mode != 0)[:, None]
+    moving = (mode != L.ATT_LVLH)[:, None]
     wl = att["w_l"]
     dq_l = 0.5 * quat_mul(x[:, L.Q_L], np.concatenate([np.zeros((len(x), 1)), wl], -1))
     Jl_inv = prm[:, L.JINV_L].reshape(-1, 3, 3)

@@ -1,5 +1,9 @@
 """Physical parameters of the formation model: typed, validated, packed into one float vector.
 
+These classes are also the user-facing configuration of the physics (``scenario.leader``,
+``scenario.follower``, ``scenario.perturbations`` of :mod:`formation_env.config`): each field,
+its default, range and unit is declared once here (:mod:`formation_env.schema`).
+
 ``ModelParams(...).pack()`` gives the ``(PARAM_SIZE,)`` float64 vector that the matrix model and
 the compiled kernel read (layout in :mod:`formation_env.dynamics.layout`). Domain randomisation is
 sampling these parameters; a batch of envs may carry one vector each, shape ``(n, PARAM_SIZE)``.
@@ -7,125 +11,133 @@ sampling these parameters; a batch of envs may carry one vector each, shape ``(n
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from formation_env import constants
+from formation_env import constants, schema
 from formation_env.dynamics import layout as L
+from formation_env.schema import FieldError, Section
 
-
-def _vec3(value, name):
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be 3 finite numbers, got {value!r}")
-    return arr
+_INERTIA_ELEMENT = schema.Number(0.0, 1e6, lo_open=True, unit="kg m^2")
 
 
 @dataclass(frozen=True)
-class Spacecraft:
-    """One spacecraft.
+class InertiaCheck:
+    """3 positive diagonal values or a 3x3 symmetric positive-definite matrix [kg m^2]."""
 
-    Attributes:
-        mass: mass [kg], > 0.
-        inertia: inertia matrix about the centre of mass in body axes [kg m^2]: a (3,) diagonal
-            or a (3, 3) symmetric positive-definite matrix.
-        drag_area: cross-section facing the flow [m^2], >= 0 (constant: no attitude dependence).
-        drag_coefficient: C_d [-], >= 0.
-        cp_offset: centre of pressure relative to the centre of mass, body axes [m]; it only
-            matters when the drag torque is switched on.
-    """
+    unit: str = "kg m^2"
+    element: schema.Number = _INERTIA_ELEMENT
 
-    mass: float = 100.0
-    inertia: tuple = (0.06, 0.06, 0.003)
-    drag_area: float = 1.0
-    drag_coefficient: float = 2.2
-    cp_offset: tuple = (0.0, 0.0, 0.0)
-    name: str = field(default="spacecraft", compare=False)
+    def allowed(self):
+        return "3 diagonal values in (0, 1e6], or a 3x3 symmetric positive-definite matrix"
 
-    def __post_init__(self):
-        n = self.name
-        if not (np.isfinite(self.mass) and self.mass > 0):
-            raise ValueError(f"{n}.mass must be > 0 kg, got {self.mass}")
-        J = self.inertia_matrix
-        if not np.allclose(J, J.T, rtol=0, atol=1e-12 * np.abs(J).max()):
-            raise ValueError(f"{n}.inertia must be symmetric, got {J.tolist()}")
-        if np.linalg.eigvalsh(J).min() <= 0:
-            raise ValueError(f"{n}.inertia must be positive definite, got {J.tolist()}")
-        if not (np.isfinite(self.drag_area) and self.drag_area >= 0):
-            raise ValueError(f"{n}.drag_area must be >= 0 m^2, got {self.drag_area}")
-        if not (np.isfinite(self.drag_coefficient) and self.drag_coefficient >= 0):
-            raise ValueError(f"{n}.drag_coefficient must be >= 0, got {self.drag_coefficient}")
-        _vec3(self.cp_offset, f"{n}.cp_offset")
+    def __call__(self, name, value):
+        try:
+            J = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            J = None
+        if J is None or J.shape not in ((3,), (3, 3)) or not np.all(np.isfinite(J)):
+            raise FieldError(name, f"must be 3 diagonal values or a 3x3 matrix of finite "
+                                   f"numbers, got {value!r}")
+        if J.shape == (3,):
+            if J.min() <= 0.0:
+                k = int(np.argmin(J))
+                raise FieldError(name, f"must be positive definite, got diagonal {J.tolist()} "
+                                       f"({{where}}{name}[{k}] must be in "
+                                       f"{self.element.allowed()})")
+            return tuple(self.element(f"{name}[{k}]", float(v)) for k, v in enumerate(J))
+        if not np.allclose(J, J.T, rtol=0.0, atol=1e-12 * np.abs(J).max()):
+            raise FieldError(name, f"must be symmetric, got {J.tolist()}")
+        if np.linalg.eigvalsh(J).min() <= 0.0:
+            raise FieldError(name, f"must be positive definite, got {J.tolist()}")
+        return tuple(tuple(float(v) for v in row) for row in J)
+
+
+@schema.section
+class Spacecraft(Section):
+    """One spacecraft (``scenario.leader``, ``scenario.follower``). ``name`` labels it in error
+    messages only."""
+
+    mass: float = schema.number(100.0, 0.0, 1e5, lo_open=True, unit="kg", doc="mass")
+    inertia: tuple = schema.custom(
+        (0.06, 0.06, 0.003), InertiaCheck(), doc="inertia about the centre of mass, body axes"
+    )
+    drag_area: float = schema.number(
+        1.0, 0.0, 1e3, unit="m^2", doc="cross-section facing the flow (no attitude dependence)"
+    )
+    drag_coefficient: float = schema.number(2.2, 0.0, 10.0, doc="C_d")
+    cp_offset: tuple = schema.vector(
+        (0.0, 0.0, 0.0), 3, -10.0, 10.0, unit="m",
+        doc="centre of pressure from the centre of mass, body axes (drag torque only)",
+    )
+    name: str = field(default="spacecraft", compare=False, repr=False)
+
+    def _where(self):
+        return self.name
 
     @property
     def inertia_matrix(self):
         """(3, 3) inertia matrix [kg m^2]."""
         J = np.asarray(self.inertia, dtype=float)
-        if J.shape == (3,):
-            J = np.diag(J)
-        if J.shape != (3, 3) or not np.all(np.isfinite(J)):
-            raise ValueError(
-                f"{self.name}.inertia must be 3 diagonal values or a 3x3 matrix, "
-                f"got {self.inertia!r}"
-            )
-        return J
+        return np.diag(J) if J.shape == (3,) else J
 
 
-@dataclass(frozen=True)
-class Perturbations:
-    """Which perturbations act. Each is a switch; forces act on both spacecraft in the ``free``
-    leader mode and on the follower alone in the ``controlled`` mode (the leader's own control
-    cancels its perturbation forces). Torques act on the follower, and on the leader when its
-    attitude is ``rigid``."""
+@schema.section
+class Perturbations(Section):
+    """Which perturbations act (``scenario.perturbations``). Forces act on both spacecraft in
+    the ``free`` leader mode and on the follower alone (in full) in the ``controlled`` mode (the
+    leader's own control cancels its perturbation forces). Torques act on the follower, and on
+    the leader when its attitude is ``rigid``."""
 
-    j2: bool = True
-    drag: bool = True
-    gravity_gradient: bool = True
-    drag_torque: bool = False
+    _path = "scenario.perturbations"
+    j2: bool = schema.flag(True, doc="J2 gravity")
+    drag: bool = schema.flag(True, doc="atmospheric drag (piecewise-exponential density)")
+    gravity_gradient: bool = schema.flag(True, doc="gravity-gradient torque")
+    drag_torque: bool = schema.flag(False, doc="drag torque about the centre of pressure")
 
 
-@dataclass(frozen=True)
-class ModelParams:
-    """Everything the dynamics need.
+def leader_mode_field():
+    """The ``leader_mode`` declaration (shared by :class:`ModelParams` and the scenario)."""
+    return schema.choice("free", L.LEADER_MODES, doc=(
+        "free: both spacecraft perturbed, W the differential perturbation; controlled: the "
+        "seed's leader, perfectly controlled on a Keplerian orbit, the follower feeling its full "
+        "perturbations"))
 
-    Attributes:
-        leader, follower: the two spacecraft.
-        perturbations: switches (:class:`Perturbations`).
-        leader_mode: ``"controlled"`` -- the seed's leader, perfectly controlled on a Keplerian
-            orbit, the follower feeling its full perturbations (W = f_df); ``"free"`` -- both
-            spacecraft perturbed, W the differential perturbation.
-        leader_attitude: ``"lvlh"`` (leader body frame held on LVLH), ``"inertial"`` (held fixed
-            in ECI) or ``"rigid"`` (propagated as a torque-driven rigid body).
-        force_frame: axes of the follower's force input: ``"lvlh"`` or ``"body"``.
-        mu, r_earth, j2, omega_earth: constants [SI] (defaults from :mod:`formation_env.constants`).
-    """
 
-    leader: Spacecraft = field(default_factory=lambda: Spacecraft(name="leader"))
-    follower: Spacecraft = field(default_factory=lambda: Spacecraft(name="follower"))
-    perturbations: Perturbations = field(default_factory=Perturbations)
-    leader_mode: str = "free"
-    leader_attitude: str = "lvlh"
-    force_frame: str = "lvlh"
-    mu: float = constants.MU_EARTH
-    r_earth: float = constants.R_EARTH
-    j2: float = constants.J2_EARTH
-    omega_earth: float = constants.OMEGA_EARTH
+def leader_attitude_field():
+    """The ``leader_attitude`` declaration (shared by :class:`ModelParams` and the scenario)."""
+    return schema.choice("lvlh", L.LEADER_ATTITUDES, doc=(
+        "lvlh: held on LVLH; inertial: held fixed in ECI; rigid: torque-driven rigid body "
+        "(the non-LVLH modes start aligned with LVLH, rigid with LVLH's angular velocity)"))
 
-    def __post_init__(self):
-        for name, allowed in (
-            ("leader_mode", L.LEADER_MODES),
-            ("leader_attitude", L.LEADER_ATTITUDES),
-            ("force_frame", L.FORCE_FRAMES),
-        ):
-            if getattr(self, name) not in allowed:
-                raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
-        for name in ("mu", "r_earth"):
-            if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        for name in ("j2", "omega_earth"):
-            if not np.isfinite(getattr(self, name)):
-                raise ValueError(f"{name} must be finite, got {getattr(self, name)}")
+
+def force_frame_field():
+    """The ``force_frame`` declaration (shared by :class:`ModelParams` and the actuators)."""
+    return schema.choice("lvlh", L.FORCE_FRAMES, doc=(
+        "axes of the follower's force: the leader's LVLH axes or the follower's body axes"))
+
+
+@schema.section
+class ModelParams(Section):
+    """Everything the dynamics need: the two spacecraft, the perturbation switches, the modes and
+    Earth's constants [SI] (defaults from :mod:`formation_env.constants`)."""
+
+    leader: Spacecraft = schema.subsection(lambda: Spacecraft(name="leader"), doc="the leader")
+    follower: Spacecraft = schema.subsection(lambda: Spacecraft(name="follower"),
+                                             doc="the follower")
+    perturbations: Perturbations = schema.subsection(Perturbations, doc="switches")
+    leader_mode: str = leader_mode_field()
+    leader_attitude: str = leader_attitude_field()
+    force_frame: str = force_frame_field()
+    mu: float = schema.number(constants.MU_EARTH, 0.0, lo_open=True, unit="m^3/s^2",
+                              doc="Earth's gravitational parameter")
+    r_earth: float = schema.number(constants.R_EARTH, 0.0, lo_open=True, unit="m",
+                                   doc="Earth's equatorial radius")
+    j2: float = schema.number(constants.J2_EARTH, -math.inf, doc="second zonal harmonic")
+    omega_earth: float = schema.number(constants.OMEGA_EARTH, -math.inf, unit="rad/s",
+                                       doc="Earth's rotation rate")
 
     def pack(self):
         """The parameter vector, shape ``(PARAM_SIZE,)`` float64."""
@@ -145,7 +157,7 @@ class ModelParams:
             pert.gravity_gradient,
             pert.drag_torque,
         )
-        prm[L.LEADER_MODE] = L.LEADER_MODES.index(self.leader_mode)
-        prm[L.LEADER_ATTITUDE] = L.LEADER_ATTITUDES.index(self.leader_attitude)
-        prm[L.FORCE_FRAME] = L.FORCE_FRAMES.index(self.force_frame)
+        prm[L.LEADER_MODE] = L.LEADER_MODE_CODES[self.leader_mode]
+        prm[L.LEADER_ATTITUDE] = L.LEADER_ATTITUDE_CODES[self.leader_attitude]
+        prm[L.FORCE_FRAME] = L.FORCE_FRAME_CODES[self.force_frame]
         return prm
