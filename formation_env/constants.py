@@ -11,5 +11,3 @@ R_EARTH = 6378137.0
 J2_EARTH = 1.08262668e-3
 #: Earth's rotation rate [rad/s] (IERS, sidereal).
 OMEGA_EARTH = 7.292115e-5
-#: Newton's gravitational constant [m^3/(kg s^2)] (CODATA 2018); the model uses MU_EARTH directly.
-G_NEWTON = 6.67430e-11

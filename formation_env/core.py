@@ -36,12 +36,6 @@ from formation_env.dynamics.frames import dcm_to_quat, lvlh_basis, quat_mul, rot
 from formation_env.dynamics.model import leader_kinematics
 from formation_env.dynamics.state import co_moving_velocity
 
-# The compiled pass indexes the state with literals; fail loudly if the layout ever moves.
-_NX = 26
-assert (L.STATE_SIZE, L.R_L, L.V_L, L.P, L.V, L.Q_R, L.W_R) == (
-    _NX, slice(0, 3), slice(3, 6), slice(13, 16), slice(16, 19), slice(19, 23), slice(23, 26)
-), "formation_env.core assumes the state layout of formation_env.dynamics.layout v1"
-
 # --- reward terms, in the order of ``Step.terms`` (info keys are "reward_" + name) ---------------
 TERM_NAMES = (
     "position",
@@ -59,37 +53,111 @@ N_TERMS = len(TERM_NAMES)
 COLLISION, ESCAPE, TUMBLING, NONFINITE = 1, 2, 4, 8
 REASONS = {COLLISION: "collision", ESCAPE: "escape", TUMBLING: "tumbling", NONFINITE: "nonfinite"}
 
-# --- observation layout ---------------------------------------------------------------------------
-OBS_NAMES = (
-    ("e_p", 3), ("v", 3), ("q_e", 4), ("w_r", 3), ("phase", 2),
-    ("e_p_fine", 3), ("v_fine", 3), ("phi_fine", 3), ("w_r_fine", 3),
-)
-OBS_BASE = 27
-OBS_TARGET = 7
-
-# --- packed coefficient vector (read by the compiled pass; indices K.<NAME>) ------------------
-K = IntEnum(
-    "K",
-    "MU M_F DT F_SCALE T_SCALE "  # mu [m^3/s^2], follower mass [kg], step [s], limits [N, N m]
-    "K_P V_MAX K_Q W_MAX "  # guidance gains [1/s] and limits [m/s, rad/s]
-    "W_POS S_POS W_ATT W_VEL S_VEL W_RATE S_RATE "  # linear terms: weights and scales
-    "KP1 SP1 KP2 SP2 KA1 SA1 KA2 SA2 "  # kernels: weights, scales [m] / [rad]
-    "W_FORCE W_TORQUE R_MAX GAMMA "  # effort weights, largest reward, terminal gamma
-    "KEEP_OUT ESCAPE MAX_RATE "  # episode-end limits [m, m, rad/s]
-    "TOL_P TOL_V TOL_A TOL_W HOLD_STEPS "  # success tolerances [m, m/s, rad, rad/s], steps
-    "O_POS O_VEL O_RATE F_POS F_VEL F_ANG F_RATE O_TARGET O_CLIP "  # observation scales
-    "RANDOMIZE",  # 1.0 with a randomised target
-    start=0,
-)
+# --- observation features (the compiled pass writes o[<offset> + k]) -----------------------------
+OBSERVATION = L.Layout("Observation (obs_dim,), float32:")
+O_E_P = OBSERVATION.add("e_p", 3, "e_p / position_scale", "position error p - p_d, LVLH")
+O_V = OBSERVATION.add("v", 3, "v / velocity_scale", "relative velocity p_dot")
+O_Q_E = OBSERVATION.add("q_e", 4, "unit", "error quaternion conj(q_d) (x) q_r, eta >= 0")
+O_W_R = OBSERVATION.add("w_r", 3, "w_r / rate_scale", "relative angular velocity")
+O_PHASE = OBSERVATION.add("phase", 2, "unit", "orbital phase cos nu, sin nu")
+O_E_P_FINE = OBSERVATION.add("e_p_fine", 3, "tanh(e_p / fine_position)", "fine position")
+O_V_FINE = OBSERVATION.add("v_fine", 3, "tanh(v / fine_velocity)", "fine velocity")
+O_PHI_FINE = OBSERVATION.add("phi_fine", 3, "tanh(phi / fine_angle)", "fine attitude")
+O_W_R_FINE = OBSERVATION.add("w_r_fine", 3, "tanh(w_r / fine_rate)", "fine rate")
+O_TARGET_P = OBSERVATION.add("target_p", 3, "p_d / target_scale",
+                             "target position (randomised target only)")
+O_TARGET_Q = OBSERVATION.add("target_q", 4, "unit", "target attitude q_d, eta >= 0 "
+                             "(randomised target only)")
+#: Features bounded by ``observation.clip`` (the others lie in [-1, 1]).
+CLIPPED_FEATURES = ("e_p", "v", "w_r", "target_p")
+#: Length without / extra with a randomised target.
+OBS_BASE = O_TARGET_P.start
+OBS_TARGET = OBSERVATION.size - OBS_BASE
 
 # --- per-step record (Step.record columns) --------------------------------------------------------
-(R_REWARD, R_TERMS0) = (0, 1)
-R_POS_ERR = 1 + N_TERMS  # m
-R_VEL_ERR = R_POS_ERR + 1  # m/s, |v|
-R_ATT_ERR = R_POS_ERR + 2  # deg
-R_RATE_ERR = R_POS_ERR + 3  # deg/s, |w_r|
-R_DIST_LEADER = R_POS_ERR + 4  # m, |p|
-RECORD_SIZE = R_POS_ERR + 5
+RECORD = L.Layout("Per-step record (RECORD_SIZE,), float64:")
+R_REWARD = RECORD.add("reward", 1, "r", "reward, the sum of the terms")
+R_TERMS = RECORD.add("terms", N_TERMS, "", "reward terms, in the order of TERM_NAMES")
+R_POS_ERR = RECORD.add("position_error", 1, "|e_p|", "position error [m]")
+R_VEL_ERR = RECORD.add("velocity_error", 1, "|v|", "speed [m/s]")
+R_ATT_ERR = RECORD.add("attitude_error", 1, "theta", "attitude error [deg]")
+R_RATE_ERR = RECORD.add("rate_error", 1, "|w_r|", "rate [deg/s]")
+R_DIST_LEADER = RECORD.add("distance_to_leader", 1, "|p|", "distance to the leader [m]")
+R_TERMS0 = R_TERMS.start
+RECORD_SIZE = RECORD.size
+
+# --- task constants: the packed coefficient vector read by the compiled pass (K.<NAME>) ---------
+_DEG = math.pi / 180.0
+
+
+def _hold_steps(cfg):
+    return max(1, math.ceil(cfg.task.success_hold_time / cfg.scenario.dt - 1e-9))
+
+
+#: (name, value from an EnvConfig, meaning [unit]), in the order of the packed vector.
+COEFFICIENTS = (
+    ("MU", lambda c: c.scenario.model_params().mu, "gravitational parameter [m^3/s^2]"),
+    ("M_F", lambda c: c.scenario.follower.mass, "follower mass [kg]"),
+    ("DT", lambda c: c.scenario.dt, "control step [s]"),
+    ("F_SCALE", lambda c: c.scenario.actuators.max_force, "force limit [N]"),
+    ("T_SCALE", lambda c: c.scenario.actuators.max_torque, "torque limit [N m]"),
+    ("K_P", lambda c: c.reward.guidance_position_gain, "guidance gain [1/s]"),
+    ("V_MAX", lambda c: c.reward.guidance_max_speed, "guidance speed limit [m/s]"),
+    ("K_Q", lambda c: c.reward.guidance_attitude_gain, "guidance gain [1/s]"),
+    ("W_MAX", lambda c: c.reward.guidance_max_rate, "guidance rate limit [rad/s]"),
+    ("W_POS", lambda c: c.reward.position_weight, "position weight"),
+    ("S_POS", lambda c: c.reward.position_scale, "position scale [m]"),
+    ("W_ATT", lambda c: c.reward.attitude_weight, "attitude weight"),
+    ("W_VEL", lambda c: c.reward.velocity_weight, "velocity weight"),
+    ("S_VEL", lambda c: c.reward.velocity_scale, "velocity scale [m/s]"),
+    ("W_RATE", lambda c: c.reward.rate_weight, "rate weight"),
+    ("S_RATE", lambda c: c.reward.rate_scale, "rate scale [rad/s]"),
+    ("KP1", lambda c: c.reward.position_kernel_weights[0], "position kernel 1 weight"),
+    ("SP1", lambda c: c.reward.position_kernel_scales[0], "position kernel 1 scale [m]"),
+    ("KP2", lambda c: c.reward.position_kernel_weights[1], "position kernel 2 weight"),
+    ("SP2", lambda c: c.reward.position_kernel_scales[1], "position kernel 2 scale [m]"),
+    ("KA1", lambda c: c.reward.attitude_kernel_weights[0], "attitude kernel 1 weight"),
+    ("SA1", lambda c: c.reward.attitude_kernel_scales_deg[0] * _DEG,
+     "attitude kernel 1 scale [rad]"),
+    ("KA2", lambda c: c.reward.attitude_kernel_weights[1], "attitude kernel 2 weight"),
+    ("SA2", lambda c: c.reward.attitude_kernel_scales_deg[1] * _DEG,
+     "attitude kernel 2 scale [rad]"),
+    ("W_FORCE", lambda c: c.reward.force_weight, "force effort weight"),
+    ("W_TORQUE", lambda c: c.reward.torque_weight, "torque effort weight"),
+    ("R_MAX", lambda c: c.reward.max_reward, "largest per-step reward"),
+    ("GAMMA", lambda c: c.reward.terminal_gamma, "terminal gamma"),
+    ("KEEP_OUT", lambda c: c.task.keep_out_radius, "collision radius [m]"),
+    ("ESCAPE", lambda c: c.task.escape_radius, "escape radius [m]"),
+    ("MAX_RATE", lambda c: c.task.max_rate, "tumbling limit [rad/s]"),
+    ("TOL_P", lambda c: c.task.success_position, "success tolerance [m]"),
+    ("TOL_V", lambda c: c.task.success_velocity, "success tolerance [m/s]"),
+    ("TOL_A", lambda c: c.task.success_attitude_deg * _DEG, "success tolerance [rad]"),
+    ("TOL_W", lambda c: c.task.success_rate_deg * _DEG, "success tolerance [rad/s]"),
+    ("HOLD_STEPS", _hold_steps, "steps the tolerances must hold"),
+    ("O_POS", lambda c: c.observation.position_scale, "observation scale [m]"),
+    ("O_VEL", lambda c: c.observation.velocity_scale, "observation scale [m/s]"),
+    ("O_RATE", lambda c: c.observation.rate_scale, "observation scale [rad/s]"),
+    ("F_POS", lambda c: c.observation.fine_position, "fine scale [m]"),
+    ("F_VEL", lambda c: c.observation.fine_velocity, "fine scale [m/s]"),
+    ("F_ANG", lambda c: c.observation.fine_angle, "fine scale [rad]"),
+    ("F_RATE", lambda c: c.observation.fine_rate, "fine scale [rad/s]"),
+    ("O_TARGET", lambda c: c.observation.target_scale, "target observation scale [m]"),
+    ("O_CLIP", lambda c: c.observation.clip, "bound of the coarse features"),
+    ("RANDOMIZE", lambda c: float(c.task.randomize_target), "1.0 with a randomised target"),
+)
+K = IntEnum("K", [name for name, _, _ in COEFFICIENTS], start=0)
+
+# --- the random numbers of one env's start (see initial) -----------------------------------------
+DRAWS = L.Layout("Random numbers of one start, in draw order:")
+D_NU = DRAWS.add("nu", 1, "U(true_anomaly_deg)", "start true anomaly [deg]")
+D_POS = DRAWS.add("position", 3, "U(-1, 1)", "start position noise")
+D_VEL = DRAWS.add("velocity", 3, "U(-1, 1)", "start velocity noise")
+D_ATT = DRAWS.add("attitude", 3, "U(-1, 1)", "start attitude noise")
+D_RATE = DRAWS.add("rate", 3, "U(-1, 1)", "start rate noise")
+D_TARGET_P = DRAWS.add("target_position", 3, "U(-1, 1)", "random target position")
+D_TARGET_AXIS = DRAWS.add("target_axis", 3, "N(0, 1)", "random target rotation axis")
+D_TARGET_ANGLE = DRAWS.add("target_angle", 1, "U(0, 1)", "random target angle (fraction)")
+DRAW_SIZE = DRAWS.size
 
 
 class Params(NamedTuple):
@@ -154,41 +222,12 @@ class Step(NamedTuple):
 
 def make_params(config: EnvConfig) -> Params:
     """Derive :class:`Params` from a validated :class:`EnvConfig`."""
-    sc, task, rw, ob = config.scenario, config.task, config.reward, config.observation
+    sc = config.scenario
     model = sc.model_params().pack()
     act = sc.actuators
     scale = np.array([act.max_force] * 3 + [act.max_torque] * 3)
-    c = np.zeros(len(K))
-    deg = math.pi / 180.0
-    values = {
-        "MU": model[L.MU], "M_F": sc.follower.mass, "DT": sc.dt,
-        "F_SCALE": act.max_force, "T_SCALE": act.max_torque,
-        "K_P": rw.guidance_position_gain, "V_MAX": rw.guidance_max_speed,
-        "K_Q": rw.guidance_attitude_gain, "W_MAX": rw.guidance_max_rate,
-        "W_POS": rw.position_weight, "S_POS": rw.position_scale,
-        "W_ATT": rw.attitude_weight,
-        "W_VEL": rw.velocity_weight, "S_VEL": rw.velocity_scale,
-        "W_RATE": rw.rate_weight, "S_RATE": rw.rate_scale,
-        "KP1": rw.position_kernel_weights[0], "SP1": rw.position_kernel_scales[0],
-        "KP2": rw.position_kernel_weights[1], "SP2": rw.position_kernel_scales[1],
-        "KA1": rw.attitude_kernel_weights[0], "SA1": rw.attitude_kernel_scales_deg[0] * deg,
-        "KA2": rw.attitude_kernel_weights[1], "SA2": rw.attitude_kernel_scales_deg[1] * deg,
-        "W_FORCE": rw.force_weight, "W_TORQUE": rw.torque_weight,
-        "R_MAX": rw.max_reward, "GAMMA": rw.terminal_gamma,
-        "KEEP_OUT": task.keep_out_radius, "ESCAPE": task.escape_radius,
-        "MAX_RATE": task.max_rate,
-        "TOL_P": task.success_position, "TOL_V": task.success_velocity,
-        "TOL_A": task.success_attitude_deg * deg, "TOL_W": task.success_rate_deg * deg,
-        "HOLD_STEPS": max(1, math.ceil(task.success_hold_time / sc.dt - 1e-9)),
-        "O_POS": ob.position_scale, "O_VEL": ob.velocity_scale, "O_RATE": ob.rate_scale,
-        "F_POS": ob.fine_position, "F_VEL": ob.fine_velocity, "F_ANG": ob.fine_angle,
-        "F_RATE": ob.fine_rate, "O_TARGET": ob.target_scale, "O_CLIP": ob.clip,
-        "RANDOMIZE": float(task.randomize_target),
-    }
-    assert set(values) == set(K.__members__), "every coefficient is set"
-    for name, v in values.items():
-        c[K[name]] = v
-    obs_dim = OBS_BASE + (OBS_TARGET if task.randomize_target else 0)
+    c = np.array([float(get(config)) for _, get, _ in COEFFICIENTS])
+    obs_dim = OBS_BASE + (OBS_TARGET if config.task.randomize_target else 0)
     return Params(config, model, c, scale, float(act.action_exponent), float(sc.dt),
                   int(sc.substeps), obs_dim)
 
@@ -197,24 +236,24 @@ def observation_bounds(params: Params):
     """(low, high) float32 arrays of the observation Box."""
     clip = params.coef[K.O_CLIP]
     high = np.ones(params.obs_dim, dtype=np.float32)
-    for sl in (slice(0, 6), slice(10, 13)):
-        high[sl] = clip
-    if params.obs_dim > OBS_BASE:
-        high[OBS_BASE:OBS_BASE + 3] = clip
+    for b in OBSERVATION.blocks:
+        if b.name in CLIPPED_FEATURES and b.start < params.obs_dim:
+            high[b.start:b.start + b.size] = clip
     return -high, high
 
 
 # --- start states ---------------------------------------------------------------------------------
 def _draw(rng, cfg: EnvConfig):
-    """One env's random numbers, in a fixed order (see :func:`initial`): a (23,) row."""
+    """One env's random numbers, in a fixed order (see :func:`initial`): a (DRAW_SIZE,) row
+    laid out as :data:`DRAWS`."""
     orbit, task = cfg.scenario.orbit, cfg.task
-    row = np.zeros(23)
-    row[0] = rng.uniform(orbit.true_anomaly_deg[0], orbit.true_anomaly_deg[1])
-    row[1:13] = rng.uniform(-1.0, 1.0, 12)  # position, velocity, attitude, rate noise
+    row = np.zeros(DRAW_SIZE)
+    row[D_NU] = rng.uniform(orbit.true_anomaly_deg[0], orbit.true_anomaly_deg[1])
+    row[D_POS.start:D_RATE.stop] = rng.uniform(-1.0, 1.0, 12)  # the four noises at once
     if task.randomize_target:
-        row[13:16] = rng.uniform(-1.0, 1.0, 3)  # target position
-        row[16:19] = rng.normal(size=3)  # target rotation axis
-        row[19] = rng.uniform(0.0, 1.0)  # target rotation angle (fraction of the range)
+        row[D_TARGET_P] = rng.uniform(-1.0, 1.0, 3)
+        row[D_TARGET_AXIS] = rng.normal(size=3)
+        row[D_TARGET_ANGLE] = rng.uniform(0.0, 1.0)
     return row
 
 
@@ -263,17 +302,17 @@ def initial_from(rngs, params: Params | EnvConfig) -> State:
     task, sc = cfg.task, cfg.scenario
     n = len(rngs)
     deg = math.pi / 180.0
-    D = np.array([_draw(g, cfg) for g in rngs]).reshape(n, 23)
+    D = np.array([_draw(g, cfg) for g in rngs]).reshape(n, DRAW_SIZE)
     x = np.zeros((n, L.STATE_SIZE))
-    r, v = leader_orbit_states(params, D[:, 0] * deg)
+    r, v = leader_orbit_states(params, D[:, D_NU] * deg)
     x[:, L.R_L], x[:, L.V_L] = r, v
-    x[:, L.P] = np.asarray(task.start_position) + D[:, 1:4] * task.start_position_noise
+    x[:, L.P] = np.asarray(task.start_position) + D[:, D_POS] * task.start_position_noise
     x[:, L.Q_L] = (1.0, 0.0, 0.0, 0.0)
-    x[:, L.Q_R] = rotvec_to_quat(D[:, 7:10] * (task.start_attitude_noise_deg * deg))
-    x[:, L.W_R] = D[:, 10:13] * (task.start_rate_noise_deg * deg)
+    x[:, L.Q_R] = rotvec_to_quat(D[:, D_ATT] * (task.start_attitude_noise_deg * deg))
+    x[:, L.W_R] = D[:, D_RATE] * (task.start_rate_noise_deg * deg)
     model = np.broadcast_to(params.model[-1] if params.model.ndim == 2 else params.model,
                             (n, L.PARAM_SIZE))
-    x[:, L.V] = co_moving_velocity(x, model) + D[:, 4:7] * task.start_velocity_noise
+    x[:, L.V] = co_moving_velocity(x, model) + D[:, D_VEL] * task.start_velocity_noise
     if sc.leader_attitude != "lvlh":
         # the leader body starts aligned with LVLH (turning with it when rigid)
         x[:, L.Q_L] = dcm_to_quat(lvlh_basis(r, v))
@@ -283,9 +322,10 @@ def initial_from(rngs, params: Params | EnvConfig) -> State:
     target[:, :3] = task.target_position
     target[:, 3:] = task.target_quaternion
     if task.randomize_target:
-        target[:, :3] += D[:, 13:16] * task.target_position_range
-        axis = D[:, 16:19] / np.maximum(np.linalg.norm(D[:, 16:19], axis=1), 1e-300)[:, None]
-        angle = D[:, 19] * (task.target_attitude_range_deg * deg)
+        target[:, :3] += D[:, D_TARGET_P] * task.target_position_range
+        axis = D[:, D_TARGET_AXIS]
+        axis = axis / np.maximum(np.linalg.norm(axis, axis=1), 1e-300)[:, None]
+        angle = D[:, D_TARGET_ANGLE] * (task.target_attitude_range_deg * deg)
         dq = rotvec_to_quat(axis * angle[:, None])
         target[:, 3:] = quat_mul(np.asarray(task.target_quaternion), dq)
     return State(x, target, np.zeros(n, dtype=np.int64), np.zeros(n))
@@ -300,17 +340,8 @@ MAX_POSITION = 1e12
 MAX_SPEED = 1e6
 MAX_RATE = 1e4
 
-# (slice, symbol, description) of each block of the state (formation_env.dynamics.layout)
-STATE_FIELDS = (
-    (L.R_L, "r_l", "leader position"),
-    (L.V_L, "v_l", "leader velocity"),
-    (L.Q_L, "q_il", "leader quaternion"),
-    (L.W_L, "w_l", "leader angular velocity"),
-    (L.P, "p", "relative position"),
-    (L.V, "v", "relative velocity"),
-    (L.Q_R, "q_r", "relative quaternion"),
-    (L.W_R, "w_r", "relative angular velocity"),
-)
+#: (slice, symbol, label) of each block of the state (from formation_env.dynamics.layout)
+STATE_FIELDS = tuple((b.index, b.symbol, b.label) for b in L.STATE.blocks)
 _FIELD_OF = {j: k for k, (sl, _, _) in enumerate(STATE_FIELDS) for j in range(sl.start, sl.stop)}
 
 
@@ -591,6 +622,179 @@ def _clip(v, c):
     return c if v > c else (-c if v < -c else v)
 
 
+_NX = L.STATE_SIZE
+_RL, _VL = L.R_L.start, L.V_L.start
+_P, _V, _QR, _WR = L.P.start, L.V.start, L.Q_R.start, L.W_R.start
+
+
+@njit(cache=True, inline="always")
+def _restore_nonfinite(x, x0):
+    """Replace a state x with a non-finite entry by x0 (in place); return whether x was finite."""
+    for j in range(_NX):
+        if not np.isfinite(x[j]):
+            for k in range(_NX):
+                x[k] = x0[k]
+            return False
+    return True
+
+
+@njit(cache=True, inline="always")
+def _canonical(e0, e1, e2, e3):
+    """q ~ -q: the scalar part made non-negative, ties (eta = 0) broken on the vector part."""
+    if e0 < 0.0 or (e0 == 0.0 and (e1 < 0.0 or (e1 == 0.0 and (
+            e2 < 0.0 or (e2 == 0.0 and e3 < 0.0))))):
+        return -e0, -e1, -e2, -e3
+    return e0, e1, e2, e3
+
+
+@njit(cache=True, inline="always")
+def _attitude_error(x, t):
+    """q_e = conj(q_d) (x) q_r (follower body relative to the desired body, canonical, unit),
+    its angle theta [rad] and rotation vector phi [rad]."""
+    a0, a1, a2, a3 = t[3], -t[4], -t[5], -t[6]
+    b0, b1, b2, b3 = x[_QR], x[_QR + 1], x[_QR + 2], x[_QR + 3]
+    e0 = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
+    e1 = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
+    e2 = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
+    e3 = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
+    e0, e1, e2, e3 = _canonical(e0, e1, e2, e3)
+    nq = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3)
+    e0, e1, e2, e3 = e0 / nq, e1 / nq, e2 / nq, e3 / nq
+    s = math.sqrt(e1 * e1 + e2 * e2 + e3 * e3)
+    theta = 2.0 * math.atan2(s, e0)
+    k = theta / s if s > 1e-12 else 2.0 / e0
+    return (e0, e1, e2, e3), theta, (k * e1, k * e2, k * e3)
+
+
+@njit(cache=True, inline="always")
+def _mismatch(v, g, lim, e, en):
+    """|v + g' e| for the guidance command -sat(g e, lim) (g' = g, or lim / |e| when saturated)."""
+    if g * en > lim:
+        g = lim / en
+    mx, my, mz = v[0] + g * e[0], v[1] + g * e[1], v[2] + g * e[2]
+    return math.sqrt(mx * mx + my * my + mz * mz)
+
+
+@njit(cache=True, inline="always")
+def _dense_terms(c, a, d, theta, vel, e, w, phi):
+    """The dense reward terms (t_pos, t_att, t_vel, t_rate, t_pk, t_ak, t_ctrl) and |a_F|."""
+    vel_mis = _mismatch(vel, c[K.K_P], c[K.V_MAX], e, d)
+    rate_mis = _mismatch(w, c[K.K_Q], c[K.W_MAX], phi, theta)
+    t_pos = -c[K.W_POS] * d / c[K.S_POS]
+    t_att = -c[K.W_ATT] * theta / math.pi
+    t_vel = -c[K.W_VEL] * vel_mis / c[K.S_VEL]
+    t_rate = -c[K.W_RATE] * rate_mis / c[K.S_RATE]
+    t_pk = c[K.KP1] * math.exp(-d / c[K.SP1]) + c[K.KP2] * math.exp(-d / c[K.SP2])
+    t_ak = c[K.KA1] * math.exp(-theta / c[K.SA1]) + c[K.KA2] * math.exp(-theta / c[K.SA2])
+    af = math.sqrt(a[0] ** 2 + a[1] ** 2 + a[2] ** 2)
+    at = math.sqrt(a[3] ** 2 + a[4] ** 2 + a[5] ** 2)
+    t_ctrl = -(c[K.W_FORCE] * af + c[K.W_TORQUE] * at)
+    return (t_pos, t_att, t_vel, t_rate, t_pk, t_ak, t_ctrl), af
+
+
+@njit(cache=True, inline="always")
+def _end_code(c, dl, d, rate, finite):
+    """The termination bit flags (:data:`REASONS`)."""
+    code = 0
+    if dl < c[K.KEEP_OUT]:
+        code |= COLLISION
+    if d > c[K.ESCAPE]:
+        code |= ESCAPE
+    if rate > c[K.MAX_RATE]:
+        code |= TUMBLING
+    if not finite:
+        code |= NONFINITE
+    return code
+
+
+@njit(cache=True, inline="always")
+def _orbital_phase(x, mu):
+    """(cos nu, sin nu) of the leader's osculating orbit ((1, 0) when nearly circular)."""
+    rx, ry, rz = x[_RL], x[_RL + 1], x[_RL + 2]
+    ux, uy, uz = x[_VL], x[_VL + 1], x[_VL + 2]
+    hx, hy, hz = ry * uz - rz * uy, rz * ux - rx * uz, rx * uy - ry * ux
+    rn = math.sqrt(rx * rx + ry * ry + rz * rz)
+    qx = (uy * hz - uz * hy) / mu - rx / rn
+    qy = (uz * hx - ux * hz) / mu - ry / rn
+    qz = (ux * hy - uy * hx) / mu - rz / rn
+    ecc = math.sqrt(qx * qx + qy * qy + qz * qz)
+    if ecc <= 1e-9:
+        return 1.0, 0.0
+    hn = math.sqrt(hx * hx + hy * hy + hz * hz)
+    cos_nu = (qx * rx + qy * ry + qz * rz) / (ecc * rn)
+    cx, cy, cz = qy * rz - qz * ry, qz * rx - qx * rz, qx * ry - qy * rx
+    return cos_nu, (hx * cx + hy * cy + hz * cz) / (hn * ecc * rn)
+
+
+@njit(cache=True, inline="always")
+def _put3(o, off, v, scale, clip):
+    """o[off:off+3] = v / scale, clipped to +-clip (clip <= 0: tanh(v / scale))."""
+    for k in range(3):
+        o[off + k] = _clip(v[k] / scale, clip) if clip > 0.0 else math.tanh(v[k] / scale)
+
+
+@njit(cache=True, inline="always")
+def _write_observation(o, c, t, e, vel, q_e, w, phi, phase):
+    """The observation row (laid out as :data:`OBSERVATION`)."""
+    clip = c[K.O_CLIP]
+    _put3(o, O_E_P.start, e, c[K.O_POS], clip)
+    _put3(o, O_V.start, vel, c[K.O_VEL], clip)
+    for k in range(4):
+        o[O_Q_E.start + k] = q_e[k]
+    _put3(o, O_W_R.start, w, c[K.O_RATE], clip)
+    o[O_PHASE.start] = _clip(phase[0], 1.0)
+    o[O_PHASE.start + 1] = _clip(phase[1], 1.0)
+    _put3(o, O_E_P_FINE.start, e, c[K.F_POS], 0.0)
+    _put3(o, O_V_FINE.start, vel, c[K.F_VEL], 0.0)
+    _put3(o, O_PHI_FINE.start, phi, c[K.F_ANG], 0.0)
+    _put3(o, O_W_R_FINE.start, w, c[K.F_RATE], 0.0)
+    if c[K.RANDOMIZE] != 0.0:
+        _put3(o, O_TARGET_P.start, (t[0], t[1], t[2]), c[K.O_TARGET], clip)
+        tq = _canonical(t[3], t[4], t[5], t[6])
+        for k in range(4):
+            o[O_TARGET_Q.start + k] = tq[k]
+
+
+@njit(cache=True, inline="always")
+def _evaluate_one(x0, x, a, t, held0, dv0, c, first, o, r):
+    """One env of :func:`_evaluate`; returns (reason, success, held, delta_v)."""
+    finite = _restore_nonfinite(x, x0)
+    e = (x[_P] - t[0], x[_P + 1] - t[1], x[_P + 2] - t[2])
+    d = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+    vel = (x[_V], x[_V + 1], x[_V + 2])
+    speed = math.sqrt(vel[0] * vel[0] + vel[1] * vel[1] + vel[2] * vel[2])
+    q_e, theta, phi = _attitude_error(x, t)
+    w = (x[_WR], x[_WR + 1], x[_WR + 2])
+    rate = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    terms, af = _dense_terms(c, a, d, theta, vel, e, w, phi)
+    dense = terms[0] + terms[1] + terms[2] + terms[3] + terms[4] + terms[5] + terms[6]
+    dl = math.sqrt(x[_P] * x[_P] + x[_P + 1] * x[_P + 1] + x[_P + 2] * x[_P + 2])
+    code = _end_code(c, dl, d, rate, finite)
+    t_term = 0.0
+    if code != 0 and not first:
+        # never pays: worse than receiving min(r, 0) forever, by the largest reward forever
+        t_term = (min(dense, 0.0) - c[K.R_MAX]) / (1.0 - c[K.GAMMA])
+    within = (d <= c[K.TOL_P] and speed <= c[K.TOL_V] and theta <= c[K.TOL_A]
+              and rate <= c[K.TOL_W])
+    if first:
+        h = 0
+        dvi = 0.0
+    else:
+        h = held0 + 1 if within else 0
+        dvi = dv0 + c[K.F_SCALE] * af * c[K.DT] / c[K.M_F]
+    r[R_REWARD] = dense + t_term
+    for k in range(N_TERMS - 1):
+        r[R_TERMS0 + k] = terms[k]
+    r[R_TERMS0 + N_TERMS - 1] = t_term
+    r[R_POS_ERR] = d
+    r[R_VEL_ERR] = speed
+    r[R_ATT_ERR] = theta * (180.0 / math.pi)
+    r[R_RATE_ERR] = rate * (180.0 / math.pi)
+    r[R_DIST_LEADER] = dl
+    _write_observation(o, c, t, e, vel, q_e, w, phi, _orbital_phase(x, c[K.MU]))
+    return code, h >= c[K.HOLD_STEPS] and code == 0, h, dvi
+
+
 @njit(cache=True)
 def _evaluate(X0, X, A, T, held0, dv0, c, first, obs, rec, reason, success, held, dv):
     """Post-step evaluation of each env (in place on the fresh outputs).
@@ -599,152 +803,9 @@ def _evaluate(X0, X, A, T, held0, dv0, c, first, obs, rec, reason, success, held
     its X0 row); A (n, 6) the clipped action; T (n, 7) targets; held0, dv0 the previous counters;
     c the coefficient vector; ``first`` marks a reset (no termination reward, counters zeroed).
     """
-    n = X.shape[0]
-    clip = c[K.O_CLIP]
-    for i in range(n):
-        x = X[i]
-        finite = True
-        for j in range(_NX):
-            if not np.isfinite(x[j]):
-                finite = False
-                break
-        if not finite:
-            for j in range(_NX):
-                x[j] = X0[i, j]
-        # pose errors
-        ex, ey, ez = x[13] - T[i, 0], x[14] - T[i, 1], x[15] - T[i, 2]
-        d = math.sqrt(ex * ex + ey * ey + ez * ez)
-        vx, vy, vz = x[16], x[17], x[18]
-        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
-        # q_e = conj(q_d) (x) q_r: follower body relative to the desired body
-        a0, a1, a2, a3 = T[i, 3], -T[i, 4], -T[i, 5], -T[i, 6]
-        b0, b1, b2, b3 = x[19], x[20], x[21], x[22]
-        e0 = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
-        e1 = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
-        e2 = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
-        e3 = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
-        # q ~ -q: scalar part made non-negative, ties (eta = 0) broken on the vector part
-        flip = e0 < 0.0 or (e0 == 0.0 and (e1 < 0.0 or (e1 == 0.0 and (
-            e2 < 0.0 or (e2 == 0.0 and e3 < 0.0)))))
-        if flip:
-            e0, e1, e2, e3 = -e0, -e1, -e2, -e3
-        nq = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3)
-        e0, e1, e2, e3 = e0 / nq, e1 / nq, e2 / nq, e3 / nq
-        s = math.sqrt(e1 * e1 + e2 * e2 + e3 * e3)
-        theta = 2.0 * math.atan2(s, e0)
-        k = theta / s if s > 1e-12 else 2.0 / e0
-        px, py, pz = k * e1, k * e2, k * e3
-        wx, wy, wz = x[23], x[24], x[25]
-        rate = math.sqrt(wx * wx + wy * wy + wz * wz)
-        # guidance field: v_c = -sat(k_p e_p, v_max), w_c = -sat(k_q phi, w_max)
-        g = c[K.K_P]
-        if g * d > c[K.V_MAX]:
-            g = c[K.V_MAX] / d
-        mx, my, mz = vx + g * ex, vy + g * ey, vz + g * ez
-        vel_mis = math.sqrt(mx * mx + my * my + mz * mz)
-        g = c[K.K_Q]
-        if g * theta > c[K.W_MAX]:
-            g = c[K.W_MAX] / theta
-        mx, my, mz = wx + g * px, wy + g * py, wz + g * pz
-        rate_mis = math.sqrt(mx * mx + my * my + mz * mz)
-        # reward terms
-        t_pos = -c[K.W_POS] * d / c[K.S_POS]
-        t_att = -c[K.W_ATT] * theta / math.pi
-        t_vel = -c[K.W_VEL] * vel_mis / c[K.S_VEL]
-        t_rate = -c[K.W_RATE] * rate_mis / c[K.S_RATE]
-        t_pk = c[K.KP1] * math.exp(-d / c[K.SP1]) + c[K.KP2] * math.exp(-d / c[K.SP2])
-        t_ak = c[K.KA1] * math.exp(-theta / c[K.SA1]) + c[K.KA2] * math.exp(-theta / c[K.SA2])
-        af = math.sqrt(A[i, 0] ** 2 + A[i, 1] ** 2 + A[i, 2] ** 2)
-        at = math.sqrt(A[i, 3] ** 2 + A[i, 4] ** 2 + A[i, 5] ** 2)
-        t_ctrl = -(c[K.W_FORCE] * af + c[K.W_TORQUE] * at)
-        dense = t_pos + t_att + t_vel + t_rate + t_pk + t_ak + t_ctrl
-        # episode end
-        dl = math.sqrt(x[13] * x[13] + x[14] * x[14] + x[15] * x[15])
-        code = 0
-        if dl < c[K.KEEP_OUT]:
-            code |= COLLISION
-        if d > c[K.ESCAPE]:
-            code |= ESCAPE
-        if rate > c[K.MAX_RATE]:
-            code |= TUMBLING
-        if not finite:
-            code |= NONFINITE
-        t_term = 0.0
-        if code != 0 and not first:
-            # never pays: worse than receiving min(r, 0) forever, by the largest reward forever
-            t_term = (min(dense, 0.0) - c[K.R_MAX]) / (1.0 - c[K.GAMMA])
-        reason[i] = code
-        # success counter, delta-v
-        within = (d <= c[K.TOL_P] and speed <= c[K.TOL_V] and theta <= c[K.TOL_A]
-                  and rate <= c[K.TOL_W])
-        if first:
-            h = 0
-            dvi = 0.0
-        else:
-            h = held0[i] + 1 if within else 0
-            dvi = dv0[i] + c[K.F_SCALE] * af * c[K.DT] / c[K.M_F]
-        held[i] = h
-        dv[i] = dvi
-        success[i] = h >= c[K.HOLD_STEPS] and code == 0
-        r = rec[i]
-        r[0] = dense + t_term
-        r[1], r[2], r[3], r[4] = t_pos, t_att, t_vel, t_rate
-        r[5], r[6], r[7], r[8] = t_pk, t_ak, t_ctrl, t_term
-        r[R_POS_ERR] = d
-        r[R_VEL_ERR] = speed
-        r[R_ATT_ERR] = theta * (180.0 / math.pi)
-        r[R_RATE_ERR] = rate * (180.0 / math.pi)
-        r[R_DIST_LEADER] = dl
-        # orbital phase from the leader's osculating orbit
-        rx, ry, rz, ux, uy, uz = x[0], x[1], x[2], x[3], x[4], x[5]
-        hx, hy, hz = ry * uz - rz * uy, rz * ux - rx * uz, rx * uy - ry * ux
-        rn = math.sqrt(rx * rx + ry * ry + rz * rz)
-        mu = c[K.MU]
-        qx = (uy * hz - uz * hy) / mu - rx / rn
-        qy = (uz * hx - ux * hz) / mu - ry / rn
-        qz = (ux * hy - uy * hx) / mu - rz / rn
-        ecc = math.sqrt(qx * qx + qy * qy + qz * qz)
-        if ecc > 1e-9:
-            hn = math.sqrt(hx * hx + hy * hy + hz * hz)
-            cos_nu = (qx * rx + qy * ry + qz * rz) / (ecc * rn)
-            cx, cy, cz = qy * rz - qz * ry, qz * rx - qx * rz, qx * ry - qy * rx
-            sin_nu = (hx * cx + hy * cy + hz * cz) / (hn * ecc * rn)
-        else:
-            cos_nu, sin_nu = 1.0, 0.0
-        o = obs[i]
-        o[0] = _clip(ex / c[K.O_POS], clip)
-        o[1] = _clip(ey / c[K.O_POS], clip)
-        o[2] = _clip(ez / c[K.O_POS], clip)
-        o[3] = _clip(vx / c[K.O_VEL], clip)
-        o[4] = _clip(vy / c[K.O_VEL], clip)
-        o[5] = _clip(vz / c[K.O_VEL], clip)
-        o[6], o[7], o[8], o[9] = e0, e1, e2, e3
-        o[10] = _clip(wx / c[K.O_RATE], clip)
-        o[11] = _clip(wy / c[K.O_RATE], clip)
-        o[12] = _clip(wz / c[K.O_RATE], clip)
-        o[13] = _clip(cos_nu, 1.0)
-        o[14] = _clip(sin_nu, 1.0)
-        o[15] = math.tanh(ex / c[K.F_POS])
-        o[16] = math.tanh(ey / c[K.F_POS])
-        o[17] = math.tanh(ez / c[K.F_POS])
-        o[18] = math.tanh(vx / c[K.F_VEL])
-        o[19] = math.tanh(vy / c[K.F_VEL])
-        o[20] = math.tanh(vz / c[K.F_VEL])
-        o[21] = math.tanh(px / c[K.F_ANG])
-        o[22] = math.tanh(py / c[K.F_ANG])
-        o[23] = math.tanh(pz / c[K.F_ANG])
-        o[24] = math.tanh(wx / c[K.F_RATE])
-        o[25] = math.tanh(wy / c[K.F_RATE])
-        o[26] = math.tanh(wz / c[K.F_RATE])
-        if c[K.RANDOMIZE] != 0.0:
-            o[27] = _clip(T[i, 0] / c[K.O_TARGET], clip)
-            o[28] = _clip(T[i, 1] / c[K.O_TARGET], clip)
-            o[29] = _clip(T[i, 2] / c[K.O_TARGET], clip)
-            t0, t1, t2, t3 = T[i, 3], T[i, 4], T[i, 5], T[i, 6]
-            if t0 < 0.0 or (t0 == 0.0 and (t1 < 0.0 or (t1 == 0.0 and (
-                    t2 < 0.0 or (t2 == 0.0 and t3 < 0.0))))):
-                t0, t1, t2, t3 = -t0, -t1, -t2, -t3
-            o[30], o[31], o[32], o[33] = t0, t1, t2, t3
+    for i in range(X.shape[0]):
+        reason[i], success[i], held[i], dv[i] = _evaluate_one(
+            X0[i], X[i], A[i], T[i], held0[i], dv0[i], c, first, obs[i], rec[i])
 
 
 def _run(x0, x, clipped, state: State, params: Params, first):

@@ -21,6 +21,7 @@ class Block(NamedTuple):
     size: int
     symbol: str
     meaning: str
+    label: str = ""  # a short name for error messages
 
     @property
     def index(self):
@@ -36,9 +37,9 @@ class Layout:
         self.blocks: list[Block] = []
         self.size = 0
 
-    def add(self, name, size, symbol, meaning):
+    def add(self, name, size, symbol, meaning, label=""):
         """Append a block of ``size`` floats; returns its index (int, or slice when size > 1)."""
-        block = Block(name, self.size, size, symbol, meaning)
+        block = Block(name, self.size, size, symbol, meaning, label)
         self.blocks.append(block)
         self.size += size
         return block.index
@@ -76,19 +77,20 @@ assert all(FORCE_FRAMES.index(k) == v for k, v in FORCE_FRAME_CODES.items())
 
 # --- state x (n, 26) ------------------------------------------------------------------------------
 STATE = Layout("State ``x`` (n, STATE_SIZE), float64:")
-R_L = STATE.add("R_L", 3, "r_l", "leader position, ECI [m]")
-V_L = STATE.add("V_L", 3, "v_l", "leader velocity, ECI [m/s]")
+R_L = STATE.add("R_L", 3, "r_l", "leader position, ECI [m]", "leader position")
+V_L = STATE.add("V_L", 3, "v_l", "leader velocity, ECI [m/s]", "leader velocity")
 Q_L = STATE.add("Q_L", 4, "q_il", "leader body attitude relative to ECI (scalar first); unused "
-                "when the leader is held on LVLH (then its body frame is the LVLH frame)")
+                "when the leader is held on LVLH (then its body frame is the LVLH frame)", "leader quaternion")
 W_L = STATE.add("W_L", 3, "w_l", "leader inertial angular velocity in leader body axes [rad/s]; "
-                "unused as for q_il")
-P = STATE.add("P", 3, "p", "follower position relative to the leader, LVLH axes [m]")
+                "unused as for q_il", "leader angular velocity")
+P = STATE.add("P", 3, "p", "follower position relative to the leader, LVLH axes [m]",
+              "relative position")
 V = STATE.add("V", 3, "v", "p_dot: rate of p's LVLH components (seen from the rotating frame) "
-              "[m/s]")
+              "[m/s]", "relative velocity")
 Q_R = STATE.add("Q_R", 4, "q_r", "relative attitude conj(q_il) (x) q_if, follower body -> "
-                "leader body")
+                "leader body", "relative quaternion")
 W_R = STATE.add("W_R", 3, "w_r", "relative angular velocity w_f - R(q_r)^T w_l, follower body "
-                "axes [rad/s]")
+                "axes [rad/s]", "relative angular velocity")
 STATE_SIZE = STATE.size
 
 # --- parameter vector prm (PARAM_SIZE,) or (n, PARAM_SIZE) ----------------------------------------
