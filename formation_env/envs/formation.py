@@ -172,10 +172,10 @@ class Formation6DOFEnv(gym.Env):
     |                     |                | .yml path, a mapping or an ``EnvConfig``       |
     | ``render_mode``     | ``None``       | ``"rgb_array"`` (frame) or ``"human"`` (window)|
     | ``orbit``           | seed orbit     | mapping merged into ``OrbitConfig``            |
-    | ``leader``          | seed craft     | mapping merged into ``SpacecraftConfig``       |
+    | ``leader``          | seed craft     | mapping merged into ``Spacecraft``             |
     | ``follower``        | seed craft     | (100 kg, J = diag(0.06, 0.06, 0.003) kg m^2,   |
     |                     |                | drag area 1 m^2, C_d 2.2)                      |
-    | ``perturbations``   | J2, drag, GG   | mapping merged into ``PerturbationConfig``     |
+    | ``perturbations``   | J2, drag, GG   | mapping merged into ``Perturbations``          |
     | ``actuators``       | 0.5 N, 1e-4 N m| mapping merged into ``ActuatorConfig`` (also   |
     |                     |                | ``force_frame``: ``"lvlh"`` or ``"body"``)     |
     | ``leader_mode``     | ``"free"``     | ``"free"`` or ``"controlled"`` (the seed's)    |
