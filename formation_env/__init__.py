@@ -1,27 +1,63 @@
 """formation-env: 6-DOF leader-follower spacecraft formation flying, and its Gymnasium env.
 
-Importing the package registers ``Formation6DOF-v0`` (also reachable as
+Importing the package registers ``Formation6DOF-v0`` with Gymnasium (also reachable as
 ``gym.make("formation_env:Formation6DOF-v0")`` without a prior import). Imported by
 rl-baselines3-zoo (``python -m rl_zoo3.train --gym-packages formation_env``), it also makes the
 zoo's evaluation env use the recipe's ``env_kwargs`` like its training envs
 (:mod:`formation_env.zoo`).
+
+The package itself does not import Gymnasium: ``import formation_env.dynamics`` (the physics)
+needs only numpy, scipy and numba. The registration happens at once when Gymnasium is already
+imported, else the moment it is (a one-shot import hook, :class:`_RegisterWhenImported`), so
+``import formation_env; import gymnasium as gym; gym.make("Formation6DOF-v0")`` works too.
 """
 
+import importlib.abc
+import importlib.util
 import sys
-
-from gymnasium.envs.registration import register, registry
 
 ENV_ID = "Formation6DOF-v0"
 #: The registered time limit [steps] (2000 steps of 1 s).
 MAX_EPISODE_STEPS = 2000
 
-if ENV_ID not in registry:
-    register(
-        id=ENV_ID,
-        entry_point="formation_env.envs.formation:Formation6DOFEnv",
-        vector_entry_point="formation_env.envs.vector:Formation6DOFVectorEnv",
-        max_episode_steps=MAX_EPISODE_STEPS,
-    )
+
+def _register():
+    """Register the env with Gymnasium (once)."""
+    from gymnasium.envs.registration import register, registry
+
+    if ENV_ID not in registry:
+        register(
+            id=ENV_ID,
+            entry_point="formation_env.envs.formation:Formation6DOFEnv",
+            vector_entry_point="formation_env.envs.vector:Formation6DOFVectorEnv",
+            max_episode_steps=MAX_EPISODE_STEPS,
+        )
+
+
+class _RegisterWhenImported(importlib.abc.MetaPathFinder):
+    """Runs :func:`_register` right after ``gymnasium`` is first imported, then removes itself."""
+
+    def find_spec(self, name, path=None, target=None):
+        if name != "gymnasium":
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(name)
+        if spec is None or spec.loader is None:
+            return spec
+        exec_module = spec.loader.exec_module
+
+        def exec_then_register(module):
+            exec_module(module)
+            _register()
+
+        spec.loader.exec_module = exec_then_register
+        return spec
+
+
+if "gymnasium" in sys.modules:
+    _register()
+elif not any(isinstance(f, _RegisterWhenImported) for f in sys.meta_path):
+    sys.meta_path.insert(0, _RegisterWhenImported())
 
 if "rl_zoo3.exp_manager" in sys.modules:  # imported by rl_zoo3.train --gym-packages formation_env
     from formation_env.zoo import patch_rl_zoo3
