@@ -11,3 +11,5 @@ R_EARTH = 6378137.0
 J2_EARTH = 1.08262668e-3
 #: Earth's rotation rate [rad/s] (IERS, sidereal).
 OMEGA_EARTH = 7.292115e-5
+#: Solar radiation pressure at 1 AU on a fully absorbing surface [N/m^2] (Vallado, 4.56e-6).
+SOLAR_PRESSURE = 4.56e-6

@@ -1,5 +1,6 @@
-# Formation6DOF-v0, default task: every field with its default value (the dataclass defaults in
-# formation_env/config.py; a test holds the two equal). Units: SI unless a name ends in _deg.
+# Formation6DOF-v0, default task: every field with its default value (declared once, in
+# formation_env/config.py and formation_env/dynamics/params.py; a test holds the two equal).
+# Units: SI unless a name ends in _deg.
 # Other scenario files list only what they change.
 name: default
 description: >-
@@ -20,17 +21,23 @@ scenario:
     drag_area: 1.0                  # m^2
     drag_coefficient: 2.2
     cp_offset: [0.0, 0.0, 0.0]      # m, body axes
+    srp_area: 1.0                   # m^2, facing the Sun (solar radiation pressure)
+    reflectivity: 1.3               # C_r (1 absorbing, 2 mirror)
   follower:
     mass: 100.0
     inertia: [0.06, 0.06, 0.003]
     drag_area: 1.0
     drag_coefficient: 2.2
     cp_offset: [0.0, 0.0, 0.0]
+    srp_area: 1.0
+    reflectivity: 1.3
   perturbations:
     j2: true
     drag: true
     gravity_gradient: true
     drag_torque: false
+    srp: false                      # solar radiation pressure (cannonball, no eclipse)
+    sun_direction: [1.0, 0.0, 0.0]  # Earth -> Sun, ECI, fixed
   actuators:
     max_force: 0.5                  # N per axis (action 1.0)
     max_torque: 1.0e-4              # N m per axis

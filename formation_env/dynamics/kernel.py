@@ -149,6 +149,13 @@ _RL, _VL, _QL, _WL = L.R_L.start, L.V_L.start, L.Q_L.start, L.W_L.start
 _P, _V, _QR, _WR = L.P.start, L.V.start, L.Q_R.start, L.W_R.start
 _JF, _JL, _JINV_F, _JINV_L = L.J_F.start, L.J_L.start, L.JINV_F.start, L.JINV_L.start
 _CPF, _CPL = L.CP_F.start, L.CP_L.start
+_SUN = L.SUN.start
+
+
+@njit(cache=_CACHE, inline="always")
+def _srp_acc(prm, cra, m, sun):
+    """Cannonball solar radiation pressure acceleration -P_sun C_r A / m s (s: unit, to the Sun)."""
+    return _scale(-prm[L.P_SUN] * cra / m, sun)
 
 
 @njit(cache=_CACHE, inline="always")
@@ -172,7 +179,7 @@ def _quat_rate(dx, o, q0, q1, q2, q3, w):
 
 # --- the derivative, block by block ------------------------------------------------------------
 @njit(cache=_CACHE, inline="always")
-def _leader_orbit(x, prm, free, use_j2, use_drag, c_j2, kz, dx):
+def _leader_orbit(x, prm, free, use_j2, use_drag, use_srp, c_j2, kz, dx):
     """The leader's ECI translation (dx[R_L], dx[V_L]); returns r_l, v_l, |r_l|, the leader's
     perturbing acceleration a_pl (acting only when free) and its time derivative j_pl, and the
     leader's drag force fd_l (ECI, for the drag torque)."""
@@ -203,6 +210,8 @@ def _leader_orbit(x, prm, free, use_j2, use_drag, c_j2, kz, dx):
             und = _dot(ul, ud) / un
             jd = _scale(-beta, _add(_scale(rhod * un + rho_l * und, ul), _scale(rho_l * un, ud)))
             j_pl = _add(j_pl, jd)
+        if use_srp:  # constant in ECI: no jerk
+            a_pl = _add(a_pl, _srp_acc(prm, prm[L.CRA_L], m_l, _get3(prm, _SUN)))
     _set3(dx, _RL, vl)
     _set3(dx, _VL, _add(a_grav, a_pl))
     return rl, vl, rn, a_pl, j_pl, fd_l
@@ -264,8 +273,8 @@ def _leader_attitude(x, prm, att_mode, use_gg, use_dtq, use_drag, rl, rn, fd_l, 
 
 
 @njit(cache=_CACHE, inline="always")
-def _relative_translation(x, u, prm, free, use_j2, use_drag, body_force, c_j2, rn, rd, hn, w,
-                          wd, k_l, a_rth, F0, F1, F2, dx):
+def _relative_translation(x, u, prm, free, use_j2, use_drag, use_srp, body_force, c_j2, rn, rd,
+                          hn, w, wd, k_l, a_rth, sun_l, F0, F1, F2, dx):
     """The follower's relative translation in LVLH (dx[P], dx[V]); returns its position rho
     from the Earth's centre (LVLH axes), |rho| and its drag force fd_f (LVLH)."""
     mu, RE, wE, m_f = prm[L.MU], prm[L.RE], prm[L.WE], prm[L.M_F]
@@ -285,6 +294,8 @@ def _relative_translation(x, u, prm, free, use_j2, use_drag, body_force, c_j2, r
         ad_f = _drag_acc(rho_f, uf, 0.5 * prm[L.CDA_F] / m_f)
         acc = _add(acc, ad_f)
         fd_f = _scale(m_f, ad_f)
+    if use_srp:
+        acc = _add(acc, _srp_acc(prm, prm[L.CRA_F], m_f, sun_l))
     if free:
         acc = _sub(acc, a_rth)
     force = (u[0], u[1], u[2])
@@ -331,10 +342,14 @@ def derivative(x, u, prm, dx):
     free = prm[L.LEADER_MODE] == L.FREE
     att_mode = int(prm[L.LEADER_ATTITUDE])
     body_force = prm[L.FORCE_FRAME] == L.FRAME_BODY
+    use_srp = prm[L.USE_SRP] != 0.0
     kz = (0.0, 0.0, 1.0)
-    rl, vl, rn, a_pl, j_pl, fd_l = _leader_orbit(x, prm, free, use_j2, use_drag, c_j2, kz, dx)
+    rl, vl, rn, a_pl, j_pl, fd_l = _leader_orbit(x, prm, free, use_j2, use_drag, use_srp, c_j2,
+                                                 kz, dx)
     e_r, e_t, e_h, rd, hn, w, wd, a_rth = _lvlh_frame(rl, vl, rn, a_pl, j_pl)
     k_l = (e_r[2], e_t[2], e_h[2])  # Earth's pole in LVLH
+    sun = _get3(prm, _SUN)
+    sun_l = (_dot(e_r, sun), _dot(e_t, sun), _dot(e_h, sun))  # the Sun's direction in LVLH
     wlb, alpha, L0, L1, L2 = _leader_attitude(x, prm, att_mode, use_gg, use_dtq, use_drag, rl,
                                               rn, fd_l, e_r, e_t, e_h, w, wd, dx)
     # relative attitude: R_r = R^lb_fb (columns), R^l_fb = R^l_lb R_r
@@ -342,8 +357,9 @@ def derivative(x, u, prm, dx):
     F0 = _cols(L0, L1, L2, C0)  # columns of R^l_fb
     F1 = _cols(L0, L1, L2, C1)
     F2 = _cols(L0, L1, L2, C2)
-    rho, rf, fd_f = _relative_translation(x, u, prm, free, use_j2, use_drag, body_force, c_j2,
-                                          rn, rd, hn, w, wd, k_l, a_rth, F0, F1, F2, dx)
+    rho, rf, fd_f = _relative_translation(x, u, prm, free, use_j2, use_drag, use_srp, body_force,
+                                          c_j2, rn, rd, hn, w, wd, k_l, a_rth, sun_l, F0, F1, F2,
+                                          dx)
     _relative_rotation(x, u, prm, use_gg, use_dtq, use_drag, rho, rf, fd_f, wlb, alpha, C0, C1,
                        C2, F0, F1, F2, dx)
 

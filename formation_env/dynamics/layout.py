@@ -80,7 +80,8 @@ STATE = Layout("State ``x`` (n, STATE_SIZE), float64:")
 R_L = STATE.add("R_L", 3, "r_l", "leader position, ECI [m]", "leader position")
 V_L = STATE.add("V_L", 3, "v_l", "leader velocity, ECI [m/s]", "leader velocity")
 Q_L = STATE.add("Q_L", 4, "q_il", "leader body attitude relative to ECI (scalar first); unused "
-                "when the leader is held on LVLH (then its body frame is the LVLH frame)", "leader quaternion")
+                "when the leader is held on LVLH (then its body frame is the LVLH frame)",
+                "leader quaternion")
 W_L = STATE.add("W_L", 3, "w_l", "leader inertial angular velocity in leader body axes [rad/s]; "
                 "unused as for q_il", "leader angular velocity")
 P = STATE.add("P", 3, "p", "follower position relative to the leader, LVLH axes [m]",
@@ -112,10 +113,16 @@ USE_DRAG = PARAMS.add("USE_DRAG", 1, "use_drag", "1: drag on")
 USE_GG = PARAMS.add("USE_GG", 1, "use_gg", "1: gravity-gradient torque on")
 USE_DRAG_TORQUE = PARAMS.add("USE_DRAG_TORQUE", 1, "use_dtq", "1: drag torque on (with drag)")
 LEADER_MODE = PARAMS.add("LEADER_MODE", 1, "mode", "leader mode, LEADER_MODE_CODES")
-LEADER_ATTITUDE = PARAMS.add("LEADER_ATTITUDE", 1, "attitude", "leader attitude, LEADER_ATTITUDE_CODES")
+LEADER_ATTITUDE = PARAMS.add("LEADER_ATTITUDE", 1, "attitude",
+                             "leader attitude, LEADER_ATTITUDE_CODES")
 FORCE_FRAME = PARAMS.add("FORCE_FRAME", 1, "frame", "force frame, FORCE_FRAME_CODES")
 JINV_F = PARAMS.add("JINV_F", 9, "J_f^-1", "inverse follower inertia, row-major [1/(kg m^2)]")
 JINV_L = PARAMS.add("JINV_L", 9, "J_l^-1", "inverse leader inertia, row-major [1/(kg m^2)]")
+USE_SRP = PARAMS.add("USE_SRP", 1, "use_srp", "1: solar radiation pressure on")
+P_SUN = PARAMS.add("P_SUN", 1, "P_sun", "solar radiation pressure [N/m^2]")
+CRA_F = PARAMS.add("CRA_F", 1, "C_r A_f", "follower reflectivity coefficient times SRP area [m^2]")
+CRA_L = PARAMS.add("CRA_L", 1, "C_r A_l", "leader reflectivity coefficient times SRP area [m^2]")
+SUN = PARAMS.add("SUN", 3, "s", "unit vector from the Earth to the Sun, ECI (fixed)")
 PARAM_SIZE = PARAMS.size
 
 __doc__ += f"\n{STATE.table()}\n\n{PARAMS.table()}\n"

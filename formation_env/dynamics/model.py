@@ -83,10 +83,12 @@ def leader_kinematics(x, prm):
     a_j2 = pert.j2_acceleration(rl, ez, mu, j2, re) * _flag(prm, L.USE_J2)
     j_j2 = pert.j2_jerk(rl, vl, ez, mu, j2, re) * _flag(prm, L.USE_J2)
     a_d = pert.drag_acceleration(rl, vl, ez, cda_l, m_l, we, re) * use_drag
-    a_p = (a_j2 + a_d) * free
+    sun = prm[:, L.SUN]  # ECI, unit
+    a_srp = -(prm[:, L.P_SUN] * prm[:, L.CRA_L] / m_l)[:, None] * sun * _flag(prm, L.USE_SRP)
+    a_p = (a_j2 + a_d + a_srp) * free
     a_tot = -mu * rl / rn**3 + a_p
     j_d = pert.drag_jerk(rl, vl, a_tot, ez, cda_l, m_l, we, re) * use_drag
-    j_p = (j_j2 + j_d) * free
+    j_p = (j_j2 + j_d) * free  # the SRP acceleration is constant in ECI: no jerk
 
     R_il = lvlh_basis(rl, vl)
     e_r, e_t, e_h = R_il[..., 0], R_il[..., 1], R_il[..., 2]
@@ -194,7 +196,9 @@ def system_matrices(x, u, prm):
     a_f = pert.j2_acceleration(rho, pole, mu, j2, re) * _flag(prm, L.USE_J2)
     a_df = pert.drag_acceleration(rho, v_f, pole, prm[:, L.CDA_F], m_f, we, re)
     a_df = a_df * _flag(prm, L.USE_DRAG)
-    Ft = m_f[:, None] * (a_f + a_df - kin["a_l"])
+    sun_l = _mv(_mT(kin["R_il"]), prm[:, L.SUN])  # LVLH
+    a_srp = -(prm[:, L.P_SUN] * prm[:, L.CRA_F] / m_f)[:, None] * sun_l * _flag(prm, L.USE_SRP)
+    Ft = m_f[:, None] * (a_f + a_df + a_srp - kin["a_l"])
     rho_b = _mv(_mT(R_l_fb), rho)
     tq = pert.gravity_gradient_torque(rho_b, Jf, mu) * _flag(prm, L.USE_GG)
     dtq = pert.drag_torque(prm[:, L.CP_F], _mv(_mT(R_l_fb), m_f[:, None] * a_df))

@@ -72,6 +72,9 @@ class Spacecraft(Section):
         (0.0, 0.0, 0.0), 3, -10.0, 10.0, unit="m",
         doc="centre of pressure from the centre of mass, body axes (drag torque only)",
     )
+    srp_area: float = schema.number(
+        1.0, 0.0, 1e3, unit="m^2", doc="area facing the Sun (cannonball solar radiation pressure)")
+    reflectivity: float = schema.number(1.3, 0.0, 2.0, doc="C_r: 1 absorbing, 2 mirror")
     name: str = field(default="spacecraft", compare=False, repr=False)
 
     def _where(self):
@@ -96,6 +99,13 @@ class Perturbations(Section):
     drag: bool = schema.flag(True, doc="atmospheric drag (piecewise-exponential density)")
     gravity_gradient: bool = schema.flag(True, doc="gravity-gradient torque")
     drag_torque: bool = schema.flag(False, doc="drag torque about the centre of pressure")
+    srp: bool = schema.flag(False, doc="solar radiation pressure, cannonball model, no eclipse")
+    sun_direction: tuple = schema.vector(
+        (1.0, 0.0, 0.0), 3, doc="from the Earth to the Sun, ECI, fixed (normalised, not zero)")
+
+    def _check(self):
+        if math.hypot(*self.sun_direction) < 1e-6:
+            raise FieldError("sun_direction", f"must not be zero, got {list(self.sun_direction)}")
 
 
 def leader_mode_field():
@@ -160,4 +170,8 @@ class ModelParams(Section):
         prm[L.LEADER_MODE] = L.LEADER_MODE_CODES[self.leader_mode]
         prm[L.LEADER_ATTITUDE] = L.LEADER_ATTITUDE_CODES[self.leader_attitude]
         prm[L.FORCE_FRAME] = L.FORCE_FRAME_CODES[self.force_frame]
+        prm[L.USE_SRP], prm[L.P_SUN] = pert.srp, constants.SOLAR_PRESSURE
+        prm[L.CRA_F] = self.follower.reflectivity * self.follower.srp_area
+        prm[L.CRA_L] = self.leader.reflectivity * self.leader.srp_area
+        prm[L.SUN] = np.asarray(pert.sun_direction) / np.linalg.norm(pert.sun_direction)
         return prm
