@@ -13,13 +13,24 @@ batches over envs without Python in the loop (see ``benchmarks/dynamics_speed.py
 
 from __future__ import annotations
 
+import threading
+
+import numba
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from formation_env.dynamics import layout as L
 from formation_env.dynamics.atmosphere import H0, RHO0, SCALE
 
 _CACHE = True
+
+# The parallel batch must survive fork (gymnasium's AsyncVectorEnv, multiprocessing) and run
+# beside torch's threads: GNU OpenMP, numba's pick when TBB is absent, kills a forked child
+# that launches it. Unless the user chose a layer (NUMBA_THREADING_LAYER), ask for a fork-safe
+# one (TBB when installed, else numba's own workqueue, made safe for concurrent callers by
+# _PARALLEL_LOCK below).
+if numba.config.THREADING_LAYER == "default":
+    numba.config.THREADING_LAYER = "forksafe"
 
 
 # --- 3-vector algebra on tuples -------------------------------------------------------------
@@ -379,37 +390,72 @@ def _normalize_quats(x):
             x[o + j] /= n
 
 
+@njit(cache=_CACHE, inline="always")
+def _rk4_row(X, U, P, i, h, substeps, out, x, xt, k1, k2, k3, k4):
+    """Row i of :func:`rk4_batch`, with the given work arrays."""
+    m = X.shape[1]
+    x[:] = X[i]
+    u = U[i]
+    prm = P[i]
+    for _ in range(substeps):
+        derivative(x, u, prm, k1)
+        for j in range(m):
+            xt[j] = x[j] + 0.5 * h * k1[j]
+        derivative(xt, u, prm, k2)
+        for j in range(m):
+            xt[j] = x[j] + 0.5 * h * k2[j]
+        derivative(xt, u, prm, k3)
+        for j in range(m):
+            xt[j] = x[j] + h * k3[j]
+        derivative(xt, u, prm, k4)
+        for j in range(m):
+            x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        _normalize_quats(x)
+    out[i, :] = x
+
+
 @njit(cache=_CACHE)
+def _rk4_serial(X, U, P, dt, substeps, out):
+    m = X.shape[1]
+    w = np.empty((6, m))
+    x, xt, k1, k2, k3, k4 = w[0], w[1], w[2], w[3], w[4], w[5]
+    for i in range(X.shape[0]):
+        _rk4_row(X, U, P, i, dt / substeps, substeps, out, x, xt, k1, k2, k3, k4)
+
+
+#: Rows per parallel chunk (each chunk allocates its work arrays once).
+_CHUNK = 16
+
+
+@njit(cache=_CACHE, parallel=True)
+def _rk4_parallel(X, U, P, dt, substeps, out):
+    n, m = X.shape
+    for c in prange((n + _CHUNK - 1) // _CHUNK):
+        w = np.empty((6, m))
+        x, xt, k1, k2, k3, k4 = w[0], w[1], w[2], w[3], w[4], w[5]
+        for i in range(c * _CHUNK, min(n, (c + 1) * _CHUNK)):
+            _rk4_row(X, U, P, i, dt / substeps, substeps, out, x, xt, k1, k2, k3, k4)
+
+
+#: Batches of at least this many rows run on all cores (numba ``prange``); smaller ones, and the
+#: single env, stay on the calling thread and pay no threading overhead.
+PARALLEL_MIN_ROWS = 64
+#: One parallel launch at a time: numba's ``workqueue`` threading layer (the one always present)
+#: is not safe for concurrent launches from several Python threads.
+_PARALLEL_LOCK = threading.Lock()
+
+
 def rk4_batch(X, U, P, dt, substeps, out):
-    """Advance each state of X (n, 26) by ``dt`` [s] with ``substeps`` classical RK4 steps.
+    """Advance each state of X (n, STATE_SIZE) by ``dt`` [s] with ``substeps`` classical RK4
+    steps.
 
     U (n, 6) is held constant over the step (zero-order hold); P (n, PARAM_SIZE). The two
     quaternions are renormalised after each substep. Writes the result into ``out`` (may be X).
+    Rows are independent, so the result is the same bit for bit whether a batch of
+    :data:`PARALLEL_MIN_ROWS` rows or more runs on several threads or a smaller one on one.
     """
-    n, m = X.shape
-    h = dt / substeps
-    x = np.empty(m)
-    xt = np.empty(m)
-    k1 = np.empty(m)
-    k2 = np.empty(m)
-    k3 = np.empty(m)
-    k4 = np.empty(m)
-    for i in range(n):
-        x[:] = X[i]
-        u = U[i]
-        prm = P[i]
-        for _ in range(substeps):
-            derivative(x, u, prm, k1)
-            for j in range(m):
-                xt[j] = x[j] + 0.5 * h * k1[j]
-            derivative(xt, u, prm, k2)
-            for j in range(m):
-                xt[j] = x[j] + 0.5 * h * k2[j]
-            derivative(xt, u, prm, k3)
-            for j in range(m):
-                xt[j] = x[j] + h * k3[j]
-            derivative(xt, u, prm, k4)
-            for j in range(m):
-                x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-            _normalize_quats(x)
-        out[i, :] = x
+    if X.shape[0] < PARALLEL_MIN_ROWS or numba.config.NUMBA_NUM_THREADS < 2:
+        _rk4_serial(X, U, P, dt, substeps, out)
+        return
+    with _PARALLEL_LOCK:
+        _rk4_parallel(X, U, P, dt, substeps, out)
