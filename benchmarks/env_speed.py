@@ -133,12 +133,13 @@ def main():
     print(f"  Formation6DOF-v0 {ours:12,.0f}   ({1e6 / ours:6.1f} us/step)")
     print(f"  Pendulum-v1      {pend:12,.0f}   ({1e6 / pend:6.1f} us/step)")
     print(f"  ratio Formation6DOF / Pendulum = {ours / pend:.2f}x (target >= 0.2x); "
-          f"our step costs {pend / ours:.2f} Pendulum steps")
+          f"our step costs {pend / ours:.2f} Pendulum steps (issue 12 target <= 1.0x)")
     print()
     print("vector envs (env-steps/s)")
     head = (f"  {'n':>5} {'Formation vec':>14} {'SB3 VecEnv':>12} {'kernel only':>12} "
             f"{'CartPole vec':>13} {'CartPole sync':>14} {'vs vec':>7} {'vs sync':>8}")
     print(head)
+    overhead = {}
     for n in (1, 16, 256, 1024):
         steps = max(20, min(2000, 40000 // n))
         sync_steps = max(5, steps // 8)
@@ -156,10 +157,16 @@ def main():
                           n, sync_steps),
         ]
         vec, sb3, kern, cp_vec, cp_sync = best_of(runners, repeats)
+        overhead[n] = kern / vec - 1.0
         print(f"  {n:>5} {vec:14,.0f} {sb3:12,.0f} {kern:12,.0f} {cp_vec:13,.0f} "
               f"{cp_sync:14,.0f} {vec / cp_vec:6.2f}x {vec / cp_sync:7.2f}x")
     print("  (target at n = 256: Formation vec >= 2x CartPole's vector env; 'kernel only' is the "
           "bare RK4 call, the ceiling of any adapter)")
+    print()
+    print("issue 12 ratios (same run)")
+    print(f"  single env step cost / Pendulum-v1 step cost = {pend / ours:.2f}x (target <= 1.0x)")
+    print(f"  vector env over the bare kernel at n = 256: +{100 * overhead[256]:.1f} % "
+          f"(target <= 15 %)")
 
 
 if __name__ == "__main__":
