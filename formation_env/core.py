@@ -875,8 +875,10 @@ def step(state: State, action, params: Params) -> Step:
     if bad:
         raise ValueError(nonfinite_action_message(a))
     model = params.model
-    if model.ndim == 1 or model.shape[0] != n:
-        model = np.ascontiguousarray(np.broadcast_to(model, (n, L.PARAM_SIZE)))
+    if model.ndim == 1:
+        model = model[None, :]  # one row shared by every env (the kernel reads row 0)
+    elif model.shape[0] not in (1, n):
+        raise ValueError(f"params.model must have 1 or {n} rows, got {model.shape[0]}")
     x = np.empty_like(state.x)
     kernel.rk4_batch(state.x, u, model, params.dt, params.substeps, x)
     return _run(state.x, x, clipped, state, params, False)

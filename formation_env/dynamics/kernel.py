@@ -28,7 +28,7 @@ _CACHE = True
 # beside torch's threads: GNU OpenMP, numba's pick when TBB is absent, kills a forked child
 # that launches it. Unless the user chose a layer (NUMBA_THREADING_LAYER), ask for a fork-safe
 # one (TBB when installed, else numba's own workqueue, made safe for concurrent callers by
-# _PARALLEL_LOCK below).
+# PARALLEL_LOCK below).
 if numba.config.THREADING_LAYER == "default":
     numba.config.THREADING_LAYER = "forksafe"
 
@@ -396,7 +396,7 @@ def _rk4_row(X, U, P, i, h, substeps, out, x, xt, k1, k2, k3, k4):
     m = X.shape[1]
     x[:] = X[i]
     u = U[i]
-    prm = P[i]
+    prm = P[i] if P.shape[0] > 1 else P[0]
     for _ in range(substeps):
         derivative(x, u, prm, k1)
         for j in range(m):
@@ -442,14 +442,15 @@ def _rk4_parallel(X, U, P, dt, substeps, out):
 PARALLEL_MIN_ROWS = 64
 #: One parallel launch at a time: numba's ``workqueue`` threading layer (the one always present)
 #: is not safe for concurrent launches from several Python threads.
-_PARALLEL_LOCK = threading.Lock()
+PARALLEL_LOCK = threading.Lock()
 
 
 def rk4_batch(X, U, P, dt, substeps, out):
     """Advance each state of X (n, STATE_SIZE) by ``dt`` [s] with ``substeps`` classical RK4
     steps.
 
-    U (n, 6) is held constant over the step (zero-order hold); P (n, PARAM_SIZE). The two
+    U (n, 6) is held constant over the step (zero-order hold); P (n, PARAM_SIZE), or
+    (1, PARAM_SIZE) shared by every row. The two
     quaternions are renormalised after each substep. Writes the result into ``out`` (may be X).
     Rows are independent, so the result is the same bit for bit whether a batch of
     :data:`PARALLEL_MIN_ROWS` rows or more runs on several threads or a smaller one on one.
@@ -457,5 +458,5 @@ def rk4_batch(X, U, P, dt, substeps, out):
     if X.shape[0] < PARALLEL_MIN_ROWS or numba.config.NUMBA_NUM_THREADS < 2:
         _rk4_serial(X, U, P, dt, substeps, out)
         return
-    with _PARALLEL_LOCK:
+    with PARALLEL_LOCK:
         _rk4_parallel(X, U, P, dt, substeps, out)
