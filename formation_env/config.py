@@ -353,6 +353,28 @@ def _merge(base, new):
     return new
 
 
+# --- documentation ------------------------------------------------------------------------------
+def config_tables() -> str:
+    """docs/config.md: every section's field table, generated from the declarations (a test
+    holds the file equal to it; regenerate with ``python -m formation_env.config``)."""
+    sections = [("scenario", ScenarioConfig), ("scenario.orbit", OrbitConfig),
+                ("scenario.leader, scenario.follower", Spacecraft),
+                ("scenario.perturbations", Perturbations), ("scenario.actuators", ActuatorConfig),
+                ("task", TaskConfig), ("reward", RewardConfig),
+                ("observation", ObservationConfig)]
+    out = ["# Configuration reference", "",
+           "Generated from the declarations in `formation_env/config.py` and",
+           "`formation_env/dynamics/params.py`",
+           "(`python -m formation_env.config > docs/config.md`);",
+           "`configs/envs/default.yml` lists the same defaults. Units: SI unless a name ends in",
+           "`_deg`. `gym.make` keyword arguments are the `scenario` keys and the sections `task`,",
+           "`reward`, `observation` (mappings merged key by key).", ""]
+    for path, cls in sections:
+        out += [f"## `{path}`", "", " ".join((cls.__doc__ or "").split("\n\n")[0].split()), "",
+                cls.table(), ""]
+    return "\n".join(out)
+
+
 # --- scenario files ---------------------------------------------------------------------------
 def available_scenarios():
     """Names of the scenario files in :data:`SCENARIO_DIR` (sorted)."""
@@ -402,3 +424,7 @@ def load_config(scenario: str | os.PathLike | Mapping | EnvConfig = "default") -
 def make_config(scenario="default", **overrides) -> EnvConfig:
     """:func:`load_config` then :meth:`EnvConfig.replace` -- what ``gym.make`` kwargs do."""
     return load_config(scenario).replace(**overrides)
+
+
+if __name__ == "__main__":
+    print(config_tables(), end="")

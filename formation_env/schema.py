@@ -59,8 +59,8 @@ class Number:
     lo_open: bool = False
     unit: str = ""
 
-    def allowed(self):
-        return _interval(self.lo, self.hi, self.lo_open, self.unit)
+    def allowed(self, with_unit=True):
+        return _interval(self.lo, self.hi, self.lo_open, self.unit if with_unit else "")
 
     def __call__(self, name, value):
         rng = self.allowed()
@@ -87,7 +87,7 @@ class Integer:
     hi: int
     unit: str = ""
 
-    def allowed(self):
+    def allowed(self, with_unit=True):
         return f"integer in [{self.lo}, {self.hi}]"
 
     def __call__(self, name, value):
@@ -108,8 +108,8 @@ class Vector:
     def unit(self):
         return self.element.unit
 
-    def allowed(self):
-        return f"{self.n} numbers, each in {self.element.allowed()}"
+    def allowed(self, with_unit=True):
+        return f"{self.n} numbers, each in {self.element.allowed(with_unit)}"
 
     def __call__(self, name, value):
         try:
@@ -127,8 +127,8 @@ class Flag:
 
     unit: ClassVar[str] = ""
 
-    def allowed(self):
-        return "true | false"
+    def allowed(self, with_unit=True):
+        return "true, false"
 
     def __call__(self, name, value):
         if not isinstance(value, bool | np.bool_):
@@ -143,8 +143,8 @@ class Choice:
     options: tuple
     unit: ClassVar[str] = ""
 
-    def allowed(self):
-        return " | ".join(self.options)
+    def allowed(self, with_unit=True):
+        return ", ".join(self.options)
 
     def __call__(self, name, value):
         if value not in self.options:
@@ -158,7 +158,7 @@ class Text:
 
     unit: ClassVar[str] = ""
 
-    def allowed(self):
+    def allowed(self, with_unit=True):
         return "text"
 
     def __call__(self, name, value):
@@ -203,8 +203,8 @@ def text(default, *, doc=""):
 
 
 def custom(default, check, *, doc=""):
-    """A field with its own check: a callable ``check(name, value) -> value`` with ``allowed()``
-    and ``unit`` for the table."""
+    """A field with its own check: a callable ``check(name, value) -> value`` with
+    ``allowed(with_unit)`` and ``unit`` for the table."""
     return _field(default, check, doc)
 
 
@@ -311,7 +311,7 @@ class Section:
             doc = f.metadata.get("doc", "")
             if "section" in f.metadata:
                 sub = f.metadata["section"]
-                rows.append(f"| ``{f.name}`` | | section ``{sub.__name__}`` | | {doc} |")
+                rows.append(f"| `{f.name}` | | section `{sub.__name__}` | | {doc} |")
                 continue
             check = f.metadata["check"]
             default = f.default
@@ -319,5 +319,6 @@ class Section:
                 default = [list(v) if isinstance(v, tuple) else v for v in default]
             if isinstance(default, bool):
                 default = str(default).lower()
-            rows.append(f"| ``{f.name}`` | {default} | {check.allowed()} | {check.unit} | {doc} |")
+            rows.append(f"| `{f.name}` | {default} | {check.allowed(False)} | {check.unit} "
+                        f"| {doc} |")
         return "\n".join(rows)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from formation_env.config import OrbitConfig, TaskConfig
 from formation_env.dynamics import layout as L
 from formation_env.dynamics.integrators import rk4_step, solve_adaptive
 from formation_env.dynamics.model import leader_attitude, leader_kinematics
@@ -133,15 +134,20 @@ def simulate(
     return trajectory_from_states(t, states, params)
 
 
+_ORBIT, _TASK = OrbitConfig(), TaskConfig()
 #: The seed's formation (section 4, docs/model.md correction 20): perigee radius 6621 km,
-#: e = 0.2, i = 10 deg.
-SEED_ORBIT = Elements.from_perigee(6621e3, 0.2, np.deg2rad(10.0))
+#: e = 0.2, i = 10 deg (the defaults of ``scenario.orbit``).
+SEED_ORBIT = Elements.from_perigee(
+    _ORBIT.perigee_radius, _ORBIT.eccentricity, np.deg2rad(_ORBIT.inclination_deg)
+)
 
 
 def seed_scenario(leader_mode="controlled", nu=0.0, perturbations=None, **param_kwargs):
     """The seed's section-4 scenario: both 100 kg, J = diag(0.06, 0.06, 0.003) kg m^2, drag area
     1 m^2 and C_d = 2.2 (the seed gives none), leader held on LVLH at perigee, the follower 10 m
-    behind along-track with the leader's inertial velocity and attitude.
+    behind along-track with the leader's inertial velocity and attitude. Every value is a
+    default of the configuration (:mod:`formation_env.config`: the spacecraft, the orbit,
+    ``task.start_position``); ``configs/envs/seed.yml`` is the same scenario as an env.
 
     Returns ``(params, x0)``.
     """
@@ -151,7 +157,7 @@ def seed_scenario(leader_mode="controlled", nu=0.0, perturbations=None, **param_
         **param_kwargs,
     )
     el = Elements(SEED_ORBIT.a, SEED_ORBIT.e, SEED_ORBIT.i, nu=nu)
-    x0 = state_from_elements(el, p=[0.0, -10.0, 0.0], v=[0.0, 0.0, 0.0])
+    x0 = state_from_elements(el, p=list(_TASK.start_position), v=[0.0, 0.0, 0.0])
     x0 = x0.copy()
     x0[L.V] = co_moving_velocity(x0, params.pack())[0]
     # same inertial attitude and rate: q_r = identity, w_r = 0

@@ -4,6 +4,10 @@ Each packed vector is described once, block by block, with :class:`Layout`: the 
 constants below (``P``, ``MU``, ``J_F``, ...), the vector sizes and the tables in this docstring
 all come from that description. The compiled kernel reads these names, never bare numbers.
 
+Numba freezes these constants into the compiled code, and its on-disk cache (``cache=True``) is
+keyed on the compiled function's own file only: after editing a layout here, also touch
+``kernel.py`` and ``core.py`` (or delete their ``__pycache__``) so that they recompile.
+
 Action / input ``u`` (n, 6): follower force [N] (LVLH axes, or follower body axes when
 ``force_frame == "body"``) and follower torque [N m] (follower body axes).
 """

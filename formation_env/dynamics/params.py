@@ -30,7 +30,7 @@ class InertiaCheck:
     unit: str = "kg m^2"
     element: schema.Number = _INERTIA_ELEMENT
 
-    def allowed(self):
+    def allowed(self, with_unit=True):
         return "3 diagonal values in (0, 1e6], or a 3x3 symmetric positive-definite matrix"
 
     def __call__(self, name, value):
