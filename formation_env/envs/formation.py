@@ -214,6 +214,14 @@ class Formation6DOFEnv(gym.Env):
       once, where it used to pay the terminal penalty again; bad reset options, states, seeds
       and actions (complex, strings, objects) raise a clear error instead of failing inside the
       compiled code or being silently converted.
+    * v0, later revision (same ID; the default dynamics, observations and rewards are unchanged
+      bit for bit): optional differential solar radiation pressure, off by default
+      (``perturbations.srp`` and ``perturbations.sun_direction``, per spacecraft ``srp_area`` and
+      ``reflectivity``; docs/model.md); ``leader``, ``follower`` and ``perturbations`` are the
+      physics core's ``Spacecraft`` and ``Perturbations`` (every field: docs/config.md); a value
+      below its range now names that bound first (``must be > 0 kg (in (0, 100000] kg)``);
+      ``import formation_env`` no longer imports Gymnasium (the env registers when Gymnasium is
+      imported).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
