@@ -97,9 +97,10 @@ def quat_T(q):
 
 
 def quat_angle(q):
-    """Rotation angle [rad] of q, with the double cover handled: ``2 acos(|eta|)``."""
+    """Rotation angle [rad] of q, with the double cover handled: ``2 atan2(|v|, |eta|)`` (the
+    same as ``2 acos(|eta| / |q|)``, without acos's loss of precision near 0)."""
     q = np.asarray(q, dtype=float)
-    return 2.0 * np.arccos(np.clip(np.abs(q[..., 0]) / np.linalg.norm(q, axis=-1), 0.0, 1.0))
+    return 2.0 * np.arctan2(np.linalg.norm(q[..., 1:], axis=-1), np.abs(q[..., 0]))
 
 
 def quat_to_rotvec(q):
