@@ -14,6 +14,7 @@ batches over envs without Python in the loop (see ``benchmarks/dynamics_speed.py
 from __future__ import annotations
 
 import threading
+from collections import namedtuple
 
 import numba
 import numpy as np
@@ -62,16 +63,6 @@ def _cross(a, b):
 @njit(cache=_CACHE, inline="always")
 def _norm(a):
     return np.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-
-
-@njit(cache=_CACHE, inline="always")
-def _matvec(m, o, a):
-    """(3, 3) row-major matrix stored at m[o:o+9] times a."""
-    return (
-        m[o] * a[0] + m[o + 1] * a[1] + m[o + 2] * a[2],
-        m[o + 3] * a[0] + m[o + 4] * a[1] + m[o + 5] * a[2],
-        m[o + 6] * a[0] + m[o + 7] * a[1] + m[o + 8] * a[2],
-    )
 
 
 @njit(cache=_CACHE, inline="always")
@@ -155,58 +146,77 @@ def _drag_acc(rho_atm, u, beta):
     return _scale(s, u)
 
 
-# --- named offsets of the packed vectors (formation_env.dynamics.layout) ---------------------
-_RL, _VL, _QL, _WL = L.R_L.start, L.V_L.start, L.Q_L.start, L.W_L.start
-_P, _V, _QR, _WR = L.P.start, L.V.start, L.Q_R.start, L.W_R.start
-_JF, _JL, _JINV_F, _JINV_L = L.J_F.start, L.J_L.start, L.JINV_F.start, L.JINV_L.start
-_CPF, _CPL = L.CP_F.start, L.CP_L.start
-_SUN = L.SUN.start
+# --- the parameters as a record of scalars and tuples (read once per derivative) ----------------
+#: What the derivative reads from the packed vector (:mod:`formation_env.dynamics.layout`):
+#: scalars, 3-tuples and row-major 9-tuples. A record of plain values keeps numba's array
+#: reference counting out of the block functions below.
+Prm = namedtuple("Prm", "mu re j2 we m_f m_l j_f j_l jinv_f jinv_l cda_f cda_l cp_f cp_l "
+                 "p_sun cra_f cra_l sun")
 
 
 @njit(cache=_CACHE, inline="always")
-def _srp_acc(prm, cra, m, sun):
+def _vec(a, o):
+    return (a[o], a[o + 1], a[o + 2])
+
+
+@njit(cache=_CACHE, inline="always")
+def _mat(a, o):
+    return (a[o], a[o + 1], a[o + 2], a[o + 3], a[o + 4], a[o + 5], a[o + 6], a[o + 7], a[o + 8])
+
+
+@njit(cache=_CACHE, inline="always")
+def _record(prm):
+    """The :class:`Prm` record of one packed parameter vector."""
+    return Prm(prm[L.MU], prm[L.RE], prm[L.J2], prm[L.WE], prm[L.M_F], prm[L.M_L],
+               _mat(prm, L.J_F.start), _mat(prm, L.J_L.start), _mat(prm, L.JINV_F.start),
+               _mat(prm, L.JINV_L.start), prm[L.CDA_F], prm[L.CDA_L], _vec(prm, L.CP_F.start),
+               _vec(prm, L.CP_L.start), prm[L.P_SUN], prm[L.CRA_F], prm[L.CRA_L],
+               _vec(prm, L.SUN.start))
+
+
+@njit(cache=_CACHE, inline="always")
+def _mv(m, a):
+    """(3, 3) row-major matrix m (a 9-tuple) times a."""
+    return (
+        m[0] * a[0] + m[1] * a[1] + m[2] * a[2],
+        m[3] * a[0] + m[4] * a[1] + m[5] * a[2],
+        m[6] * a[0] + m[7] * a[1] + m[8] * a[2],
+    )
+
+
+@njit(cache=_CACHE, inline="always")
+def _quat_rate(q0, q1, q2, q3, w):
+    """1/2 q (x) (0, w), a 4-tuple."""
+    return (
+        0.5 * (-q1 * w[0] - q2 * w[1] - q3 * w[2]),
+        0.5 * (q0 * w[0] + q2 * w[2] - q3 * w[1]),
+        0.5 * (q0 * w[1] + q3 * w[0] - q1 * w[2]),
+        0.5 * (q0 * w[2] + q1 * w[1] - q2 * w[0]),
+    )
+
+
+@njit(cache=_CACHE, inline="always")
+def _srp_acc(pr, cra, m, sun):
     """Cannonball solar radiation pressure acceleration -P_sun C_r A / m s (s: unit, to the Sun)."""
-    return _scale(-prm[L.P_SUN] * cra / m, sun)
-
-
-@njit(cache=_CACHE, inline="always")
-def _get3(x, o):
-    return (x[o], x[o + 1], x[o + 2])
-
-
-@njit(cache=_CACHE, inline="always")
-def _set3(dx, o, a):
-    dx[o], dx[o + 1], dx[o + 2] = a
-
-
-@njit(cache=_CACHE, inline="always")
-def _quat_rate(dx, o, q0, q1, q2, q3, w):
-    """dx[o:o+4] = 1/2 q (x) (0, w)."""
-    dx[o] = 0.5 * (-q1 * w[0] - q2 * w[1] - q3 * w[2])
-    dx[o + 1] = 0.5 * (q0 * w[0] + q2 * w[2] - q3 * w[1])
-    dx[o + 2] = 0.5 * (q0 * w[1] + q3 * w[0] - q1 * w[2])
-    dx[o + 3] = 0.5 * (q0 * w[2] + q1 * w[1] - q2 * w[0])
+    return _scale(-pr.p_sun * cra / m, sun)
 
 
 # --- the derivative, block by block ------------------------------------------------------------
 @njit(cache=_CACHE, inline="always")
-def _leader_orbit(x, prm, free, use_j2, use_drag, use_srp, c_j2, kz, dx):
-    """The leader's ECI translation (dx[R_L], dx[V_L]); returns r_l, v_l, |r_l|, the leader's
-    perturbing acceleration a_pl (acting only when free) and its time derivative j_pl, and the
-    leader's drag force fd_l (ECI, for the drag torque)."""
-    mu, RE, wE, m_l = prm[L.MU], prm[L.RE], prm[L.WE], prm[L.M_L]
-    rl = _get3(x, _RL)
-    vl = _get3(x, _VL)
+def _leader_orbit(pr, rl, vl, free, use_j2, use_drag, use_srp, c_j2, kz):
+    """The leader's ECI translation: returns its acceleration dv_l/dt, |r_l|, its perturbing
+    acceleration a_pl (acting only when free) and the time derivative j_pl, and its drag force
+    fd_l (ECI, for the drag torque)."""
     rn = _norm(rl)
-    a_grav = _scale(-mu / rn**3, rl)
+    a_grav = _scale(-pr.mu / rn**3, rl)
     a_pl = (0.0, 0.0, 0.0)
     j_pl = (0.0, 0.0, 0.0)
     fd_l = (0.0, 0.0, 0.0)
     if use_drag:
-        rho_l, H_l = _density(rn - RE)
-        ul = _sub(vl, _scale(wE, _cross(kz, rl)))
-        ad_l = _drag_acc(rho_l, ul, 0.5 * prm[L.CDA_L] / m_l)
-        fd_l = _scale(m_l, ad_l)
+        rho_l, H_l = _density(rn - pr.re)
+        ul = _sub(vl, _scale(pr.we, _cross(kz, rl)))
+        ad_l = _drag_acc(rho_l, ul, 0.5 * pr.cda_l / pr.m_l)
+        fd_l = _scale(pr.m_l, ad_l)
     if free:
         if use_j2:
             a_pl = _add(a_pl, _j2_acc(rl, kz, c_j2))
@@ -214,18 +224,16 @@ def _leader_orbit(x, prm, free, use_j2, use_drag, use_srp, c_j2, kz, dx):
         if use_drag:
             a_pl = _add(a_pl, ad_l)
             a_tot = _add(a_grav, a_pl)
-            ud = _sub(a_tot, _scale(wE, _cross(kz, vl)))
+            ud = _sub(a_tot, _scale(pr.we, _cross(kz, vl)))
             un = _norm(ul)
-            beta = 0.5 * prm[L.CDA_L] / m_l
+            beta = 0.5 * pr.cda_l / pr.m_l
             rhod = -rho_l * (_dot(rl, vl) / rn) / H_l
             und = _dot(ul, ud) / un
             jd = _scale(-beta, _add(_scale(rhod * un + rho_l * und, ul), _scale(rho_l * un, ud)))
             j_pl = _add(j_pl, jd)
         if use_srp:  # constant in ECI: no jerk
-            a_pl = _add(a_pl, _srp_acc(prm, prm[L.CRA_L], m_l, _get3(prm, _SUN)))
-    _set3(dx, _RL, vl)
-    _set3(dx, _VL, _add(a_grav, a_pl))
-    return rl, vl, rn, a_pl, j_pl, fd_l
+            a_pl = _add(a_pl, _srp_acc(pr, pr.cra_l, pr.m_l, pr.sun))
+    return _add(a_grav, a_pl), rn, a_pl, j_pl, fd_l
 
 
 @njit(cache=_CACHE, inline="always")
@@ -249,48 +257,42 @@ def _lvlh_frame(rl, vl, rn, a_pl, j_pl):
 
 
 @njit(cache=_CACHE, inline="always")
-def _leader_attitude(x, prm, att_mode, use_gg, use_dtq, use_drag, rl, rn, fd_l, e_r, e_t, e_h,
-                     w, wd, dx):
-    """The leader's attitude (dx[Q_L], dx[W_L]); returns its body rate w_l and acceleration
-    alpha_l (leader body axes) and the columns of R^l_lb (leader body -> LVLH)."""
-    if att_mode == L.ATT_LVLH:  # held on LVLH
-        for i in range(_QL, _WL + 3):
-            dx[i] = 0.0
-        return w, wd, (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
-    q0, q1, q2, q3 = x[_QL], x[_QL + 1], x[_QL + 2], x[_QL + 3]
-    I0, I1, I2 = _quat_dcm(q0, q1, q2, q3)  # columns of R^i_lb
+def _leader_attitude(pr, att_mode, use_gg, use_dtq, use_drag, q, w_state, rl, rn, fd_l, e_r,
+                     e_t, e_h, w, wd):
+    """The leader's attitude: returns its body rate w_l and acceleration alpha_l (leader body
+    axes), the columns of R^l_lb (leader body -> LVLH), and the rates of q_il and w_l."""
+    zero3 = (0.0, 0.0, 0.0)
+    if att_mode == L.ATT_LVLH:  # held on LVLH: q_il, w_l unused
+        return (w, wd, (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0),
+                (0.0, 0.0, 0.0, 0.0), zero3)
+    I0, I1, I2 = _quat_dcm(q[0], q[1], q[2], q[3])  # columns of R^i_lb
     # R^l_lb = R^l_i R^i_lb: column j = (e_r . I_j, e_t . I_j, e_h . I_j)
     L0 = (_dot(e_r, I0), _dot(e_t, I0), _dot(e_h, I0))
     L1 = (_dot(e_r, I1), _dot(e_t, I1), _dot(e_h, I1))
     L2 = (_dot(e_r, I2), _dot(e_t, I2), _dot(e_h, I2))
     if att_mode == L.ATT_INERTIAL:  # held inertially
-        wlb = (0.0, 0.0, 0.0)
-        alpha = (0.0, 0.0, 0.0)
+        wlb = zero3
+        alpha = zero3
     else:  # rigid body
-        wlb = _get3(x, _WL)
-        tau_l = (0.0, 0.0, 0.0)
+        wlb = w_state
+        tau_l = zero3
         if use_gg:
             rb = _rows(I0, I1, I2, rl)
-            tau_l = _add(tau_l, _scale(3.0 * prm[L.MU] / rn**5,
-                                       _cross(rb, _matvec(prm, _JL, rb))))
+            tau_l = _add(tau_l, _scale(3.0 * pr.mu / rn**5, _cross(rb, _mv(pr.j_l, rb))))
         if use_dtq and use_drag:
             fb = _rows(I0, I1, I2, fd_l)
-            tau_l = _add(tau_l, _cross(_get3(prm, _CPL), fb))
-        hl = _matvec(prm, _JL, wlb)
-        alpha = _matvec(prm, _JINV_L, _add(_scale(-1.0, _cross(wlb, hl)), tau_l))
-    _quat_rate(dx, _QL, q0, q1, q2, q3, wlb)
-    _set3(dx, _WL, alpha)
-    return wlb, alpha, L0, L1, L2
+            tau_l = _add(tau_l, _cross(pr.cp_l, fb))
+        hl = _mv(pr.j_l, wlb)
+        alpha = _mv(pr.jinv_l, _add(_scale(-1.0, _cross(wlb, hl)), tau_l))
+    return wlb, alpha, L0, L1, L2, _quat_rate(q[0], q[1], q[2], q[3], wlb), alpha
 
 
 @njit(cache=_CACHE, inline="always")
-def _relative_translation(x, u, prm, free, use_j2, use_drag, use_srp, body_force, c_j2, rn, rd,
-                          hn, w, wd, k_l, a_rth, sun_l, F0, F1, F2, dx):
-    """The follower's relative translation in LVLH (dx[P], dx[V]); returns its position rho
-    from the Earth's centre (LVLH axes), |rho| and its drag force fd_f (LVLH)."""
-    mu, RE, wE, m_f = prm[L.MU], prm[L.RE], prm[L.WE], prm[L.M_F]
-    p = _get3(x, _P)
-    pv = _get3(x, _V)
+def _relative_translation(pr, p, pv, force, free, use_j2, use_drag, use_srp, body_force, c_j2,
+                          rn, rd, hn, w, wd, k_l, a_rth, sun_l, F0, F1, F2):
+    """The follower's relative translation in LVLH: returns p_ddot, its position rho from the
+    Earth's centre (LVLH axes), |rho| and its drag force fd_f (LVLH)."""
+    mu, m_f = pr.mu, pr.m_f
     rho = (rn + p[0], p[1], p[2])
     rf = _norm(rho)
     acc = _scale(-mu / rf**3, rho)
@@ -300,79 +302,97 @@ def _relative_translation(x, u, prm, free, use_j2, use_drag, use_srp, body_force
         acc = _add(acc, _j2_acc(rho, k_l, c_j2))
     if use_drag:
         vf = _add(_add((rd, hn / rn, 0.0), pv), _cross(w, p))
-        uf = _sub(vf, _scale(wE, _cross(k_l, rho)))
-        rho_f, _ = _density(rf - RE)
-        ad_f = _drag_acc(rho_f, uf, 0.5 * prm[L.CDA_F] / m_f)
+        uf = _sub(vf, _scale(pr.we, _cross(k_l, rho)))
+        rho_f, _ = _density(rf - pr.re)
+        ad_f = _drag_acc(rho_f, uf, 0.5 * pr.cda_f / m_f)
         acc = _add(acc, ad_f)
         fd_f = _scale(m_f, ad_f)
     if use_srp:
-        acc = _add(acc, _srp_acc(prm, prm[L.CRA_F], m_f, sun_l))
+        acc = _add(acc, _srp_acc(pr, pr.cra_f, m_f, sun_l))
     if free:
         acc = _sub(acc, a_rth)
-    force = (u[0], u[1], u[2])
     if body_force:
         force = _cols(F0, F1, F2, force)
     acc = _add(acc, _scale(1.0 / m_f, force))
     acc = _sub(acc, _scale(2.0, _cross(w, pv)))
     acc = _sub(acc, _cross(wd, p))
     acc = _sub(acc, _cross(w, _cross(w, p)))
-    _set3(dx, _P, pv)
-    _set3(dx, _V, acc)
-    return rho, rf, fd_f
+    return acc, rho, rf, fd_f
 
 
 @njit(cache=_CACHE, inline="always")
-def _relative_rotation(x, u, prm, use_gg, use_dtq, use_drag, rho, rf, fd_f, wlb, alpha, C0, C1,
-                       C2, F0, F1, F2, dx):
-    """The relative attitude and rate, follower body axes (dx[Q_R], dx[W_R])."""
-    wr = _get3(x, _WR)
+def _relative_rotation(pr, wr, tau, use_gg, use_dtq, use_drag, rho, rf, fd_f, wlb, alpha, C0,
+                       C1, C2, F0, F1, F2):
+    """The relative angular acceleration, follower body axes."""
     b = _rows(C0, C1, C2, wlb)  # R_r^T w_l
     wf = _add(wr, b)
-    tau = (u[3], u[4], u[5])
     if use_gg:
         rb = _rows(F0, F1, F2, rho)  # R^fb_l rho
-        tau = _add(tau, _scale(3.0 * prm[L.MU] / rf**5, _cross(rb, _matvec(prm, _JF, rb))))
+        tau = _add(tau, _scale(3.0 * pr.mu / rf**5, _cross(rb, _mv(pr.j_f, rb))))
     if use_dtq and use_drag:
-        tau = _add(tau, _cross(_get3(prm, _CPF), _rows(F0, F1, F2, fd_f)))
-    hf = _matvec(prm, _JF, wf)
-    wfd = _matvec(prm, _JINV_F, _sub(tau, _cross(wf, hf)))
-    wrd = _sub(_add(wfd, _cross(wr, b)), _rows(C0, C1, C2, alpha))
-    _quat_rate(dx, _QR, x[_QR], x[_QR + 1], x[_QR + 2], x[_QR + 3], wr)
-    _set3(dx, _WR, wrd)
+        tau = _add(tau, _cross(pr.cp_f, _rows(F0, F1, F2, fd_f)))
+    hf = _mv(pr.j_f, wf)
+    wfd = _mv(pr.jinv_f, _sub(tau, _cross(wf, hf)))
+    return _sub(_add(wfd, _cross(wr, b)), _rows(C0, C1, C2, alpha))
+
+
+@njit(cache=_CACHE, inline="always")
+def _put3(dx, o, a):
+    dx[o], dx[o + 1], dx[o + 2] = a
+
+
+@njit(cache=_CACHE, inline="always")
+def _put4(dx, o, a):
+    dx[o], dx[o + 1], dx[o + 2], dx[o + 3] = a
 
 
 @njit(cache=_CACHE)
 def derivative(x, u, prm, dx):
     """Write dx/dt of one state ``x`` (STATE_SIZE,) under input ``u`` (6,), params ``prm``
-    (PARAM_SIZE,) into ``dx``."""
-    c_j2 = 1.5 * prm[L.MU] * prm[L.J2] * prm[L.RE] * prm[L.RE]
+    (PARAM_SIZE,) into ``dx``: read the arrays into named values, run the blocks, write dx."""
+    pr = _record(prm)
+    c_j2 = 1.5 * pr.mu * pr.j2 * pr.re * pr.re
     use_j2 = prm[L.USE_J2] != 0.0
     use_drag = prm[L.USE_DRAG] != 0.0
     use_gg = prm[L.USE_GG] != 0.0
     use_dtq = prm[L.USE_DRAG_TORQUE] != 0.0
+    use_srp = prm[L.USE_SRP] != 0.0
     free = prm[L.LEADER_MODE] == L.FREE
     att_mode = int(prm[L.LEADER_ATTITUDE])
     body_force = prm[L.FORCE_FRAME] == L.FRAME_BODY
-    use_srp = prm[L.USE_SRP] != 0.0
     kz = (0.0, 0.0, 1.0)
-    rl, vl, rn, a_pl, j_pl, fd_l = _leader_orbit(x, prm, free, use_j2, use_drag, use_srp, c_j2,
-                                                 kz, dx)
+    rl, vl = _vec(x, L.R_L.start), _vec(x, L.V_L.start)
+    o, a = L.Q_L.start, L.Q_R.start
+    q_l, q_r = (x[o], x[o + 1], x[o + 2], x[o + 3]), (x[a], x[a + 1], x[a + 2], x[a + 3])
+    w_l, wr = _vec(x, L.W_L.start), _vec(x, L.W_R.start)
+    p, pv = _vec(x, L.P.start), _vec(x, L.V.start)
+
+    a_l, rn, a_pl, j_pl, fd_l = _leader_orbit(pr, rl, vl, free, use_j2, use_drag, use_srp, c_j2,
+                                              kz)
     e_r, e_t, e_h, rd, hn, w, wd, a_rth = _lvlh_frame(rl, vl, rn, a_pl, j_pl)
     k_l = (e_r[2], e_t[2], e_h[2])  # Earth's pole in LVLH
-    sun = _get3(prm, _SUN)
-    sun_l = (_dot(e_r, sun), _dot(e_t, sun), _dot(e_h, sun))  # the Sun's direction in LVLH
-    wlb, alpha, L0, L1, L2 = _leader_attitude(x, prm, att_mode, use_gg, use_dtq, use_drag, rl,
-                                              rn, fd_l, e_r, e_t, e_h, w, wd, dx)
+    sun_l = (_dot(e_r, pr.sun), _dot(e_t, pr.sun), _dot(e_h, pr.sun))  # the Sun in LVLH
+    wlb, alpha, L0, L1, L2, dq_l, dw_l = _leader_attitude(
+        pr, att_mode, use_gg, use_dtq, use_drag, q_l, w_l, rl, rn, fd_l, e_r, e_t, e_h, w, wd)
     # relative attitude: R_r = R^lb_fb (columns), R^l_fb = R^l_lb R_r
-    C0, C1, C2 = _quat_dcm(x[_QR], x[_QR + 1], x[_QR + 2], x[_QR + 3])
+    C0, C1, C2 = _quat_dcm(q_r[0], q_r[1], q_r[2], q_r[3])
     F0 = _cols(L0, L1, L2, C0)  # columns of R^l_fb
     F1 = _cols(L0, L1, L2, C1)
     F2 = _cols(L0, L1, L2, C2)
-    rho, rf, fd_f = _relative_translation(x, u, prm, free, use_j2, use_drag, use_srp, body_force,
-                                          c_j2, rn, rd, hn, w, wd, k_l, a_rth, sun_l, F0, F1, F2,
-                                          dx)
-    _relative_rotation(x, u, prm, use_gg, use_dtq, use_drag, rho, rf, fd_f, wlb, alpha, C0, C1,
-                       C2, F0, F1, F2, dx)
+    acc, rho, rf, fd_f = _relative_translation(
+        pr, p, pv, (u[0], u[1], u[2]), free, use_j2, use_drag, use_srp, body_force, c_j2, rn,
+        rd, hn, w, wd, k_l, a_rth, sun_l, F0, F1, F2)
+    wrd = _relative_rotation(pr, wr, (u[3], u[4], u[5]), use_gg, use_dtq, use_drag, rho, rf,
+                             fd_f, wlb, alpha, C0, C1, C2, F0, F1, F2)
+
+    _put3(dx, L.R_L.start, vl)
+    _put3(dx, L.V_L.start, a_l)
+    _put4(dx, L.Q_L.start, dq_l)
+    _put3(dx, L.W_L.start, dw_l)
+    _put3(dx, L.P.start, pv)
+    _put3(dx, L.V.start, acc)
+    _put4(dx, L.Q_R.start, _quat_rate(q_r[0], q_r[1], q_r[2], q_r[3], wr))
+    _put3(dx, L.W_R.start, wrd)
 
 
 @njit(cache=_CACHE)
@@ -384,7 +404,7 @@ def derivative_batch(X, U, P, out):
 
 @njit(cache=_CACHE)
 def _normalize_quats(x):
-    for o in (_QL, _QR):
+    for o in (L.Q_L.start, L.Q_R.start):
         n = np.sqrt(x[o] ** 2 + x[o + 1] ** 2 + x[o + 2] ** 2 + x[o + 3] ** 2)
         for j in range(4):
             x[o + j] /= n
@@ -417,8 +437,8 @@ def _rk4_row(X, U, P, i, h, substeps, out, x, xt, k1, k2, k3, k4):
 @njit(cache=_CACHE)
 def _rk4_serial(X, U, P, dt, substeps, out):
     m = X.shape[1]
-    w = np.empty((6, m))
-    x, xt, k1, k2, k3, k4 = w[0], w[1], w[2], w[3], w[4], w[5]
+    x, xt = np.empty(m), np.empty(m)
+    k1, k2, k3, k4 = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
     for i in range(X.shape[0]):
         _rk4_row(X, U, P, i, dt / substeps, substeps, out, x, xt, k1, k2, k3, k4)
 
@@ -431,8 +451,8 @@ _CHUNK = 16
 def _rk4_parallel(X, U, P, dt, substeps, out):
     n, m = X.shape
     for c in prange((n + _CHUNK - 1) // _CHUNK):
-        w = np.empty((6, m))
-        x, xt, k1, k2, k3, k4 = w[0], w[1], w[2], w[3], w[4], w[5]
+        x, xt = np.empty(m), np.empty(m)
+        k1, k2, k3, k4 = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
         for i in range(c * _CHUNK, min(n, (c + 1) * _CHUNK)):
             _rk4_row(X, U, P, i, dt / substeps, substeps, out, x, xt, k1, k2, k3, k4)
 
