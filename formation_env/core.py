@@ -623,17 +623,21 @@ def _clip(v, c):
 
 
 _NX = L.STATE_SIZE
+# int offsets of the observation features for the compiled pass
+(_O_E_P, _O_V, _O_Q_E, _O_W_R, _O_PHASE, _O_E_P_FINE, _O_V_FINE, _O_PHI_FINE, _O_W_R_FINE,
+ _O_TARGET_P, _O_TARGET_Q) = (b.start for b in OBSERVATION.blocks)
 _RL, _VL = L.R_L.start, L.V_L.start
 _P, _V, _QR, _WR = L.P.start, L.V.start, L.Q_R.start, L.W_R.start
 
 
 @njit(cache=True, inline="always")
-def _restore_nonfinite(x, x0):
-    """Replace a state x with a non-finite entry by x0 (in place); return whether x was finite."""
+def _restore_nonfinite(x, X0, i):
+    """Replace a state x with a non-finite entry by X0[i] (in place); return whether x was
+    finite."""
     for j in range(_NX):
         if not np.isfinite(x[j]):
             for k in range(_NX):
-                x[k] = x0[k]
+                x[k] = X0[i, k]
             return False
     return True
 
@@ -727,38 +731,53 @@ def _orbital_phase(x, mu):
 
 
 @njit(cache=True, inline="always")
-def _put3(o, off, v, scale, clip):
-    """o[off:off+3] = v / scale, clipped to +-clip (clip <= 0: tanh(v / scale))."""
-    for k in range(3):
-        o[off + k] = _clip(v[k] / scale, clip) if clip > 0.0 else math.tanh(v[k] / scale)
+def _put_clipped(o, off, v, scale, clip):
+    """o[off:off+3] = v / scale, clipped to +-clip (a coarse feature)."""
+    o[off] = _clip(v[0] / scale, clip)
+    o[off + 1] = _clip(v[1] / scale, clip)
+    o[off + 2] = _clip(v[2] / scale, clip)
+
+
+@njit(cache=True, inline="always")
+def _put_tanh(o, off, v, scale):
+    """o[off:off+3] = tanh(v / scale) (a fine feature)."""
+    o[off] = math.tanh(v[0] / scale)
+    o[off + 1] = math.tanh(v[1] / scale)
+    o[off + 2] = math.tanh(v[2] / scale)
+
+
+@njit(cache=True, inline="always")
+def _put4(o, off, q):
+    o[off], o[off + 1], o[off + 2], o[off + 3] = q
 
 
 @njit(cache=True, inline="always")
 def _write_observation(o, c, t, e, vel, q_e, w, phi, phase):
     """The observation row (laid out as :data:`OBSERVATION`)."""
     clip = c[K.O_CLIP]
-    _put3(o, O_E_P.start, e, c[K.O_POS], clip)
-    _put3(o, O_V.start, vel, c[K.O_VEL], clip)
-    for k in range(4):
-        o[O_Q_E.start + k] = q_e[k]
-    _put3(o, O_W_R.start, w, c[K.O_RATE], clip)
-    o[O_PHASE.start] = _clip(phase[0], 1.0)
-    o[O_PHASE.start + 1] = _clip(phase[1], 1.0)
-    _put3(o, O_E_P_FINE.start, e, c[K.F_POS], 0.0)
-    _put3(o, O_V_FINE.start, vel, c[K.F_VEL], 0.0)
-    _put3(o, O_PHI_FINE.start, phi, c[K.F_ANG], 0.0)
-    _put3(o, O_W_R_FINE.start, w, c[K.F_RATE], 0.0)
+    _put_clipped(o, _O_E_P, e, c[K.O_POS], clip)
+    _put_clipped(o, _O_V, vel, c[K.O_VEL], clip)
+    _put4(o, _O_Q_E, q_e)
+    _put_clipped(o, _O_W_R, w, c[K.O_RATE], clip)
+    o[_O_PHASE] = _clip(phase[0], 1.0)
+    o[_O_PHASE + 1] = _clip(phase[1], 1.0)
+    _put_tanh(o, _O_E_P_FINE, e, c[K.F_POS])
+    _put_tanh(o, _O_V_FINE, vel, c[K.F_VEL])
+    _put_tanh(o, _O_PHI_FINE, phi, c[K.F_ANG])
+    _put_tanh(o, _O_W_R_FINE, w, c[K.F_RATE])
     if c[K.RANDOMIZE] != 0.0:
-        _put3(o, O_TARGET_P.start, (t[0], t[1], t[2]), c[K.O_TARGET], clip)
-        tq = _canonical(t[3], t[4], t[5], t[6])
-        for k in range(4):
-            o[O_TARGET_Q.start + k] = tq[k]
+        _put_clipped(o, _O_TARGET_P, (t[0], t[1], t[2]), c[K.O_TARGET], clip)
+        _put4(o, _O_TARGET_Q, _canonical(t[3], t[4], t[5], t[6]))
 
 
 @njit(cache=True, inline="always")
-def _evaluate_one(x0, x, a, t, held0, dv0, c, first, o, r):
-    """One env of :func:`_evaluate`; returns (reason, success, held, delta_v)."""
-    finite = _restore_nonfinite(x, x0)
+def _evaluate_one(X0, x, A, T, i, held0, dv0, c, first, o, r):
+    """Env i of :func:`_evaluate` (x, o, r its rows of X, obs, rec); returns (reason, success,
+    held, delta_v). Rows of X0, A and T are read in place (a view per row costs numba a
+    reference count)."""
+    finite = _restore_nonfinite(x, X0, i)
+    t = (T[i, 0], T[i, 1], T[i, 2], T[i, 3], T[i, 4], T[i, 5], T[i, 6])
+    a = (A[i, 0], A[i, 1], A[i, 2], A[i, 3], A[i, 4], A[i, 5])
     e = (x[_P] - t[0], x[_P + 1] - t[1], x[_P + 2] - t[2])
     d = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
     vel = (x[_V], x[_V + 1], x[_V + 2])
@@ -783,9 +802,10 @@ def _evaluate_one(x0, x, a, t, held0, dv0, c, first, o, r):
         h = held0 + 1 if within else 0
         dvi = dv0 + c[K.F_SCALE] * af * c[K.DT] / c[K.M_F]
     r[R_REWARD] = dense + t_term
-    for k in range(N_TERMS - 1):
-        r[R_TERMS0 + k] = terms[k]
-    r[R_TERMS0 + N_TERMS - 1] = t_term
+    # the terms in the order of TERM_NAMES (the terminal term last)
+    (r[R_TERMS0], r[R_TERMS0 + 1], r[R_TERMS0 + 2], r[R_TERMS0 + 3], r[R_TERMS0 + 4],
+     r[R_TERMS0 + 5], r[R_TERMS0 + 6]) = terms
+    r[R_TERMS0 + 7] = t_term
     r[R_POS_ERR] = d
     r[R_VEL_ERR] = speed
     r[R_ATT_ERR] = theta * (180.0 / math.pi)
@@ -805,7 +825,7 @@ def _evaluate(X0, X, A, T, held0, dv0, c, first, obs, rec, reason, success, held
     """
     for i in range(X.shape[0]):
         reason[i], success[i], held[i], dv[i] = _evaluate_one(
-            X0[i], X[i], A[i], T[i], held0[i], dv0[i], c, first, obs[i], rec[i])
+            X0, X[i], A, T, i, held0[i], dv0[i], c, first, obs[i], rec[i])
 
 
 def _run(x0, x, clipped, state: State, params: Params, first):
