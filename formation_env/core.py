@@ -805,7 +805,7 @@ def _evaluate_one(X0, x, A, T, i, held0, dv0, c, first, o, r):
     # the terms in the order of TERM_NAMES (the terminal term last)
     (r[R_TERMS0], r[R_TERMS0 + 1], r[R_TERMS0 + 2], r[R_TERMS0 + 3], r[R_TERMS0 + 4],
      r[R_TERMS0 + 5], r[R_TERMS0 + 6]) = terms
-    r[R_TERMS0 + 7] = t_term
+    r[R_TERMS0 + N_TERMS - 1] = t_term
     r[R_POS_ERR] = d
     r[R_VEL_ERR] = speed
     r[R_ATT_ERR] = theta * (180.0 / math.pi)
