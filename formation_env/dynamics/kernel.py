@@ -3,7 +3,8 @@
 The same equations as the matrix form in :mod:`formation_env.dynamics.model` (the readable
 reference, which the tests hold this kernel equal to), written out in scalars so that one
 derivative costs well under a microsecond. Vectors are tuples of three floats; nothing here
-allocates inside the per-env loop. Layouts: :mod:`formation_env.dynamics.layout`.
+allocates inside the per-env loop. Layouts: :mod:`formation_env.dynamics.layout`, read through
+its named constants (never bare indices).
 
 Why numba: measured on this project's 2-core machine, a numpy derivative of this size costs
 tens of microseconds in call overhead alone; the compiled one is about two orders faster and
@@ -12,12 +13,25 @@ batches over envs without Python in the loop (see ``benchmarks/dynamics_speed.py
 
 from __future__ import annotations
 
-import numpy as np
-from numba import njit
+import threading
+from collections import namedtuple
 
+import numba
+import numpy as np
+from numba import njit, prange
+
+from formation_env.dynamics import layout as L
 from formation_env.dynamics.atmosphere import H0, RHO0, SCALE
 
 _CACHE = True
+
+# The parallel batch must survive fork (gymnasium's AsyncVectorEnv, multiprocessing) and run
+# beside torch's threads: GNU OpenMP, numba's pick when TBB is absent, kills a forked child
+# that launches it. Unless the user chose a layer (NUMBA_THREADING_LAYER), ask for a fork-safe
+# one (TBB when installed, else numba's own workqueue, made safe for concurrent callers by
+# PARALLEL_LOCK below).
+if numba.config.THREADING_LAYER == "default":
+    numba.config.THREADING_LAYER = "forksafe"
 
 
 # --- 3-vector algebra on tuples -------------------------------------------------------------
@@ -49,16 +63,6 @@ def _cross(a, b):
 @njit(cache=_CACHE, inline="always")
 def _norm(a):
     return np.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-
-
-@njit(cache=_CACHE, inline="always")
-def _matvec(m, o, a):
-    """(3, 3) row-major matrix stored at m[o:o+9] times a."""
-    return (
-        m[o] * a[0] + m[o + 1] * a[1] + m[o + 2] * a[2],
-        m[o + 3] * a[0] + m[o + 4] * a[1] + m[o + 5] * a[2],
-        m[o + 6] * a[0] + m[o + 7] * a[1] + m[o + 8] * a[2],
-    )
 
 
 @njit(cache=_CACHE, inline="always")
@@ -142,35 +146,77 @@ def _drag_acc(rho_atm, u, beta):
     return _scale(s, u)
 
 
-# --- the derivative --------------------------------------------------------------------------
-@njit(cache=_CACHE)
-def derivative(x, u, prm, dx):
-    """Write dx/dt of one state ``x`` (26,) under input ``u`` (6,), params ``prm`` into ``dx``."""
-    mu, RE, J2, wE = prm[0], prm[1], prm[2], prm[3]
-    m_f, m_l = prm[4], prm[5]
-    c_j2 = 1.5 * mu * J2 * RE * RE
-    use_j2 = prm[32] != 0.0
-    use_drag = prm[33] != 0.0
-    use_gg = prm[34] != 0.0
-    use_dtq = prm[35] != 0.0
-    free = prm[36] != 0.0
-    att_mode = int(prm[37])
-    body_force = prm[38] != 0.0
-    kz = (0.0, 0.0, 1.0)
+# --- the parameters as a record of scalars and tuples (read once per derivative) ----------------
+#: What the derivative reads from the packed vector (:mod:`formation_env.dynamics.layout`):
+#: scalars, 3-tuples and row-major 9-tuples. A record of plain values keeps numba's array
+#: reference counting out of the block functions below.
+Prm = namedtuple("Prm", "mu re j2 we m_f m_l j_f j_l jinv_f jinv_l cda_f cda_l cp_f cp_l "
+                 "p_sun cra_f cra_l sun")
 
-    # leader orbit, ECI
-    rl = (x[0], x[1], x[2])
-    vl = (x[3], x[4], x[5])
+
+@njit(cache=_CACHE, inline="always")
+def _vec(a, o):
+    return (a[o], a[o + 1], a[o + 2])
+
+
+@njit(cache=_CACHE, inline="always")
+def _mat(a, o):
+    return (a[o], a[o + 1], a[o + 2], a[o + 3], a[o + 4], a[o + 5], a[o + 6], a[o + 7], a[o + 8])
+
+
+@njit(cache=_CACHE, inline="always")
+def _record(prm):
+    """The :class:`Prm` record of one packed parameter vector."""
+    return Prm(prm[L.MU], prm[L.RE], prm[L.J2], prm[L.WE], prm[L.M_F], prm[L.M_L],
+               _mat(prm, L.J_F.start), _mat(prm, L.J_L.start), _mat(prm, L.JINV_F.start),
+               _mat(prm, L.JINV_L.start), prm[L.CDA_F], prm[L.CDA_L], _vec(prm, L.CP_F.start),
+               _vec(prm, L.CP_L.start), prm[L.P_SUN], prm[L.CRA_F], prm[L.CRA_L],
+               _vec(prm, L.SUN.start))
+
+
+@njit(cache=_CACHE, inline="always")
+def _mv(m, a):
+    """(3, 3) row-major matrix m (a 9-tuple) times a."""
+    return (
+        m[0] * a[0] + m[1] * a[1] + m[2] * a[2],
+        m[3] * a[0] + m[4] * a[1] + m[5] * a[2],
+        m[6] * a[0] + m[7] * a[1] + m[8] * a[2],
+    )
+
+
+@njit(cache=_CACHE, inline="always")
+def _quat_rate(q0, q1, q2, q3, w):
+    """1/2 q (x) (0, w), a 4-tuple."""
+    return (
+        0.5 * (-q1 * w[0] - q2 * w[1] - q3 * w[2]),
+        0.5 * (q0 * w[0] + q2 * w[2] - q3 * w[1]),
+        0.5 * (q0 * w[1] + q3 * w[0] - q1 * w[2]),
+        0.5 * (q0 * w[2] + q1 * w[1] - q2 * w[0]),
+    )
+
+
+@njit(cache=_CACHE, inline="always")
+def _srp_acc(pr, cra, m, sun):
+    """Cannonball solar radiation pressure acceleration -P_sun C_r A / m s (s: unit, to the Sun)."""
+    return _scale(-pr.p_sun * cra / m, sun)
+
+
+# --- the derivative, block by block ------------------------------------------------------------
+@njit(cache=_CACHE, inline="always")
+def _leader_orbit(pr, rl, vl, free, use_j2, use_drag, use_srp, c_j2, kz):
+    """The leader's ECI translation: returns its acceleration dv_l/dt, |r_l|, its perturbing
+    acceleration a_pl (acting only when free) and the time derivative j_pl, and its drag force
+    fd_l (ECI, for the drag torque)."""
     rn = _norm(rl)
-    a_grav = _scale(-mu / rn**3, rl)
-    a_pl = (0.0, 0.0, 0.0)  # leader's perturbing acceleration (acts only when free)
-    j_pl = (0.0, 0.0, 0.0)  # and its time derivative
-    fd_l = (0.0, 0.0, 0.0)  # leader drag force (for the drag torque), ECI
+    a_grav = _scale(-pr.mu / rn**3, rl)
+    a_pl = (0.0, 0.0, 0.0)
+    j_pl = (0.0, 0.0, 0.0)
+    fd_l = (0.0, 0.0, 0.0)
     if use_drag:
-        rho_l, H_l = _density(rn - RE)
-        ul = _sub(vl, _scale(wE, _cross(kz, rl)))
-        ad_l = _drag_acc(rho_l, ul, 0.5 * prm[25] / m_l)
-        fd_l = _scale(m_l, ad_l)
+        rho_l, H_l = _density(rn - pr.re)
+        ul = _sub(vl, _scale(pr.we, _cross(kz, rl)))
+        ad_l = _drag_acc(rho_l, ul, 0.5 * pr.cda_l / pr.m_l)
+        fd_l = _scale(pr.m_l, ad_l)
     if free:
         if use_j2:
             a_pl = _add(a_pl, _j2_acc(rl, kz, c_j2))
@@ -178,17 +224,22 @@ def derivative(x, u, prm, dx):
         if use_drag:
             a_pl = _add(a_pl, ad_l)
             a_tot = _add(a_grav, a_pl)
-            ud = _sub(a_tot, _scale(wE, _cross(kz, vl)))
+            ud = _sub(a_tot, _scale(pr.we, _cross(kz, vl)))
             un = _norm(ul)
-            beta = 0.5 * prm[25] / m_l
+            beta = 0.5 * pr.cda_l / pr.m_l
             rhod = -rho_l * (_dot(rl, vl) / rn) / H_l
             und = _dot(ul, ud) / un
             jd = _scale(-beta, _add(_scale(rhod * un + rho_l * und, ul), _scale(rho_l * un, ud)))
             j_pl = _add(j_pl, jd)
-    dx[0], dx[1], dx[2] = vl
-    dx[3], dx[4], dx[5] = _add(a_grav, a_pl)
+        if use_srp:  # constant in ECI: no jerk
+            a_pl = _add(a_pl, _srp_acc(pr, pr.cra_l, pr.m_l, pr.sun))
+    return _add(a_grav, a_pl), rn, a_pl, j_pl, fd_l
 
-    # LVLH frame and its angular velocity / acceleration (LVLH components)
+
+@njit(cache=_CACHE, inline="always")
+def _lvlh_frame(rl, vl, rn, a_pl, j_pl):
+    """LVLH axes (ECI), and the frame's angular velocity w and acceleration wd (LVLH
+    components); also r_dot, |h| and a_pl's LVLH components."""
     e_r = _scale(1.0 / rn, rl)
     hv = _cross(rl, vl)
     hn = _norm(hv)
@@ -202,54 +253,46 @@ def derivative(x, u, prm, dx):
     ah_d = _dot(j_pl, e_h) - wx * a_t
     wxd = rd * a_h / hn + rn * ah_d / hn - rn * a_h * hd / (hn * hn)
     wzd = a_t / rn - 2.0 * hn * rd / rn**3
-    w = (wx, 0.0, wz)
-    wd = (wxd, 0.0, wzd)
-    k_l = (e_r[2], e_t[2], e_h[2])  # Earth's pole in LVLH
+    return e_r, e_t, e_h, rd, hn, (wx, 0.0, wz), (wxd, 0.0, wzd), (a_r, a_t, a_h)
 
-    # leader attitude: w_l, alpha_l in leader body axes; R^l_lb as columns
-    if att_mode == 0:  # held on LVLH
-        wlb = w
-        alpha = wd
-        L0, L1, L2 = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
-        for i in range(6, 13):
-            dx[i] = 0.0
-    else:
-        q0, q1, q2, q3 = x[6], x[7], x[8], x[9]
-        I0, I1, I2 = _quat_dcm(q0, q1, q2, q3)  # columns of R^i_lb
-        # R^l_lb = R^l_i R^i_lb: column j = (e_r . I_j, e_t . I_j, e_h . I_j)
-        L0 = (_dot(e_r, I0), _dot(e_t, I0), _dot(e_h, I0))
-        L1 = (_dot(e_r, I1), _dot(e_t, I1), _dot(e_h, I1))
-        L2 = (_dot(e_r, I2), _dot(e_t, I2), _dot(e_h, I2))
-        if att_mode == 1:  # held inertially
-            wlb = (0.0, 0.0, 0.0)
-            alpha = (0.0, 0.0, 0.0)
-        else:  # rigid body
-            wlb = (x[10], x[11], x[12])
-            tau_l = (0.0, 0.0, 0.0)
-            if use_gg:
-                rb = _rows(I0, I1, I2, rl)
-                tau_l = _add(tau_l, _scale(3.0 * mu / rn**5, _cross(rb, _matvec(prm, 15, rb))))
-            if use_dtq and use_drag:
-                fb = _rows(I0, I1, I2, fd_l)
-                tau_l = _add(tau_l, _cross((prm[29], prm[30], prm[31]), fb))
-            hl = _matvec(prm, 15, wlb)
-            alpha = _matvec(prm, 48, _add(_scale(-1.0, _cross(wlb, hl)), tau_l))
-        dx[6] = 0.5 * (-q1 * wlb[0] - q2 * wlb[1] - q3 * wlb[2])
-        dx[7] = 0.5 * (q0 * wlb[0] + q2 * wlb[2] - q3 * wlb[1])
-        dx[8] = 0.5 * (q0 * wlb[1] + q3 * wlb[0] - q1 * wlb[2])
-        dx[9] = 0.5 * (q0 * wlb[2] + q1 * wlb[1] - q2 * wlb[0])
-        dx[10], dx[11], dx[12] = alpha
 
-    # relative attitude: R_r = R^lb_fb (columns), R^l_fb = R^l_lb R_r
-    s0, s1, s2, s3 = x[19], x[20], x[21], x[22]
-    C0, C1, C2 = _quat_dcm(s0, s1, s2, s3)
-    F0 = _cols(L0, L1, L2, C0)  # columns of R^l_fb
-    F1 = _cols(L0, L1, L2, C1)
-    F2 = _cols(L0, L1, L2, C2)
+@njit(cache=_CACHE, inline="always")
+def _leader_attitude(pr, att_mode, use_gg, use_dtq, use_drag, q, w_state, rl, rn, fd_l, e_r,
+                     e_t, e_h, w, wd):
+    """The leader's attitude: returns its body rate w_l and acceleration alpha_l (leader body
+    axes), the columns of R^l_lb (leader body -> LVLH), and the rates of q_il and w_l."""
+    zero3 = (0.0, 0.0, 0.0)
+    if att_mode == L.ATT_LVLH:  # held on LVLH: q_il, w_l unused
+        return (w, wd, (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0),
+                (0.0, 0.0, 0.0, 0.0), zero3)
+    I0, I1, I2 = _quat_dcm(q[0], q[1], q[2], q[3])  # columns of R^i_lb
+    # R^l_lb = R^l_i R^i_lb: column j = (e_r . I_j, e_t . I_j, e_h . I_j)
+    L0 = (_dot(e_r, I0), _dot(e_t, I0), _dot(e_h, I0))
+    L1 = (_dot(e_r, I1), _dot(e_t, I1), _dot(e_h, I1))
+    L2 = (_dot(e_r, I2), _dot(e_t, I2), _dot(e_h, I2))
+    if att_mode == L.ATT_INERTIAL:  # held inertially
+        wlb = zero3
+        alpha = zero3
+    else:  # rigid body
+        wlb = w_state
+        tau_l = zero3
+        if use_gg:
+            rb = _rows(I0, I1, I2, rl)
+            tau_l = _add(tau_l, _scale(3.0 * pr.mu / rn**5, _cross(rb, _mv(pr.j_l, rb))))
+        if use_dtq and use_drag:
+            fb = _rows(I0, I1, I2, fd_l)
+            tau_l = _add(tau_l, _cross(pr.cp_l, fb))
+        hl = _mv(pr.j_l, wlb)
+        alpha = _mv(pr.jinv_l, _add(_scale(-1.0, _cross(wlb, hl)), tau_l))
+    return wlb, alpha, L0, L1, L2, _quat_rate(q[0], q[1], q[2], q[3], wlb), alpha
 
-    # relative translation, LVLH
-    p = (x[13], x[14], x[15])
-    pv = (x[16], x[17], x[18])
+
+@njit(cache=_CACHE, inline="always")
+def _relative_translation(pr, p, pv, force, free, use_j2, use_drag, use_srp, body_force, c_j2,
+                          rn, rd, hn, w, wd, k_l, a_rth, sun_l, F0, F1, F2):
+    """The follower's relative translation in LVLH: returns p_ddot, its position rho from the
+    Earth's centre (LVLH axes), |rho| and its drag force fd_f (LVLH)."""
+    mu, m_f = pr.mu, pr.m_f
     rho = (rn + p[0], p[1], p[2])
     rf = _norm(rho)
     acc = _scale(-mu / rf**3, rho)
@@ -259,41 +302,97 @@ def derivative(x, u, prm, dx):
         acc = _add(acc, _j2_acc(rho, k_l, c_j2))
     if use_drag:
         vf = _add(_add((rd, hn / rn, 0.0), pv), _cross(w, p))
-        uf = _sub(vf, _scale(wE, _cross(k_l, rho)))
-        rho_f, _ = _density(rf - RE)
-        ad_f = _drag_acc(rho_f, uf, 0.5 * prm[24] / m_f)
+        uf = _sub(vf, _scale(pr.we, _cross(k_l, rho)))
+        rho_f, _ = _density(rf - pr.re)
+        ad_f = _drag_acc(rho_f, uf, 0.5 * pr.cda_f / m_f)
         acc = _add(acc, ad_f)
         fd_f = _scale(m_f, ad_f)
+    if use_srp:
+        acc = _add(acc, _srp_acc(pr, pr.cra_f, m_f, sun_l))
     if free:
-        acc = _sub(acc, (a_r, a_t, a_h))
-    force = (u[0], u[1], u[2])
+        acc = _sub(acc, a_rth)
     if body_force:
         force = _cols(F0, F1, F2, force)
     acc = _add(acc, _scale(1.0 / m_f, force))
     acc = _sub(acc, _scale(2.0, _cross(w, pv)))
     acc = _sub(acc, _cross(wd, p))
     acc = _sub(acc, _cross(w, _cross(w, p)))
-    dx[13], dx[14], dx[15] = pv
-    dx[16], dx[17], dx[18] = acc
+    return acc, rho, rf, fd_f
 
-    # relative rotation, follower body axes
-    wr = (x[23], x[24], x[25])
+
+@njit(cache=_CACHE, inline="always")
+def _relative_rotation(pr, wr, tau, use_gg, use_dtq, use_drag, rho, rf, fd_f, wlb, alpha, C0,
+                       C1, C2, F0, F1, F2):
+    """The relative angular acceleration, follower body axes."""
     b = _rows(C0, C1, C2, wlb)  # R_r^T w_l
     wf = _add(wr, b)
-    tau = (u[3], u[4], u[5])
     if use_gg:
         rb = _rows(F0, F1, F2, rho)  # R^fb_l rho
-        tau = _add(tau, _scale(3.0 * mu / rf**5, _cross(rb, _matvec(prm, 6, rb))))
+        tau = _add(tau, _scale(3.0 * pr.mu / rf**5, _cross(rb, _mv(pr.j_f, rb))))
     if use_dtq and use_drag:
-        tau = _add(tau, _cross((prm[26], prm[27], prm[28]), _rows(F0, F1, F2, fd_f)))
-    hf = _matvec(prm, 6, wf)
-    wfd = _matvec(prm, 39, _sub(tau, _cross(wf, hf)))
-    wrd = _sub(_add(wfd, _cross(wr, b)), _rows(C0, C1, C2, alpha))
-    dx[19] = 0.5 * (-s1 * wr[0] - s2 * wr[1] - s3 * wr[2])
-    dx[20] = 0.5 * (s0 * wr[0] + s2 * wr[2] - s3 * wr[1])
-    dx[21] = 0.5 * (s0 * wr[1] + s3 * wr[0] - s1 * wr[2])
-    dx[22] = 0.5 * (s0 * wr[2] + s1 * wr[1] - s2 * wr[0])
-    dx[23], dx[24], dx[25] = wrd
+        tau = _add(tau, _cross(pr.cp_f, _rows(F0, F1, F2, fd_f)))
+    hf = _mv(pr.j_f, wf)
+    wfd = _mv(pr.jinv_f, _sub(tau, _cross(wf, hf)))
+    return _sub(_add(wfd, _cross(wr, b)), _rows(C0, C1, C2, alpha))
+
+
+@njit(cache=_CACHE, inline="always")
+def _put3(dx, o, a):
+    dx[o], dx[o + 1], dx[o + 2] = a
+
+
+@njit(cache=_CACHE, inline="always")
+def _put4(dx, o, a):
+    dx[o], dx[o + 1], dx[o + 2], dx[o + 3] = a
+
+
+@njit(cache=_CACHE)
+def derivative(x, u, prm, dx):
+    """Write dx/dt of one state ``x`` (STATE_SIZE,) under input ``u`` (6,), params ``prm``
+    (PARAM_SIZE,) into ``dx``: read the arrays into named values, run the blocks, write dx."""
+    pr = _record(prm)
+    c_j2 = 1.5 * pr.mu * pr.j2 * pr.re * pr.re
+    use_j2 = prm[L.USE_J2] != 0.0
+    use_drag = prm[L.USE_DRAG] != 0.0
+    use_gg = prm[L.USE_GG] != 0.0
+    use_dtq = prm[L.USE_DRAG_TORQUE] != 0.0
+    use_srp = prm[L.USE_SRP] != 0.0
+    free = prm[L.LEADER_MODE] == L.FREE
+    att_mode = int(prm[L.LEADER_ATTITUDE])
+    body_force = prm[L.FORCE_FRAME] == L.FRAME_BODY
+    kz = (0.0, 0.0, 1.0)
+    rl, vl = _vec(x, L.R_L.start), _vec(x, L.V_L.start)
+    o, a = L.Q_L.start, L.Q_R.start
+    q_l, q_r = (x[o], x[o + 1], x[o + 2], x[o + 3]), (x[a], x[a + 1], x[a + 2], x[a + 3])
+    w_l, wr = _vec(x, L.W_L.start), _vec(x, L.W_R.start)
+    p, pv = _vec(x, L.P.start), _vec(x, L.V.start)
+
+    a_l, rn, a_pl, j_pl, fd_l = _leader_orbit(pr, rl, vl, free, use_j2, use_drag, use_srp, c_j2,
+                                              kz)
+    e_r, e_t, e_h, rd, hn, w, wd, a_rth = _lvlh_frame(rl, vl, rn, a_pl, j_pl)
+    k_l = (e_r[2], e_t[2], e_h[2])  # Earth's pole in LVLH
+    sun_l = (_dot(e_r, pr.sun), _dot(e_t, pr.sun), _dot(e_h, pr.sun))  # the Sun in LVLH
+    wlb, alpha, L0, L1, L2, dq_l, dw_l = _leader_attitude(
+        pr, att_mode, use_gg, use_dtq, use_drag, q_l, w_l, rl, rn, fd_l, e_r, e_t, e_h, w, wd)
+    # relative attitude: R_r = R^lb_fb (columns), R^l_fb = R^l_lb R_r
+    C0, C1, C2 = _quat_dcm(q_r[0], q_r[1], q_r[2], q_r[3])
+    F0 = _cols(L0, L1, L2, C0)  # columns of R^l_fb
+    F1 = _cols(L0, L1, L2, C1)
+    F2 = _cols(L0, L1, L2, C2)
+    acc, rho, rf, fd_f = _relative_translation(
+        pr, p, pv, (u[0], u[1], u[2]), free, use_j2, use_drag, use_srp, body_force, c_j2, rn,
+        rd, hn, w, wd, k_l, a_rth, sun_l, F0, F1, F2)
+    wrd = _relative_rotation(pr, wr, (u[3], u[4], u[5]), use_gg, use_dtq, use_drag, rho, rf,
+                             fd_f, wlb, alpha, C0, C1, C2, F0, F1, F2)
+
+    _put3(dx, L.R_L.start, vl)
+    _put3(dx, L.V_L.start, a_l)
+    _put4(dx, L.Q_L.start, dq_l)
+    _put3(dx, L.W_L.start, dw_l)
+    _put3(dx, L.P.start, pv)
+    _put3(dx, L.V.start, acc)
+    _put4(dx, L.Q_R.start, _quat_rate(q_r[0], q_r[1], q_r[2], q_r[3], wr))
+    _put3(dx, L.W_R.start, wrd)
 
 
 @njit(cache=_CACHE)
@@ -305,43 +404,79 @@ def derivative_batch(X, U, P, out):
 
 @njit(cache=_CACHE)
 def _normalize_quats(x):
-    for o in (6, 19):
+    for o in (L.Q_L.start, L.Q_R.start):
         n = np.sqrt(x[o] ** 2 + x[o + 1] ** 2 + x[o + 2] ** 2 + x[o + 3] ** 2)
         for j in range(4):
             x[o + j] /= n
 
 
-@njit(cache=_CACHE)
-def rk4_batch(X, U, P, dt, substeps, out):
-    """Advance each state of X (n, 26) by ``dt`` [s] with ``substeps`` classical RK4 steps.
+@njit(cache=_CACHE, inline="always")
+def _rk4_row(X, U, P, i, h, substeps, out, x, xt, k1, k2, k3, k4):
+    """Row i of :func:`rk4_batch`, with the given work arrays."""
+    m = X.shape[1]
+    x[:] = X[i]
+    u = U[i]
+    prm = P[i] if P.shape[0] > 1 else P[0]
+    for _ in range(substeps):
+        derivative(x, u, prm, k1)
+        for j in range(m):
+            xt[j] = x[j] + 0.5 * h * k1[j]
+        derivative(xt, u, prm, k2)
+        for j in range(m):
+            xt[j] = x[j] + 0.5 * h * k2[j]
+        derivative(xt, u, prm, k3)
+        for j in range(m):
+            xt[j] = x[j] + h * k3[j]
+        derivative(xt, u, prm, k4)
+        for j in range(m):
+            x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        _normalize_quats(x)
+    out[i, :] = x
 
-    U (n, 6) is held constant over the step (zero-order hold); P (n, PARAM_SIZE). The two
-    quaternions are renormalised after each substep. Writes the result into ``out`` (may be X).
-    """
+
+@njit(cache=_CACHE)
+def _rk4_serial(X, U, P, dt, substeps, out):
+    m = X.shape[1]
+    x, xt = np.empty(m), np.empty(m)
+    k1, k2, k3, k4 = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    for i in range(X.shape[0]):
+        _rk4_row(X, U, P, i, dt / substeps, substeps, out, x, xt, k1, k2, k3, k4)
+
+
+#: Rows per parallel chunk (each chunk allocates its work arrays once).
+_CHUNK = 16
+
+
+@njit(cache=_CACHE, parallel=True)
+def _rk4_parallel(X, U, P, dt, substeps, out):
     n, m = X.shape
-    h = dt / substeps
-    x = np.empty(m)
-    xt = np.empty(m)
-    k1 = np.empty(m)
-    k2 = np.empty(m)
-    k3 = np.empty(m)
-    k4 = np.empty(m)
-    for i in range(n):
-        x[:] = X[i]
-        u = U[i]
-        prm = P[i]
-        for _ in range(substeps):
-            derivative(x, u, prm, k1)
-            for j in range(m):
-                xt[j] = x[j] + 0.5 * h * k1[j]
-            derivative(xt, u, prm, k2)
-            for j in range(m):
-                xt[j] = x[j] + 0.5 * h * k2[j]
-            derivative(xt, u, prm, k3)
-            for j in range(m):
-                xt[j] = x[j] + h * k3[j]
-            derivative(xt, u, prm, k4)
-            for j in range(m):
-                x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-            _normalize_quats(x)
-        out[i, :] = x
+    for c in prange((n + _CHUNK - 1) // _CHUNK):
+        x, xt = np.empty(m), np.empty(m)
+        k1, k2, k3, k4 = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+        for i in range(c * _CHUNK, min(n, (c + 1) * _CHUNK)):
+            _rk4_row(X, U, P, i, dt / substeps, substeps, out, x, xt, k1, k2, k3, k4)
+
+
+#: Batches of at least this many rows run on all cores (numba ``prange``); smaller ones, and the
+#: single env, stay on the calling thread and pay no threading overhead.
+PARALLEL_MIN_ROWS = 64
+#: One parallel launch at a time: numba's ``workqueue`` threading layer (the one always present)
+#: is not safe for concurrent launches from several Python threads.
+PARALLEL_LOCK = threading.Lock()
+
+
+def rk4_batch(X, U, P, dt, substeps, out):
+    """Advance each state of X (n, STATE_SIZE) by ``dt`` [s] with ``substeps`` classical RK4
+    steps.
+
+    U (n, 6) is held constant over the step (zero-order hold); P (n, PARAM_SIZE), or
+    (1, PARAM_SIZE) shared by every row. The two
+    quaternions are renormalised after each substep. Writes the result into ``out`` (may be X).
+    Rows are independent, so the result is the same bit for bit whether a batch of
+    :data:`PARALLEL_MIN_ROWS` rows or more runs on several threads or a smaller one on one.
+    """
+    if X.shape[0] < PARALLEL_MIN_ROWS or numba.config.NUMBA_NUM_THREADS < 2:
+        _rk4_serial(X, U, P, dt, substeps, out)
+        return
+    with PARALLEL_LOCK:
+        _rk4_parallel(X, U, P, dt, substeps, out)

@@ -149,10 +149,10 @@ class Formation6DOFEnv(gym.Env):
     |                     |                | .yml path, a mapping or an ``EnvConfig``       |
     | ``render_mode``     | ``None``       | ``"rgb_array"`` (frame) or ``"human"`` (window)|
     | ``orbit``           | seed orbit     | mapping merged into ``OrbitConfig``            |
-    | ``leader``          | seed craft     | mapping merged into ``SpacecraftConfig``       |
+    | ``leader``          | seed craft     | mapping merged into ``Spacecraft``             |
     | ``follower``        | seed craft     | (100 kg, J = diag(0.06, 0.06, 0.003) kg m^2,   |
     |                     |                | drag area 1 m^2, C_d 2.2)                      |
-    | ``perturbations``   | J2, drag, GG   | mapping merged into ``PerturbationConfig``     |
+    | ``perturbations``   | J2, drag, GG   | mapping merged into ``Perturbations``          |
     | ``actuators``       | 0.5 N, 1e-4 N m| mapping merged into ``ActuatorConfig`` (also   |
     |                     |                | ``force_frame``: ``"lvlh"`` or ``"body"``)     |
     | ``leader_mode``     | ``"free"``     | ``"free"`` or ``"controlled"`` (the seed's)    |
@@ -205,6 +205,14 @@ class Formation6DOFEnv(gym.Env):
       max_episode_steps=N)`` can shorten episodes but no longer lengthen them past
       ``task.max_episode_steps`` (nor ``-1`` remove the limit). ``env.unwrapped.plant`` is the
       public model interface.
+    * v0, later revision (same ID; the default dynamics, observations and rewards are unchanged
+      bit for bit): optional differential solar radiation pressure, off by default
+      (``perturbations.srp`` and ``perturbations.sun_direction``, per spacecraft ``srp_area`` and
+      ``reflectivity``; docs/model.md); ``leader``, ``follower`` and ``perturbations`` are the
+      physics core's ``Spacecraft`` and ``Perturbations`` (every field: docs/config.md); a value
+      below its range now names that bound first (``must be > 0 kg (in (0, 100000] kg)``);
+      ``import formation_env`` no longer imports Gymnasium (the env registers when Gymnasium is
+      imported).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
