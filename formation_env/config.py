@@ -306,6 +306,9 @@ class ObservationConfig(Section):
     fine_rate: float = _positive(0.003, 1e6, "rad/s", "fine w_r scale")
     target_scale: float = _positive(100.0, 1e6, "m", "randomised target p_d scale")
     clip: float = schema.number(10.0, 1.0, 1e4, doc="bound of the coarse features")
+    guidance_features: bool = schema.flag(
+        False, doc="observe the guidance errors v - v_c and w_r - w_c (12 more features), the "
+                   "errors the reward's velocity and rate terms price")
 
 
 @schema.section

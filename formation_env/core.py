@@ -68,11 +68,21 @@ O_TARGET_P = OBSERVATION.add("target_p", 3, "p_d / target_scale",
                              "target position (randomised target only)")
 O_TARGET_Q = OBSERVATION.add("target_q", 4, "unit", "target attitude q_d, eta >= 0 "
                              "(randomised target only)")
+O_V_GUIDE = OBSERVATION.add("v_guide", 3, "(v - v_c) / velocity_scale",
+                            "velocity guidance error (guidance features only)")
+O_W_GUIDE = OBSERVATION.add("w_guide", 3, "(w_r - w_c) / rate_scale",
+                            "rate guidance error (guidance features only)")
+O_V_GUIDE_FINE = OBSERVATION.add("v_guide_fine", 3, "tanh((v - v_c) / fine_velocity)",
+                                 "fine velocity guidance error (guidance features only)")
+O_W_GUIDE_FINE = OBSERVATION.add("w_guide_fine", 3, "tanh((w_r - w_c) / fine_rate)",
+                                 "fine rate guidance error (guidance features only)")
 #: Features bounded by ``observation.clip`` (the others lie in [-1, 1]).
-CLIPPED_FEATURES = ("e_p", "v", "w_r", "target_p")
-#: Length without / extra with a randomised target.
+CLIPPED_FEATURES = ("e_p", "v", "w_r", "target_p", "v_guide", "w_guide")
+#: Length without the optional features; the extra length of each optional group (a group
+#: absent from an env's observation shifts the groups after it forward).
 OBS_BASE = O_TARGET_P.start
-OBS_TARGET = OBSERVATION.size - OBS_BASE
+OBS_TARGET = O_V_GUIDE.start - OBS_BASE
+OBS_GUIDANCE = OBSERVATION.size - O_V_GUIDE.start
 
 # --- per-step record (Step.record columns) --------------------------------------------------------
 RECORD = L.Layout("Per-step record (RECORD_SIZE,), float64:")
@@ -144,6 +154,8 @@ COEFFICIENTS = (
     ("O_TARGET", lambda c: c.observation.target_scale, "target observation scale [m]"),
     ("O_CLIP", lambda c: c.observation.clip, "bound of the coarse features"),
     ("RANDOMIZE", lambda c: float(c.task.randomize_target), "1.0 with a randomised target"),
+    ("GUIDANCE_OBS", lambda c: float(c.observation.guidance_features),
+     "1.0: the guidance errors are observed"),
 )
 K = IntEnum("K", [name for name, _, _ in COEFFICIENTS], start=0)
 
@@ -227,7 +239,8 @@ def make_params(config: EnvConfig) -> Params:
     act = sc.actuators
     scale = np.array([act.max_force] * 3 + [act.max_torque] * 3)
     c = np.array([float(get(config)) for _, get, _ in COEFFICIENTS])
-    obs_dim = OBS_BASE + (OBS_TARGET if config.task.randomize_target else 0)
+    obs_dim = (OBS_BASE + (OBS_TARGET if config.task.randomize_target else 0)
+               + (OBS_GUIDANCE if config.observation.guidance_features else 0))
     return Params(config, model, c, scale, float(act.action_exponent), float(sc.dt),
                   int(sc.substeps), obs_dim)
 
@@ -236,10 +249,28 @@ def observation_bounds(params: Params):
     """(low, high) float32 arrays of the observation Box."""
     clip = params.coef[K.O_CLIP]
     high = np.ones(params.obs_dim, dtype=np.float32)
-    for b in OBSERVATION.blocks:
-        if b.name in CLIPPED_FEATURES and b.start < params.obs_dim:
-            high[b.start:b.start + b.size] = clip
+    for b, start in observation_blocks(params):
+        if b.name in CLIPPED_FEATURES:
+            high[start:start + b.size] = clip
     return -high, high
+
+
+def observation_blocks(params: Params):
+    """The :data:`OBSERVATION` blocks present in this env's observation, with their offsets:
+    a list of (block, start)."""
+    target = params.coef[K.RANDOMIZE] != 0.0
+    guidance = params.coef[K.GUIDANCE_OBS] != 0.0
+    out = []
+    for b in OBSERVATION.blocks:
+        if b.start < OBS_BASE:
+            out.append((b, b.start))
+        elif b.start < O_V_GUIDE.start:
+            if target:
+                out.append((b, b.start))
+        elif guidance:
+            out.append((b, b.start - (0 if target else OBS_TARGET)))
+    assert sum(b.size for b, _ in out) == params.obs_dim
+    return out
 
 
 # --- start states ---------------------------------------------------------------------------------
@@ -625,7 +656,9 @@ def _clip(v, c):
 _NX = L.STATE_SIZE
 # int offsets of the observation features for the compiled pass
 (_O_E_P, _O_V, _O_Q_E, _O_W_R, _O_PHASE, _O_E_P_FINE, _O_V_FINE, _O_PHI_FINE, _O_W_R_FINE,
- _O_TARGET_P, _O_TARGET_Q) = (b.start for b in OBSERVATION.blocks)
+ _O_TARGET_P, _O_TARGET_Q, _O_V_GUIDE, _O_W_GUIDE, _O_V_GUIDE_FINE,
+ _O_W_GUIDE_FINE) = (b.start for b in OBSERVATION.blocks)
+_OBS_TARGET = OBS_TARGET
 _RL, _VL = L.R_L.start, L.V_L.start
 _P, _V, _QR, _WR = L.P.start, L.V.start, L.Q_R.start, L.W_R.start
 
@@ -671,19 +704,23 @@ def _attitude_error(x, t):
 
 
 @njit(cache=True, inline="always")
-def _mismatch(v, g, lim, e, en):
-    """|v + g' e| for the guidance command -sat(g e, lim) (g' = g, or lim / |e| when saturated)."""
+def _guidance_error(v, g, lim, e, en):
+    """v + g' e = v - v_c for the guidance command v_c = -sat(g e, lim) (g' = g, or lim / |e|
+    when saturated)."""
     if g * en > lim:
         g = lim / en
-    mx, my, mz = v[0] + g * e[0], v[1] + g * e[1], v[2] + g * e[2]
-    return math.sqrt(mx * mx + my * my + mz * mz)
+    return v[0] + g * e[0], v[1] + g * e[1], v[2] + g * e[2]
 
 
 @njit(cache=True, inline="always")
-def _dense_terms(c, a, d, theta, vel, e, w, phi):
-    """The dense reward terms (t_pos, t_att, t_vel, t_rate, t_pk, t_ak, t_ctrl) and |a_F|."""
-    vel_mis = _mismatch(vel, c[K.K_P], c[K.V_MAX], e, d)
-    rate_mis = _mismatch(w, c[K.K_Q], c[K.W_MAX], phi, theta)
+def _norm3(m):
+    return math.sqrt(m[0] * m[0] + m[1] * m[1] + m[2] * m[2])
+
+
+@njit(cache=True, inline="always")
+def _dense_terms(c, a, d, theta, vel_mis, rate_mis):
+    """The dense reward terms (t_pos, t_att, t_vel, t_rate, t_pk, t_ak, t_ctrl) and |a_F|;
+    vel_mis, rate_mis the norms of the guidance errors."""
     t_pos = -c[K.W_POS] * d / c[K.S_POS]
     t_att = -c[K.W_ATT] * theta / math.pi
     t_vel = -c[K.W_VEL] * vel_mis / c[K.S_VEL]
@@ -752,8 +789,8 @@ def _put4(o, off, q):
 
 
 @njit(cache=True, inline="always")
-def _write_observation(o, c, t, e, vel, q_e, w, phi, phase):
-    """The observation row (laid out as :data:`OBSERVATION`)."""
+def _write_observation(o, c, t, e, vel, q_e, w, phi, phase, gv, gw):
+    """The observation row (laid out as :data:`OBSERVATION`; gv, gw the guidance errors)."""
     clip = c[K.O_CLIP]
     _put_clipped(o, _O_E_P, e, c[K.O_POS], clip)
     _put_clipped(o, _O_V, vel, c[K.O_VEL], clip)
@@ -768,6 +805,12 @@ def _write_observation(o, c, t, e, vel, q_e, w, phi, phase):
     if c[K.RANDOMIZE] != 0.0:
         _put_clipped(o, _O_TARGET_P, (t[0], t[1], t[2]), c[K.O_TARGET], clip)
         _put4(o, _O_TARGET_Q, _canonical(t[3], t[4], t[5], t[6]))
+    if c[K.GUIDANCE_OBS] != 0.0:
+        shift = 0 if c[K.RANDOMIZE] != 0.0 else _OBS_TARGET
+        _put_clipped(o, _O_V_GUIDE - shift, gv, c[K.O_VEL], clip)
+        _put_clipped(o, _O_W_GUIDE - shift, gw, c[K.O_RATE], clip)
+        _put_tanh(o, _O_V_GUIDE_FINE - shift, gv, c[K.F_VEL])
+        _put_tanh(o, _O_W_GUIDE_FINE - shift, gw, c[K.F_RATE])
 
 
 @njit(cache=True, inline="always")
@@ -785,7 +828,9 @@ def _evaluate_one(X0, x, A, T, i, held0, dv0, c, first, o, r):
     q_e, theta, phi = _attitude_error(x, t)
     w = (x[_WR], x[_WR + 1], x[_WR + 2])
     rate = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-    terms, af = _dense_terms(c, a, d, theta, vel, e, w, phi)
+    gv = _guidance_error(vel, c[K.K_P], c[K.V_MAX], e, d)
+    gw = _guidance_error(w, c[K.K_Q], c[K.W_MAX], phi, theta)
+    terms, af = _dense_terms(c, a, d, theta, _norm3(gv), _norm3(gw))
     dense = terms[0] + terms[1] + terms[2] + terms[3] + terms[4] + terms[5] + terms[6]
     dl = math.sqrt(x[_P] * x[_P] + x[_P + 1] * x[_P + 1] + x[_P + 2] * x[_P + 2])
     code = _end_code(c, dl, d, rate, finite)
@@ -811,7 +856,7 @@ def _evaluate_one(X0, x, A, T, i, held0, dv0, c, first, o, r):
     r[R_ATT_ERR] = theta * (180.0 / math.pi)
     r[R_RATE_ERR] = rate * (180.0 / math.pi)
     r[R_DIST_LEADER] = dl
-    _write_observation(o, c, t, e, vel, q_e, w, phi, _orbital_phase(x, c[K.MU]))
+    _write_observation(o, c, t, e, vel, q_e, w, phi, _orbital_phase(x, c[K.MU]), gv, gw)
     return code, h >= c[K.HOLD_STEPS] and code == 0, h, dvi
 
 

@@ -96,3 +96,4 @@ observation:
   fine_rate: 0.003                  # tanh(w_r / 0.003 rad/s)
   target_scale: 100.0               # p_d / 100 m (randomised target)
   clip: 10.0                        # bound of the coarse features
+  guidance_features: false          # true: observe v - v_c and w_r - w_c (12 more features)

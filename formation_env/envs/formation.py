@@ -52,7 +52,8 @@ class Formation6DOFEnv(gym.Env):
     follower's body axes (``"body"``); the torque is in the follower's body axes.
 
     ## Observation Space
-    ``Box(low, high, (27,), float32)``; 34 with ``task.randomize_target``. Notation:
+    ``Box(low, high, (27,), float32)``; 7 more with ``task.randomize_target``, 12 more with
+    ``observation.guidance_features`` (the shipped training recipes turn them on). Notation:
     e_p = p - p_d [m] (LVLH), v = p_dot [m/s] (rate of the LVLH components), q_e = conj(q_d)
     (x) q_r (follower body relative to the desired body, scalar part made >= 0), phi its rotation
     vector [rad], w_r the relative angular velocity [rad/s] (follower body axes), nu the leader's
@@ -71,6 +72,15 @@ class Formation6DOFEnv(gym.Env):
     | 24-26 | fine rate                          | tanh(w_r / 0.003 rad/s)   | 1     |
     | 27-29 | target position (randomised only)  | p_d / 100 m               | 10    |
     | 30-33 | target attitude (randomised only)  | q_d, eta >= 0             | 1     |
+    | 34-36 | velocity guidance error (*)        | (v - v_c) / 0.3 m/s       | 10    |
+    | 37-39 | rate guidance error (*)            | (w_r - w_c) / 0.1 rad/s   | 10    |
+    | 40-42 | fine velocity guidance error (*)   | tanh((v - v_c) / 0.03 m/s)| 1     |
+    | 43-45 | fine rate guidance error (*)       | tanh((w_r - w_c) / 0.003) | 1     |
+
+    (*) With ``observation.guidance_features`` only; at 27-38 when the target is not
+    randomised. v_c and w_c are the guidance field of the reward (see Rewards): these are the
+    errors its velocity and rate terms price, which a policy otherwise has to reconstruct from
+    e_p, v, phi and w_r through the saturation.
 
     The attitude enters only through q_e, so the observation (and the reward) are the same for
     q_r and -q_r. With ``force_frame = "body"`` and a leader not held on LVLH the policy does
@@ -213,6 +223,9 @@ class Formation6DOFEnv(gym.Env):
       below its range now names that bound first (``must be > 0 kg (in (0, 100000] kg)``);
       ``import formation_env`` no longer imports Gymnasium (the env registers when Gymnasium is
       imported).
+    * v0, later revision (same ID; the default observation unchanged bit for bit): optional
+      guidance-error features, ``observation.guidance_features`` (off by default; 12 more
+      features, see Observation Space). The shipped SAC and PPO recipes turn them on.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
