@@ -10,11 +10,12 @@ default: &default
 Formation6DOF-v0:
   <<: *default
   n_timesteps: 2000000      # the cap: ~5 min on one core (~7,000 env-steps/s)
-  # The env's reward is kept. Its fuel weight (reward.force_weight 0.05): 100 % on 3 seeds x
-  # 10 min at delta-v 1.41x PD+'s; 0.2 gave 1.13x but one seed of three held 3 m off the target
-  # (0 %), and 0.1 failed its first seed (45 m off). A slower guidance field (0.15 m/s, see
-  # sac.yml) held seed 0 25-30 m off the target at 1.1 M steps (0 %, attitude learned), where
-  # the env's 0.3 m/s had solved it from about 0.6 M steps.
+  env_kwargs:
+    observation: {guidance_features: true}  # observe v - v_c and w_r - w_c (see sac.yml)
+    reward: {guidance_max_speed: 0.2}       # v_c = -sat(0.04 e_p, 0.2 m/s) (env: 0.3): less fuel
+  # Before the guidance features, the env's observation and reward: 100 % on 5 of 5 seeds at
+  # delta-v 1.23x PD+'s; the slower field alone (0.15 m/s) held seed 0 25-30 m off the target
+  # at 1.1 M steps, and fuel weights of 0.1-0.2 (env: 0.05) failed single seeds.
   n_envs: 16
   normalize: {norm_obs: true, norm_reward: true}
   n_steps: 256

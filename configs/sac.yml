@@ -6,7 +6,7 @@
 # full-torque step about z changes the rate by 1.9 deg/s against a 0.1 deg/s tolerance); with
 # the linear map SAC held the pose but never met the rate tolerance.
 # The main job stops when the agent is solved (train.py's rule: success >= 95 % in two
-# consecutive 20-episode evaluations, every 50k steps) or at the step cap below, about 15 min on
+# consecutive 20-episode evaluations, every 50k steps) or at the step cap below, about 14 min on
 # one core. Measurements: README, Results (benchmarks/learning.py).
 default: &default
   policy: MlpPolicy
@@ -14,11 +14,17 @@ default: &default
 
 Formation6DOF-v0:
   <<: *default
-  n_timesteps: 2200000      # the cap: ~15 min on one core (~2,500 steps/s); most runs stop earlier
+  n_timesteps: 2000000      # the cap: ~14 min on one core (~2,400 steps/s); seeds 0-4 stopped at
+                            # 0.85-1.1 M steps (README, Results)
   env_kwargs:
     actuators: {action_exponent: 3.0}   # cubic map u = limit a^3 (the env's default is linear)
     reward: {guidance_max_speed: 0.2}   # guidance field v_c = -sat(0.04 e_p, 0.2 m/s) (env: 0.3):
                                         # a slower transfer and a later arrival cost less fuel
+    observation: {guidance_features: true}  # observe v - v_c and w_r - w_c, the errors the
+        # reward's velocity and rate terms price. Without them the policy had to rebuild v_c
+        # from e_p through the saturation: runs sat 15-30 m off the target for up to 1 M steps
+        # (attitude long solved) and stopped at 1.4-1.65 M steps, one seed of five failed at
+        # 2.2 M; with them all five stopped at 0.85-1.1 M.
   n_envs: 32                # env data is cheap (batched core) ...
   normalize: {norm_obs: true, norm_reward: true}
   learning_rate: 1.0e-3
