@@ -28,6 +28,12 @@ Python code are written as data here:
   ``env_kwargs`` given with ``-params``) is merged over them section by section;
 * ``residual`` (also an extension): ``{controller: pd, scale: 0.2}`` makes the action a
   correction to a model-based controller's command (:mod:`agents.residual`).
+
+A block keyed ``<env id>@<scenario>`` (an extension too; the zoo ignores it) is the recipe of
+that named scenario: ``train.py --env-kwargs scenario:fuel`` takes the
+``Formation6DOF-v0@fuel`` block, laid over ``default``, instead of the env id's block (whose
+``env_kwargs`` tune the default task and would override the scenario's own settings); a
+scenario without a block of its own takes the env id's.
 """
 
 from __future__ import annotations
@@ -98,13 +104,15 @@ def search_space_path(algo: str, config_dir: Path | str | None = None) -> Path:
 
 
 def load_hyperparams(
-    algo: str, env_id: str, config_dir: Path | str | None = None, path: Path | str | None = None
+    algo: str, env_id: str, config_dir: Path | str | None = None, path: Path | str | None = None,
+    scenario: str | None = None,
 ) -> dict[str, Any]:
-    """The hyperparameters of ``algo`` for ``env_id``: the env's block over ``default``."""
+    """The hyperparameters of ``algo`` for ``env_id``: the env's block over ``default``; with a
+    named ``scenario`` that has a block ``<env_id>@<scenario>``, that block instead."""
     path = Path(path) if path else config_path(algo, config_dir)
     if not path.is_file():
         raise FileNotFoundError(f"no hyperparameter file for algo {algo!r}: {path} is missing")
-    return _env_block(path, env_id)
+    return _env_block(path, env_id, scenario)
 
 
 def load_search_space(
@@ -120,12 +128,20 @@ def load_search_space(
     return _env_block(path, env_id)
 
 
-def _env_block(path: Path, env_id: str) -> dict[str, Any]:
-    """The ``env_id`` block of a file keyed by env id, laid over its ``default`` block."""
+def scenario_block(env_id: str, scenario: str) -> str:
+    """The key of the recipe block of a named scenario: ``<env_id>@<scenario>``."""
+    return f"{env_id}@{scenario}"
+
+
+def _env_block(path: Path, env_id: str, scenario: str | None = None) -> dict[str, Any]:
+    """The ``env_id`` block of a file keyed by env id (or the ``<env_id>@<scenario>`` block
+    when there is one), laid over its ``default`` block."""
     with open(path) as f:
         blocks = yaml.safe_load(f) or {}
     if not isinstance(blocks, dict):
         raise ValueError(f"{path}: the top level must map env ids to hyperparameters")
+    if isinstance(scenario, str) and scenario_block(env_id, scenario) in blocks:
+        env_id = scenario_block(env_id, scenario)
     if env_id not in blocks and "default" not in blocks:
         raise ValueError(
             f"{path}: no block for env {env_id!r} and no 'default' block "

@@ -543,7 +543,9 @@ def prepare(args: argparse.Namespace, sampled: dict[str, Any] | None = None) -> 
     if args.resume:
         return _prepare_resume(args)
 
-    hp = load_hyperparams(args.algo, args.env, path=args.conf_file)
+    cli_env_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
+    hp = load_hyperparams(args.algo, args.env, path=args.conf_file,
+                          scenario=cli_env_kwargs.get("scenario"))
     overrides = parse_key_values(args.hyperparams, "-params")
     if isinstance(overrides.get("env_kwargs"), dict) and isinstance(hp.get("env_kwargs"), dict):
         overrides["env_kwargs"] = merge_env_kwargs(hp["env_kwargs"], overrides["env_kwargs"])
@@ -560,8 +562,7 @@ def prepare(args: argparse.Namespace, sampled: dict[str, Any] | None = None) -> 
     check_hyperparams(hp, source)
     if args.seed < 0:
         args.seed = int(np.random.default_rng().integers(SEED_MAX))
-    args.env_kwargs = merge_env_kwargs(hp.get("env_kwargs"),
-                                       parse_key_values(args.env_kwargs, "--env-kwargs"))
+    args.env_kwargs = merge_env_kwargs(hp.get("env_kwargs"), cli_env_kwargs)
     args.residual = check_residual(hp.get("residual"), f"{source}: residual")
     args.vec_env = resolve_vec_env(args.vec_env, args.env)
     args.n_timesteps = int(float(hp.get("n_timesteps", 100_000)))

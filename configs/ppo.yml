@@ -30,3 +30,28 @@ Formation6DOF-v0:
   policy_kwargs:
     log_std_init: -0.5
     net_arch: {pi: [64, 64], vf: [64, 64]}
+
+# The fuel scenario (configs/envs/fuel.yml; `train.py --algo ppo --env-kwargs scenario:fuel`
+# takes this block instead of the one above, whose env_kwargs tune the default task). Its
+# observation and reward are the scenario's own (guidance errors and time to go observed; -100
+# per m/s of delta-v, +1 per step held from 1700 s on). Same network and update as above, but a
+# longer discount: the hold bonus comes at the end of a 1700 s transfer, and gamma 0.995
+# (horizon ~200 s) matches the scenario's terminal_gamma. Untuned: the smoke run (100 k steps)
+# only shows that it trains.
+Formation6DOF-v0@fuel:
+  <<: *default
+  n_timesteps: 5000000      # the cap: ~12 min on one core
+  n_envs: 16
+  normalize: {norm_obs: true, norm_reward: true}
+  n_steps: 256
+  batch_size: 512
+  n_epochs: 10
+  gamma: 0.995
+  gae_lambda: 0.95
+  learning_rate: 3.0e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  max_grad_norm: 0.5
+  policy_kwargs:
+    log_std_init: -0.5
+    net_arch: {pi: [64, 64], vf: [64, 64]}

@@ -205,6 +205,10 @@ class TaskConfig(Section):
         2000, 1, 10**9, unit="steps",
         doc="time limit: the episode is truncated after this many steps of dt (every adapter "
             "reads it)")
+    arrival_time: float = _noise(
+        0.0, 1e9, "s",
+        "fixed arrival time: the reward's position terms and hold bonus count from this time "
+        "on (0: from the start)")
 
     def _check(self):
         q = self.target_quaternion
@@ -283,11 +287,24 @@ class RewardConfig(Section):
     torque_weight: float = _weight(0.01, "w_T")
     terminal_gamma: float = schema.number(
         0.99, 0.0, 0.9999, doc="gamma of the terminal reward; use at least the agent's discount")
+    fuel_weight: float = schema.number(
+        0.0, 0.0, 1e5, unit="1/(m/s)",
+        doc="w_dv: -w_dv |F| dt / m_f per step, the delta-v increment (in the ctrl term)")
+    progress_weight: float = schema.number(
+        0.0, 0.0, 1e3, unit="1/m",
+        doc="w_pr: +w_pr (|e_p| before the step - |e_p| after it) per step (in the position "
+            "term; it sums to w_pr (|e_p(0)| - |e_p(end)|) whatever the path)")
+    hold_bonus: float = schema.number(
+        0.0, 0.0, 1e3,
+        doc="b: +b per step inside every success tolerance from task.arrival_time on (in the "
+            "position_fine term)")
 
     @property
     def max_reward(self):
-        """The largest per-step reward (all kernels at their peak, every penalty zero)."""
-        return sum(self.position_kernel_weights) + sum(self.attitude_kernel_weights)
+        """The largest per-step reward (all kernels at their peak and the hold bonus paid,
+        every penalty zero)."""
+        kernels = sum(self.position_kernel_weights) + sum(self.attitude_kernel_weights)
+        return kernels + self.hold_bonus if self.hold_bonus else kernels
 
 
 @schema.section
@@ -309,6 +326,9 @@ class ObservationConfig(Section):
     guidance_features: bool = schema.flag(
         False, doc="observe the guidance errors v - v_c and w_r - w_c (12 more features), the "
                    "errors the reward's velocity and rate terms price")
+    time_to_go: bool = schema.flag(
+        False, doc="observe the time to go (2 more features): (T - t) / T and "
+                   "(task.arrival_time - t) / T, T = task.max_episode_steps dt")
 
 
 @schema.section
@@ -321,6 +341,19 @@ class EnvConfig(Section):
     observation: ObservationConfig = schema.subsection(ObservationConfig, doc="scales")
     name: str = schema.text("default", doc="a label (the scenario file's name)")
     description: str = schema.text("", doc="free text")
+
+    def _check(self):
+        """A fixed arrival must leave the success hold time before the time limit."""
+        task = self.task
+        limit = task.max_episode_steps * self.scenario.dt
+        if task.arrival_time > 0.0 and task.arrival_time + task.success_hold_time > limit:
+            raise FieldError(
+                "task.arrival_time",
+                f"+ task.success_hold_time = {task.arrival_time:g} + "
+                f"{task.success_hold_time:g} s must not exceed the time limit "
+                f"task.max_episode_steps * scenario.dt = {limit:g} s "
+                f"(in [0, {max(limit - task.success_hold_time, 0.0):g}] s), got "
+                f"{task.arrival_time!r}")
 
     def replace(self, **overrides):
         """A copy with overrides merged in, the way ``gym.make`` keyword arguments are.

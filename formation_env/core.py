@@ -16,7 +16,9 @@ belong to the adapters. Units are SI except where a name says ``_deg``.
 State (:class:`State`), batch n:
     x (n, 26) the physical state (:mod:`formation_env.dynamics.layout`); target (n, 7) p_d [m]
     (LVLH) and q_d (follower body relative to leader body, scalar first); held (n,) int64 the
-    consecutive steps inside the success tolerances; delta_v (n,) [m/s] used so far.
+    consecutive steps inside the success tolerances; delta_v (n,) [m/s] used so far; t (n,)
+    int64 the steps since the reset (None reads as 0: the episode clock the time-to-go features
+    and the fixed arrival time of the reward read; the adapters' time limit stays theirs).
 """
 
 from __future__ import annotations
@@ -76,13 +78,17 @@ O_V_GUIDE_FINE = OBSERVATION.add("v_guide_fine", 3, "tanh((v - v_c) / fine_veloc
                                  "fine velocity guidance error (guidance features only)")
 O_W_GUIDE_FINE = OBSERVATION.add("w_guide_fine", 3, "tanh((w_r - w_c) / fine_rate)",
                                  "fine rate guidance error (guidance features only)")
+O_TIME = OBSERVATION.add("time_to_go", 2, "(T - t) / T, (t_a - t) / T",
+                         "time to go to the time limit T and to the arrival t_a (time-to-go "
+                         "features only)")
 #: Features bounded by ``observation.clip`` (the others lie in [-1, 1]).
 CLIPPED_FEATURES = ("e_p", "v", "w_r", "target_p", "v_guide", "w_guide")
 #: Length without the optional features; the extra length of each optional group (a group
 #: absent from an env's observation shifts the groups after it forward).
 OBS_BASE = O_TARGET_P.start
 OBS_TARGET = O_V_GUIDE.start - OBS_BASE
-OBS_GUIDANCE = OBSERVATION.size - O_V_GUIDE.start
+OBS_GUIDANCE = O_TIME.start - O_V_GUIDE.start
+OBS_TIME = OBSERVATION.size - O_TIME.start
 
 # --- per-step record (Step.record columns) --------------------------------------------------------
 RECORD = L.Layout("Per-step record (RECORD_SIZE,), float64:")
@@ -102,6 +108,11 @@ _DEG = math.pi / 180.0
 
 def _hold_steps(cfg):
     return max(1, math.ceil(cfg.task.success_hold_time / cfg.scenario.dt - 1e-9))
+
+
+def _arrival_steps(cfg):
+    """The first step count t with t dt >= task.arrival_time."""
+    return max(0, math.ceil(cfg.task.arrival_time / cfg.scenario.dt - 1e-9))
 
 
 #: (name, value from an EnvConfig, meaning [unit]), in the order of the packed vector.
@@ -156,8 +167,19 @@ COEFFICIENTS = (
     ("RANDOMIZE", lambda c: float(c.task.randomize_target), "1.0 with a randomised target"),
     ("GUIDANCE_OBS", lambda c: float(c.observation.guidance_features),
      "1.0: the guidance errors are observed"),
+    ("FUEL_W", lambda c: c.reward.fuel_weight, "delta-v weight [1/(m/s)]"),
+    ("HOLD_BONUS", lambda c: c.reward.hold_bonus, "reward per step inside the tolerances"),
+    ("PROGRESS", lambda c: c.reward.progress_weight, "progress weight [1/m]"),
+    ("ARRIVAL", _arrival_steps, "steps before the position terms count"),
+    ("T_LIMIT", lambda c: c.task.max_episode_steps, "time limit [steps]"),
+    ("TIME_OBS", lambda c: float(c.observation.time_to_go), "1.0: the time to go is observed"),
 )
 K = IntEnum("K", [name for name, _, _ in COEFFICIENTS], start=0)
+#: The optional observation groups: (first offset, end offset, the coefficient that is nonzero
+#: when the group is present), in the order of :data:`OBSERVATION`.
+OPTIONAL_GROUPS = ((OBS_BASE, O_V_GUIDE.start, K.RANDOMIZE),
+                   (O_V_GUIDE.start, O_TIME.start, K.GUIDANCE_OBS),
+                   (O_TIME.start, OBSERVATION.size, K.TIME_OBS))
 
 # --- the random numbers of one env's start (see initial) -----------------------------------------
 DRAWS = L.Layout("Random numbers of one start, in draw order:")
@@ -202,6 +224,7 @@ class State(NamedTuple):
     target: np.ndarray
     held: np.ndarray
     delta_v: np.ndarray
+    t: np.ndarray | None = None
 
 
 class Step(NamedTuple):
@@ -240,7 +263,8 @@ def make_params(config: EnvConfig) -> Params:
     scale = np.array([act.max_force] * 3 + [act.max_torque] * 3)
     c = np.array([float(get(config)) for _, get, _ in COEFFICIENTS])
     obs_dim = (OBS_BASE + (OBS_TARGET if config.task.randomize_target else 0)
-               + (OBS_GUIDANCE if config.observation.guidance_features else 0))
+               + (OBS_GUIDANCE if config.observation.guidance_features else 0)
+               + (OBS_TIME if config.observation.time_to_go else 0))
     return Params(config, model, c, scale, float(act.action_exponent), float(sc.dt),
                   int(sc.substeps), obs_dim)
 
@@ -257,18 +281,19 @@ def observation_bounds(params: Params):
 
 def observation_blocks(params: Params):
     """The :data:`OBSERVATION` blocks present in this env's observation, with their offsets:
-    a list of (block, start)."""
-    target = params.coef[K.RANDOMIZE] != 0.0
-    guidance = params.coef[K.GUIDANCE_OBS] != 0.0
+    a list of (block, start). An absent optional group (:data:`OPTIONAL_GROUPS`) shifts the
+    blocks after it forward by its length."""
     out = []
     for b in OBSERVATION.blocks:
-        if b.start < OBS_BASE:
-            out.append((b, b.start))
-        elif b.start < O_V_GUIDE.start:
-            if target:
-                out.append((b, b.start))
-        elif guidance:
-            out.append((b, b.start - (0 if target else OBS_TARGET)))
+        shift, present = 0, True
+        for lo, hi, switch in OPTIONAL_GROUPS:
+            on = params.coef[switch] != 0.0
+            if hi <= b.start and not on:
+                shift += hi - lo
+            elif lo <= b.start < hi:
+                present = on
+        if present:
+            out.append((b, b.start - shift))
     assert sum(b.size for b, _ in out) == params.obs_dim
     return out
 
@@ -359,7 +384,7 @@ def initial_from(rngs, params: Params | EnvConfig) -> State:
         angle = D[:, D_TARGET_ANGLE] * (task.target_attitude_range_deg * deg)
         dq = rotvec_to_quat(axis * angle[:, None])
         target[:, 3:] = quat_mul(np.asarray(task.target_quaternion), dq)
-    return State(x, target, np.zeros(n, dtype=np.int64), np.zeros(n))
+    return State(x, target, np.zeros(n, dtype=np.int64), np.zeros(n), np.zeros(n, dtype=np.int64))
 
 
 # --- input validation (Python side, before any compiled code runs) -------------------------------
@@ -622,7 +647,8 @@ def from_physical(x, params: Params, target=None) -> State:
         t = params.config.task
         target = np.broadcast_to(np.r_[t.target_position, t.target_quaternion], (n, 7))
     target = check_target(target, n, "target")
-    return State(x, np.ascontiguousarray(target), np.zeros(n, dtype=np.int64), np.zeros(n))
+    return State(x, np.ascontiguousarray(target), np.zeros(n, dtype=np.int64), np.zeros(n),
+                 np.zeros(n, dtype=np.int64))
 
 
 # --- the compiled pass ---------------------------------------------------------------------------
@@ -657,8 +683,8 @@ _NX = L.STATE_SIZE
 # int offsets of the observation features for the compiled pass
 (_O_E_P, _O_V, _O_Q_E, _O_W_R, _O_PHASE, _O_E_P_FINE, _O_V_FINE, _O_PHI_FINE, _O_W_R_FINE,
  _O_TARGET_P, _O_TARGET_Q, _O_V_GUIDE, _O_W_GUIDE, _O_V_GUIDE_FINE,
- _O_W_GUIDE_FINE) = (b.start for b in OBSERVATION.blocks)
-_OBS_TARGET = OBS_TARGET
+ _O_W_GUIDE_FINE, _O_TIME) = (b.start for b in OBSERVATION.blocks)
+_OBS_TARGET, _OBS_GUIDANCE = OBS_TARGET, OBS_GUIDANCE
 _RL, _VL = L.R_L.start, L.V_L.start
 _P, _V, _QR, _WR = L.P.start, L.V.start, L.Q_R.start, L.W_R.start
 
@@ -718,19 +744,31 @@ def _norm3(m):
 
 
 @njit(cache=True, inline="always")
-def _dense_terms(c, a, d, theta, vel_mis, rate_mis):
-    """The dense reward terms (t_pos, t_att, t_vel, t_rate, t_pk, t_ak, t_ctrl) and |a_F|;
-    vel_mis, rate_mis the norms of the guidance errors."""
-    t_pos = -c[K.W_POS] * d / c[K.S_POS]
+def _dense_terms(c, a, d, theta, vel_mis, rate_mis, arrived, within, closing):
+    """The dense reward terms (t_pos, t_att, t_vel, t_rate, t_pk, t_ak, t_ctrl) and the
+    delta-v increment |F| dt / m_f [m/s]; vel_mis, rate_mis the norms of the guidance errors;
+    ``arrived``: the arrival time has come (the position terms and the hold bonus count);
+    ``within``: inside every success tolerance; ``closing``: |e_p| before the step minus
+    after it [m] (the progress term's)."""
+    t_pos, t_pk = 0.0, 0.0
+    if arrived:
+        t_pos = -c[K.W_POS] * d / c[K.S_POS]
+        t_pk = c[K.KP1] * math.exp(-d / c[K.SP1]) + c[K.KP2] * math.exp(-d / c[K.SP2])
+        if within and c[K.HOLD_BONUS] != 0.0:
+            t_pk += c[K.HOLD_BONUS]
+    if c[K.PROGRESS] != 0.0:
+        t_pos += c[K.PROGRESS] * closing
     t_att = -c[K.W_ATT] * theta / math.pi
     t_vel = -c[K.W_VEL] * vel_mis / c[K.S_VEL]
     t_rate = -c[K.W_RATE] * rate_mis / c[K.S_RATE]
-    t_pk = c[K.KP1] * math.exp(-d / c[K.SP1]) + c[K.KP2] * math.exp(-d / c[K.SP2])
     t_ak = c[K.KA1] * math.exp(-theta / c[K.SA1]) + c[K.KA2] * math.exp(-theta / c[K.SA2])
     af = math.sqrt(a[0] ** 2 + a[1] ** 2 + a[2] ** 2)
     at = math.sqrt(a[3] ** 2 + a[4] ** 2 + a[5] ** 2)
+    ddv = c[K.F_SCALE] * af * c[K.DT] / c[K.M_F]
     t_ctrl = -(c[K.W_FORCE] * af + c[K.W_TORQUE] * at)
-    return (t_pos, t_att, t_vel, t_rate, t_pk, t_ak, t_ctrl), af
+    if c[K.FUEL_W] != 0.0:
+        t_ctrl -= c[K.FUEL_W] * ddv
+    return (t_pos, t_att, t_vel, t_rate, t_pk, t_ak, t_ctrl), ddv
 
 
 @njit(cache=True, inline="always")
@@ -789,8 +827,22 @@ def _put4(o, off, q):
 
 
 @njit(cache=True, inline="always")
+def _write_time_to_go(o, c, steps):
+    """The time-to-go features at ``steps`` steps since the reset, after the groups before
+    them that are present."""
+    off = _O_TIME
+    if c[K.RANDOMIZE] == 0.0:
+        off -= _OBS_TARGET
+    if c[K.GUIDANCE_OBS] == 0.0:
+        off -= _OBS_GUIDANCE
+    o[off] = (c[K.T_LIMIT] - steps) / c[K.T_LIMIT]
+    o[off + 1] = (c[K.ARRIVAL] - steps) / c[K.T_LIMIT]
+
+
+@njit(cache=True, inline="always")
 def _write_observation(o, c, t, e, vel, q_e, w, phi, phase, gv, gw):
-    """The observation row (laid out as :data:`OBSERVATION`; gv, gw the guidance errors)."""
+    """The observation row (laid out as :data:`OBSERVATION`; gv, gw the guidance errors; the
+    time-to-go features are written by :func:`_write_time_to_go`)."""
     clip = c[K.O_CLIP]
     _put_clipped(o, _O_E_P, e, c[K.O_POS], clip)
     _put_clipped(o, _O_V, vel, c[K.O_VEL], clip)
@@ -814,10 +866,10 @@ def _write_observation(o, c, t, e, vel, q_e, w, phi, phase, gv, gw):
 
 
 @njit(cache=True, inline="always")
-def _evaluate_one(X0, x, A, T, i, held0, dv0, c, first, o, r):
+def _evaluate_one(X0, x, A, T, i, held0, dv0, t0, c, first, o, r):
     """Env i of :func:`_evaluate` (x, o, r its rows of X, obs, rec); returns (reason, success,
-    held, delta_v). Rows of X0, A and T are read in place (a view per row costs numba a
-    reference count)."""
+    held, delta_v, steps since the reset). Rows of X0, A and T are read in place (a view per
+    row costs numba a reference count)."""
     finite = _restore_nonfinite(x, X0, i)
     t = (T[i, 0], T[i, 1], T[i, 2], T[i, 3], T[i, 4], T[i, 5], T[i, 6])
     a = (A[i, 0], A[i, 1], A[i, 2], A[i, 3], A[i, 4], A[i, 5])
@@ -830,7 +882,15 @@ def _evaluate_one(X0, x, A, T, i, held0, dv0, c, first, o, r):
     rate = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
     gv = _guidance_error(vel, c[K.K_P], c[K.V_MAX], e, d)
     gw = _guidance_error(w, c[K.K_Q], c[K.W_MAX], phi, theta)
-    terms, af = _dense_terms(c, a, d, theta, _norm3(gv), _norm3(gw))
+    steps = 0 if first else t0 + 1
+    within = (d <= c[K.TOL_P] and speed <= c[K.TOL_V] and theta <= c[K.TOL_A]
+              and rate <= c[K.TOL_W])
+    closing = 0.0
+    if c[K.PROGRESS] != 0.0:
+        closing = math.sqrt((X0[i, _P] - t[0]) ** 2 + (X0[i, _P + 1] - t[1]) ** 2
+                            + (X0[i, _P + 2] - t[2]) ** 2) - d
+    terms, ddv = _dense_terms(c, a, d, theta, _norm3(gv), _norm3(gw), steps >= c[K.ARRIVAL],
+                              within, closing)
     dense = terms[0] + terms[1] + terms[2] + terms[3] + terms[4] + terms[5] + terms[6]
     dl = math.sqrt(x[_P] * x[_P] + x[_P + 1] * x[_P + 1] + x[_P + 2] * x[_P + 2])
     code = _end_code(c, dl, d, rate, finite)
@@ -838,14 +898,12 @@ def _evaluate_one(X0, x, A, T, i, held0, dv0, c, first, o, r):
     if code != 0 and not first:
         # never pays: worse than receiving min(r, 0) forever, by the largest reward forever
         t_term = (min(dense, 0.0) - c[K.R_MAX]) / (1.0 - c[K.GAMMA])
-    within = (d <= c[K.TOL_P] and speed <= c[K.TOL_V] and theta <= c[K.TOL_A]
-              and rate <= c[K.TOL_W])
     if first:
         h = 0
         dvi = 0.0
     else:
         h = held0 + 1 if within else 0
-        dvi = dv0 + c[K.F_SCALE] * af * c[K.DT] / c[K.M_F]
+        dvi = dv0 + ddv
     r[R_REWARD] = dense + t_term
     # the terms in the order of TERM_NAMES (the terminal term last)
     (r[R_TERMS0], r[R_TERMS0 + 1], r[R_TERMS0 + 2], r[R_TERMS0 + 3], r[R_TERMS0 + 4],
@@ -857,20 +915,23 @@ def _evaluate_one(X0, x, A, T, i, held0, dv0, c, first, o, r):
     r[R_RATE_ERR] = rate * (180.0 / math.pi)
     r[R_DIST_LEADER] = dl
     _write_observation(o, c, t, e, vel, q_e, w, phi, _orbital_phase(x, c[K.MU]), gv, gw)
-    return code, h >= c[K.HOLD_STEPS] and code == 0, h, dvi
+    if c[K.TIME_OBS] != 0.0:
+        _write_time_to_go(o, c, steps)
+    return code, h >= c[K.HOLD_STEPS] and code == 0, h, dvi, steps
 
 
 @njit(cache=True)
-def _evaluate(X0, X, A, T, held0, dv0, c, first, obs, rec, reason, success, held, dv):
+def _evaluate(X0, X, A, T, held0, dv0, t0, c, first, obs, rec, reason, success, held, dv, t):
     """Post-step evaluation of each env (in place on the fresh outputs).
 
     X0 (n, 26) the states before the step, X (n, 26) after it (a non-finite row is replaced by
-    its X0 row); A (n, 6) the clipped action; T (n, 7) targets; held0, dv0 the previous counters;
+    its X0 row); A (n, 6) the clipped action; T (n, 7) targets; held0, dv0, t0 the previous
+    counters (t: steps since the reset);
     c the coefficient vector; ``first`` marks a reset (no termination reward, counters zeroed).
     """
     for i in range(X.shape[0]):
-        reason[i], success[i], held[i], dv[i] = _evaluate_one(
-            X0, X[i], A, T, i, held0[i], dv0[i], c, first, obs[i], rec[i])
+        reason[i], success[i], held[i], dv[i], t[i] = _evaluate_one(
+            X0, X[i], A, T, i, held0[i], dv0[i], t0[i], c, first, obs[i], rec[i])
 
 
 def _run(x0, x, clipped, state: State, params: Params, first):
@@ -881,9 +942,11 @@ def _run(x0, x, clipped, state: State, params: Params, first):
     success = np.empty(n, dtype=np.bool_)
     held = np.empty(n, dtype=np.int64)
     dv = np.empty(n)
-    _evaluate(x0, x, clipped, state.target, state.held, state.delta_v, params.coef, first,
-              obs, rec, reason, success, held, dv)
-    new = State(x, state.target, held, dv)
+    t = np.empty(n, dtype=np.int64)
+    t0 = state.t if state.t is not None else np.zeros(n, dtype=np.int64)
+    _evaluate(x0, x, clipped, state.target, state.held, state.delta_v, t0, params.coef, first,
+              obs, rec, reason, success, held, dv, t)
+    new = State(x, state.target, held, dv, t)
     return Step(new, obs, rec[:, R_REWARD], rec[:, R_TERMS0:R_TERMS0 + N_TERMS], reason != 0,
                 reason, success, rec, clipped)
 
@@ -970,7 +1033,7 @@ def reward(state: State, action, next_state: State, params: Params):
     a = check_action(action, n)
     if _prepare_action(a, params.action_scale, params.action_exponent, clipped, np.empty((n, 6))):
         raise ValueError(nonfinite_action_message(a))
-    st = State(next_state.x, next_state.target, state.held, state.delta_v)
+    st = State(next_state.x, next_state.target, state.held, state.delta_v, state.t)
     res = _run(state.x, next_state.x.copy(), clipped, st, params, False)
     return res.reward, res.terms
 

@@ -80,7 +80,8 @@ class FormationBatch:
         x = np.array([x for x, _ in starts])
         target = np.array([t for _, t in starts])
         n = len(starts)
-        return core.State(x, target, np.zeros(n, dtype=np.int64), np.zeros(n))
+        return core.State(x, target, np.zeros(n, dtype=np.int64), np.zeros(n),
+                          np.zeros(n, dtype=np.int64))
 
     def reset_all(self) -> core.Step:
         """Start every env's next episode (generators already seeded; one draw for those with
@@ -97,9 +98,10 @@ class FormationBatch:
         res = core.evaluate_initial(sub, self.base)
         st = self.state
         x, target, held, dv = st.x.copy(), st.target.copy(), st.held.copy(), st.delta_v.copy()
-        x[idx], target[idx], held[idx], dv[idx] = (res.state.x, res.state.target,
-                                                   res.state.held, res.state.delta_v)
-        self.state = core.State(x, target, held, dv)
+        t = st.t.copy()
+        x[idx], target[idx], held[idx], dv[idx], t[idx] = (
+            res.state.x, res.state.target, res.state.held, res.state.delta_v, res.state.t)
+        self.state = core.State(x, target, held, dv, t)
         self.steps[idx] = 0
         return res
 
@@ -129,7 +131,7 @@ def take(res: core.Step, rows) -> core.Step:
     """The rows ``rows`` of a Step."""
     st = res.state
     return core.Step(
-        core.State(st.x[rows], st.target[rows], st.held[rows], st.delta_v[rows]),
+        core.State(st.x[rows], st.target[rows], st.held[rows], st.delta_v[rows], st.t[rows]),
         res.observation[rows], res.reward[rows], res.terms[rows], res.terminated[rows],
         res.reason[rows], res.is_success[rows], res.record[rows], res.action[rows],
     )
