@@ -53,7 +53,8 @@ class Formation6DOFEnv(gym.Env):
 
     ## Observation Space
     ``Box(low, high, (27,), float32)``; 7 more with ``task.randomize_target``, 12 more with
-    ``observation.guidance_features`` (the shipped training recipes turn them on). Notation:
+    ``observation.guidance_features`` (the shipped training recipes turn them on), 2 more with
+    ``observation.time_to_go``. Notation:
     e_p = p - p_d [m] (LVLH), v = p_dot [m/s] (rate of the LVLH components), q_e = conj(q_d)
     (x) q_r (follower body relative to the desired body, scalar part made >= 0), phi its rotation
     vector [rad], w_r the relative angular velocity [rad/s] (follower body axes), nu the leader's
@@ -76,11 +77,18 @@ class Formation6DOFEnv(gym.Env):
     | 37-39 | rate guidance error (*)            | (w_r - w_c) / 0.1 rad/s   | 10    |
     | 40-42 | fine velocity guidance error (*)   | tanh((v - v_c) / 0.03 m/s)| 1     |
     | 43-45 | fine rate guidance error (*)       | tanh((w_r - w_c) / 0.003) | 1     |
+    | 46-47 | time to go (**)                    | (T - t) / T, (t_a - t) / T| 1     |
 
     (*) With ``observation.guidance_features`` only; at 27-38 when the target is not
     randomised. v_c and w_c are the guidance field of the reward (see Rewards): these are the
     errors its velocity and rate terms price, which a policy otherwise has to reconstruct from
     e_p, v, phi and w_r through the saturation.
+
+    (**) With ``observation.time_to_go`` only, after the optional groups present (at 27-28
+    alone, 39-40 with the guidance errors): the time left to the time limit
+    T = ``task.max_episode_steps`` dt and to the arrival time t_a = ``task.arrival_time``,
+    over T (t the time since the reset; the second is negative after the arrival). The fuel
+    scenario turns them on: its reward depends on the time.
 
     The attitude enters only through q_e, so the observation (and the reward) are the same for
     q_r and -q_r. With ``force_frame = "body"`` and a leader not held on LVLH the policy does
@@ -107,6 +115,15 @@ class Formation6DOFEnv(gym.Env):
     | ``reward_attitude_fine``  | 0.5 exp(-theta / 1 deg) + 0.5 exp(-theta / 0.1 deg) |
     | ``reward_ctrl``           | -(0.05 abs(a_F) + 0.01 abs(a_T))  (fuel and effort) |
     | ``reward_terminal``       | on termination: (min(r, 0) - r_max) / (1 - 0.99)    |
+
+    Optional parts, off by default (the ``fuel`` scenario turns them on): ``reward.fuel_weight``
+    w_dv adds -w_dv abs(F) dt / m_f (the delta-v increment, per m/s) to ``reward_ctrl``;
+    ``reward.progress_weight`` w_pr adds w_pr (abs(e_p) before the step - abs(e_p) after it)
+    to ``reward_position`` (it sums to w_pr (abs(e_p(0)) - abs(e_p(end))) whatever the path);
+    with ``task.arrival_time`` t_a > 0 the position terms (the linear part of
+    ``reward_position`` and ``reward_position_fine``) are zero before t_a; ``reward.hold_bonus``
+    b adds b to ``reward_position_fine`` at each step from t_a on that is inside every success
+    tolerance (and b to r_max).
 
     r is the sum of the other terms and r_max = 2 the largest per-step reward, so ending an
     episode is always worse than staying at the terminal state's reward forever (and by the
@@ -155,8 +172,9 @@ class Formation6DOFEnv(gym.Env):
 
     | Argument            | Default        | Meaning                                        |
     |---------------------|----------------|------------------------------------------------|
-    | ``scenario``        | ``"default"``  | name in configs/envs (default, seed, hard), a  |
-    |                     |                | .yml path, a mapping or an ``EnvConfig``       |
+    | ``scenario``        | ``"default"``  | name in configs/envs (default, seed, hard,     |
+    |                     |                | fuel), a .yml path, a mapping or an            |
+    |                     |                | ``EnvConfig``                                  |
     | ``render_mode``     | ``None``       | ``"rgb_array"`` (frame) or ``"human"`` (window)|
     | ``orbit``           | seed orbit     | mapping merged into ``OrbitConfig``            |
     | ``leader``          | seed craft     | mapping merged into ``Spacecraft``             |
@@ -226,6 +244,16 @@ class Formation6DOFEnv(gym.Env):
     * v0, later revision (same ID; the default observation unchanged bit for bit): optional
       guidance-error features, ``observation.guidance_features`` (off by default; 12 more
       features, see Observation Space). The shipped SAC and PPO recipes turn them on.
+    * v0, later revision (same ID; the default observation and reward unchanged bit for bit): a
+      fuel-optimal task, ``scenario="fuel"`` (configs/envs/fuel.yml: arrival at a fixed time,
+      delta-v priced in physical units, time to go observed), from new options, all off by
+      default: ``task.arrival_time`` (the position terms and the hold bonus count from then on;
+      with the success hold time it must fit in the time limit), ``reward.fuel_weight``
+      (-w abs(F) dt / m_f per step, in ``reward_ctrl``), ``reward.progress_weight`` (the
+      distance closed, in ``reward_position``), ``reward.hold_bonus`` (per step inside the
+      success tolerances, in ``reward_position_fine``; r_max grows by it) and
+      ``observation.time_to_go`` (2 more features, last). The core's ``State`` has a step
+      counter ``t`` (steps since the reset; None reads as 0).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 10}

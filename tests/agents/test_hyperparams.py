@@ -89,3 +89,25 @@ def test_schedules_and_noise():
     assert kw["train_freq"] == (1, "episode")
     with pytest.raises(ValueError, match="learning_rate"):
         split({"learning_rate": "fast"})
+
+
+def test_a_scenario_block_replaces_the_env_block(tmp_path):
+    path = tmp_path / "ppo.yml"
+    path.write_text("default:\n  n_timesteps: 7\nMy-v0:\n  gamma: 0.5\n  env_kwargs: {a: 1}\n"
+                    "My-v0@slow:\n  gamma: 0.9\n")
+    assert load_hyperparams("ppo", "My-v0", path=path, scenario="slow") == {"n_timesteps": 7,
+                                                                         "gamma": 0.9}
+    # a scenario without a block of its own takes the env id's
+    assert load_hyperparams("ppo", "My-v0", path=path, scenario="fast") == load_hyperparams(
+        "ppo", "My-v0", path=path)
+
+
+def test_train_takes_the_fuel_recipe_for_the_fuel_scenario():
+    from agents.train import build_parser, prepare
+
+    plan = prepare(build_parser().parse_args(["--algo", "ppo", "--seed", "0",
+                                              "--env-kwargs", "scenario:fuel"]))
+    shipped = load_hyperparams("ppo", ENV, scenario="fuel")
+    assert plan["args"].env_kwargs == {"scenario": "fuel"}  # not the default task's overrides
+    assert plan["hp"]["gamma"] == shipped["gamma"] != load_hyperparams("ppo", ENV)["gamma"]
+    validate(shipped, "ppo", ALGOS["ppo"], "configs/ppo.yml")

@@ -30,7 +30,8 @@ def test_env_docstring_observation_table_matches_the_layout():
     blocks = [(b.start, b.start + b.size - 1) for b in core.OBSERVATION.blocks]
     assert spans == blocks
     high = core.observation_bounds(core.make_params(load_config().replace(
-        task={"randomize_target": True}, observation={"guidance_features": True})))[1]
+        task={"randomize_target": True},
+        observation={"guidance_features": True, "time_to_go": True})))[1]
     bounds = re.findall(r"\|\s*(\d+)\s*\|\s*$", _section(Formation6DOFEnv.__doc__,
                                                          "Observation Space"), re.M)
     assert [float(b) for b in bounds] == [float(high[s]) for s, _ in blocks]
