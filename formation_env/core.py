@@ -10,8 +10,9 @@ and :mod:`formation_env.envs.sb3` at batch size n) are thin layers over four fun
 * :func:`observation`, :func:`reward` ``-> (reward, terms)``, :func:`terminal` -- the same pass
   exposed piecewise, for analysis and tests.
 
-Nothing is mutated: every call returns new arrays. The episode clock, time limit and auto-reset
-belong to the adapters. Units are SI except where a name says ``_deg``.
+Nothing is mutated: every call returns new arrays. The time limit and auto-reset belong to the
+adapters; the state counts the steps since the reset (``State.t``, read by the time-to-go
+features and the fixed arrival time of the reward). Units are SI except where a name says ``_deg``.
 
 State (:class:`State`), batch n:
     x (n, 26) the physical state (:mod:`formation_env.dynamics.layout`); target (n, 7) p_d [m]
@@ -204,7 +205,8 @@ class Params(NamedTuple):
         action_scale: (6,) the actuator limits [N, N, N, N m, N m, N m] (action 1 maps to them).
         action_exponent: k of the action map ``u = action_scale * sign(a) |a|^k``.
         dt: control step [s]; substeps: RK4 substeps per step.
-        obs_dim: observation length (27, or 34 with a randomised target).
+        obs_dim: observation length (27, plus each optional group present:
+            :data:`OPTIONAL_GROUPS`).
     """
 
     config: EnvConfig

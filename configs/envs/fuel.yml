@@ -29,6 +29,13 @@
 #   the natural drift is cheaper.
 # * terminal: ending (collision, escape, tumbling) pays (min(r, 0) - r_max) / (1 - 0.995) with
 #   r_max = 0.02 + 1 + 1 = 2.02: never worth it.
+# Measured (python benchmarks/fuel_task.py --mpc, env seeds 1000-1001): undiscounted return of
+# the floor's forces 2239 / 2229, PD+ 2175 / 2157 (3.2x / 3.0x the floor's delta-v), the MPC
+# baseline 2240 / 2230 (1.02x): the return ranks the floor ~65 above PD+; MPC, ending 0.3 m
+# deeper inside the ball for 2 % more delta-v, scores ~1 above it (the kernels and the linear
+# term, worth ~1-2 cm/s of delta-v): the return's optimum lies within a few per cent of the floor.
+# The attitude terms (~1850, the default ones) are the same for every policy that uses the PD+
+# attitude law.
 # Observation: the guidance errors and the time to go, (2000 s - t) / 2000 s and
 # (1700 s - t) / 2000 s (observation.time_to_go), so the value of a state is a function of it.
 description: >-
