@@ -1,0 +1,56 @@
+"""FormationMulti6DOF: one leader, n followers (default 3) on the 6-DOF model, as a PettingZoo
+``ParallelEnv`` (``pip install "formation-env[multi]"``).
+
+:mod:`formation_env.multi.formation` (numpy only) holds the geometries and the coupling terms;
+:mod:`formation_env.multi.parallel` the PettingZoo env, imported by :func:`parallel_env`.
+"""
+
+from __future__ import annotations
+
+from formation_env.multi.formation import FORMATIONS, Geometry, make_geometry
+
+__all__ = ["FORMATIONS", "Geometry", "make_geometry", "parallel_env"]
+
+
+def parallel_env(**kwargs):
+    """The FormationMulti6DOF ``ParallelEnv``, as PettingZoo's own ``parallel_env()``.
+
+    Agents ``follower_0 .. follower_{n-1}``, each one row of one core batch; all share the
+    leader. Per agent:
+
+    * action: ``Box(-1, 1, (6,))``, force and torque in units of the actuator limits, the
+      single env's action map (Formation6DOF-v0's Action Space);
+    * observation: its Formation6DOF-v0 observation row (for its own target), then 6 features
+      per each of its k nearest followers, nearest first: relative position / neighbour_scale and
+      relative velocity / ``observation.velocity_scale``, clipped to +-``observation.clip``;
+    * reward: its Formation6DOF-v0 reward (pose error, fuel, terminal term) plus the separation
+      term ``-separation_weight * sum_j max(0, 1 - d_ij / separation_radius)`` (``info``
+      ``reward_separation``);
+    * info: the single env's keys, plus ``reward_separation``, ``min_separation`` [m] and
+      ``follower_collision`` (True on the step two followers came within collision_radius).
+
+    Episode end (for all agents at once): two followers within ``collision_radius``, or any
+    follower's single-env termination (leader collision, escape, tumbling, non-finite). The
+    followers whose own state ended it are ``terminated`` (a follower collision pays the
+    single env's terminal penalty; ``info["termination"]`` names the cause, e.g.
+    ``"follower_collision"``); the others are ``truncated``. Every agent is truncated at
+    ``task.max_episode_steps``. Same seed, same trajectory.
+
+    Args (keywords):
+        scenario: and every other keyword not listed here, as ``gym.make("Formation6DOF-v0",
+            ...)`` (``task.randomize_target`` must stay False; ``task.start_position`` and
+            ``target_*`` are replaced by the formation, the start noise is kept).
+        formation: ``"triangle"`` (default), ``"tetrahedron"``, ``"crossing"`` (an n-gon that
+            reconfigures to its mirror image: straight paths cross at the centre) or a mapping
+            (:func:`formation_env.multi.formation.make_geometry`).
+        n_followers: followers (default: the preset's, 3 or 4).
+        neighbours: k, in [0, n - 1] (default min(2, n - 1)).
+        collision_radius: [m] (2); separation_radius [m] (10); separation_weight (1);
+        neighbour_scale: [m] (10).
+    """
+    try:
+        from formation_env.multi.parallel import FormationMultiEnv
+    except ImportError as e:  # pettingzoo missing
+        raise ImportError(f"formation_env.multi.parallel_env needs PettingZoo: pip install "
+                          f"'formation-env[multi]' ({e})") from e
+    return FormationMultiEnv(**kwargs)
