@@ -35,9 +35,11 @@ LEADER = slice(L.R_L.start, L.W_L.stop)
 CENTRE = (0.0, 50.0, 0.0)
 #: Circumradius of the preset formations [m].
 RADIUS = 20.0
-#: Spacing of the along-track line the "triangle" and "tetrahedron" presets start from [m],
-#: its first follower LINE_SPACING behind the leader.
+#: The along-track line the "triangle" and "tetrahedron" presets start from: followers
+#: LINE_SPACING [m] apart, the first LINE_SPACING behind the leader, LINE_OFFSET [m]
+#: cross-track (so that no straight path to the formation passes near the leader).
 LINE_SPACING = 15.0
+LINE_OFFSET = -30.0
 #: Features per neighbour: relative position (3) and relative velocity (3).
 NEIGHBOUR_FEATURES = 6
 
@@ -79,8 +81,9 @@ def _polygon(n: int, phase: float = 0.0):
 
 
 def _line(n: int) -> np.ndarray:
-    """n positions on the along-track line behind the leader, LINE_SPACING apart."""
-    return np.stack([np.zeros(n), -LINE_SPACING * (1.0 + np.arange(n)), np.zeros(n)], -1)
+    """n positions on the along-track line behind the leader (LINE_SPACING, LINE_OFFSET)."""
+    return np.stack([np.zeros(n), -LINE_SPACING * (1.0 + np.arange(n)),
+                     np.full(n, LINE_OFFSET)], -1)
 
 
 def triangle(n: int = 3) -> Geometry:

@@ -17,9 +17,7 @@ from formation_env import core
 from formation_env.config import make_config
 from formation_env.envs.spec import AdapterSpec, Plant, generator
 from formation_env.multi import formation as F
-
-#: The termination cause of the followers in a collision with each other.
-FOLLOWER_COLLISION = "follower_collision"
+from formation_env.multi.batch import Coupling, MultiBatch, MultiStep
 
 
 class FormationMultiEnv(ParallelEnv):
@@ -44,15 +42,18 @@ class FormationMultiEnv(ParallelEnv):
         if not core._is_int(k) or not 0 <= k <= n - 1:
             raise ValueError(f"neighbours must be an int in [0, n_followers - 1 = {n - 1}], "
                              f"got {core._short(k)}")
-        self.neighbours = int(k)
-        self.collision_radius = _positive(collision_radius, "collision_radius", "m")
-        self.separation_radius = _positive(separation_radius, "separation_radius", "m")
-        self.separation_weight = _positive(separation_weight, "separation_weight", "", zero=True)
-        self.neighbour_scale = _positive(neighbour_scale, "neighbour_scale", "m")
+        self.coupling = Coupling(
+            int(k), _positive(collision_radius, "collision_radius", "m"),
+            _positive(separation_radius, "separation_radius", "m"),
+            _positive(separation_weight, "separation_weight", "", zero=True),
+            _positive(neighbour_scale, "neighbour_scale", "m"))
+        self.neighbours, self.collision_radius, self.separation_radius = self.coupling[:3]
+        self.separation_weight, self.neighbour_scale = self.coupling[3:]
         F.check_separated(geom.start, self.collision_radius, "formation start")
         F.check_separated(geom.target, self.collision_radius, "formation target")
         self.adapter_spec = spec = AdapterSpec(self.config)
         self._p = spec.core_params
+        self._batch = MultiBatch(spec, geom, self.coupling)
         self.possible_agents = [f"follower_{i}" for i in range(n)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
@@ -64,9 +65,7 @@ class FormationMultiEnv(ParallelEnv):
         self._act_spaces = {a: spaces.Box(-1.0, 1.0, (6,), dtype=np.float32)
                             for a in self.possible_agents}
         self._obs_spaces = {a: self._obs_space for a in self.possible_agents}
-        self._limit = spec.max_episode_steps
-        self._state: core.State | None = None
-        self._steps = 0
+        self._started = False
 
     # --- spaces ------------------------------------------------------------------------------
     def observation_space(self, agent):
@@ -87,9 +86,9 @@ class FormationMultiEnv(ParallelEnv):
     def plant(self) -> Plant:
         """The followers' physical model and state, one row per follower in
         ``possible_agents`` order (:class:`~formation_env.envs.spec.Plant`)."""
-        if self._state is None:
+        if not self._started:
             raise RuntimeError("call reset() before using the environment's state")
-        return self.adapter_spec.plant(self._state)
+        return self.adapter_spec.plant(self._batch.state)
 
     # --- PettingZoo API ----------------------------------------------------------------------
     def reset(self, seed=None, options=None):
@@ -102,43 +101,23 @@ class FormationMultiEnv(ParallelEnv):
         if seed is not None or rng is None:
             rng, _ = generator(seed)
             self._rng = rng
-        st = F.start_state(rng, self._p, self.geometry)
-        res = core.evaluate_initial(st, self._p)
-        self._state, self._steps = res.state, 0
+        out = self._batch.reset([0], [rng])
+        self._started = True
         self.agents = list(self.possible_agents)
-        d = self._distances(res.state)
-        sep = F.separation_term(d, self.separation_radius, self.separation_weight)[0]
-        obs = self._observations(res, d)
-        infos = self._infos(res, d, sep, np.zeros(len(self.agents), dtype=bool), False)
-        return obs, infos
+        return self._observations(out), self._infos(out)
 
     def step(self, actions):
         if not self.agents:
             raise RuntimeError("the episode has ended (or reset() was not called): call reset()")
-        a = self._check_actions(actions)
-        res = core.step(self._state, a, self._p)
-        self._state = res.state
-        self._steps += 1
-        d = self._distances(res.state)
-        sep = F.separation_term(d, self.separation_radius, self.separation_weight)[0]
-        reward = res.reward + sep
-        hit = (d[0] <= self.collision_radius).any(-1)  # (n,) in a follower collision
-        collided = bool(hit.any())
-        fresh = hit & ~res.terminated
-        reward[fresh] += F.terminal_penalty(reward[fresh], self._p.coef)
-        terminated = res.terminated | hit
-        ended = bool(terminated.any())
-        truncated = ((~terminated & ended) if ended
-                     else self.adapter_spec.truncated(np.full(len(reward), self._steps)))
-        obs = self._observations(res, d)
-        infos = self._infos(res, d, sep, hit, collided)
+        out = self._batch.step(self._check_actions(actions))
         agents = self.possible_agents
-        out = (obs, {a: float(reward[i]) for i, a in enumerate(agents)},
-               {a: bool(terminated[i]) for i, a in enumerate(agents)},
-               {a: bool(truncated[i]) for i, a in enumerate(agents)}, infos)
-        if ended or truncated.any():
+        result = (self._observations(out),
+                  {a: float(out.reward[i]) for i, a in enumerate(agents)},
+                  {a: bool(out.terminated[i]) for i, a in enumerate(agents)},
+                  {a: bool(out.truncated[i]) for i, a in enumerate(agents)}, self._infos(out))
+        if out.ended[0]:
             self.agents = []
-        return out
+        return result
 
     def close(self):
         """Nothing to release."""
@@ -170,28 +149,11 @@ class FormationMultiEnv(ParallelEnv):
             a[self._index[agent]] = row[0]
         return a
 
-    def _distances(self, state: core.State) -> np.ndarray:
-        return F.pair_distances(state.x[None, :, core.L.P])
+    def _observations(self, out: MultiStep):
+        return {a: out.observation[i] for i, a in enumerate(self.possible_agents)}
 
-    def _observations(self, res: core.Step, d: np.ndarray):
-        clip = float(self._p.coef[core.K.O_CLIP])
-        nb = F.neighbour_features(res.state.x[None], d, self.neighbours, self.neighbour_scale,
-                                  float(self._p.coef[core.K.O_VEL]), clip)[0]
-        obs = np.concatenate([res.observation, nb], 1)
-        return {a: obs[i] for i, a in enumerate(self.possible_agents)}
-
-    def _infos(self, res, d, sep, hit, collided):
-        infos = self.adapter_spec.infos(res)
-        out = {}
-        for i, (agent, info) in enumerate(zip(self.possible_agents, infos)):
-            info["reward_separation"] = float(sep[i])
-            info["min_separation"] = float(d[0, i].min()) if d.shape[1] > 1 else float("inf")
-            info["follower_collision"] = collided
-            if hit[i]:
-                info["termination"] = "+".join(filter(None, (info["termination"],
-                                                             FOLLOWER_COLLISION)))
-            out[agent] = info
-        return out
+    def _infos(self, out: MultiStep):
+        return dict(zip(self.possible_agents, self._batch.infos(out)))
 
 
 def _positive(value, name, unit, zero=False):

@@ -46,8 +46,9 @@ def test_same_seed_same_trajectory_and_seed_matters():
 def test_observation_row_is_the_core_observation_plus_neighbours():
     env = parallel_env(formation="tetrahedron", neighbours=3)
     obs, _ = env.reset(seed=1)
-    st = env._state
-    own = core.observation(st, env.adapter_spec.core_params)
+    plant, params = env.plant, env.adapter_spec.core_params
+    st = core.from_physical(plant.state, params, np.c_[plant.target_p, plant.target_q])
+    own = core.observation(st, params)
     for i, agent in enumerate(env.possible_agents):
         o = obs[agent]
         assert o.shape == env.observation_space(agent).shape == (own.shape[1] + 18,)

@@ -1,0 +1,102 @@
+"""Uncoordinated PD+ per follower on FormationMulti6DOF (by default its crossing
+reconfiguration): collision rate and success over N episodes, and one episode's trajectories
+as a figure.
+
+Each follower runs agents.controllers.PDPlusController (default gains) on its own pose error,
+blind to the others. Success: every follower's single-env success (``info["is_success"]``)
+at the episode's end, with no collision. A collision: two followers within 2 m (the episode
+ends).
+
+    python benchmarks/multi_pd.py [--episodes 100] [--formation crossing] [--followers N]
+        [--figure PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from agents.controllers import PDPlusController
+from formation_env.dynamics import layout as L
+from formation_env.multi import parallel_env
+
+FIGURE = Path(__file__).resolve().parent.parent / "docs" / "figures" / "multi_crossing_pd.png"
+
+
+def run_episode(env, ctrl, seed):
+    """One episode: (outcome dict, positions (steps + 1, n, 3) [m])."""
+    _, info = env.reset(seed=seed)
+    path = [env.plant.state[:, L.P].copy()]
+    min_sep = min(i["min_separation"] for i in info.values())
+    while env.agents:
+        a = ctrl.action(env.plant).astype(np.float32)
+        info = env.step(dict(zip(env.possible_agents, a)))[4]
+        path.append(env.plant.state[:, L.P].copy())
+        min_sep = min(min_sep, *(i["min_separation"] for i in info.values()))
+    collided = any(i["follower_collision"] for i in info.values())
+    success = not collided and all(i["is_success"] for i in info.values())
+    causes = sorted({i["termination"] for i in info.values() if i["termination"]})
+    return ({"collision": collided, "success": success, "steps": len(path) - 1,
+             "min_separation": min_sep, "causes": causes}, np.array(path))
+
+
+def plot(path, geom, outcome, out: Path):
+    """Along-track / cross-track view of one episode's follower paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 6))
+    for i in range(path.shape[1]):
+        line, = ax.plot(path[:, i, 1], path[:, i, 2], label=f"follower_{i}")
+        ax.plot(*geom.start[i, 1:], "o", color=line.get_color())
+        ax.plot(*geom.target[i, 1:], "x", color=line.get_color(), ms=10)
+    if outcome["collision"]:
+        ax.plot(*path[-1, :, 1:].mean(0), "r*", ms=16, label="collision")
+    ax.plot(0, 0, "ks", label="leader")
+    ax.set_xlabel("along-track y [m] (LVLH)")
+    ax.set_ylabel("cross-track z [m] (LVLH)")
+    ax.set_title(f"Uncoordinated PD+ on the {geom.name} reconfiguration\n"
+                 f"o start, x target; ended at step {outcome['steps']}"
+                 f" ({', '.join(outcome['causes']) or 'time limit'})")
+    ax.set_aspect("equal")
+    ax.legend(loc="best", fontsize=8)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--followers", type=int, default=None, help="default: the preset's")
+    ap.add_argument("--formation", default="crossing", help="triangle, tetrahedron, crossing")
+    ap.add_argument("--seed", type=int, default=0, help="episode i is reset with seed + i")
+    ap.add_argument("--figure", type=Path, default=FIGURE)
+    args = ap.parse_args(argv)
+    env = parallel_env(formation=args.formation, n_followers=args.followers)
+    ctrl = PDPlusController(env)
+    rows = []
+    for i in range(args.episodes):
+        outcome, path = run_episode(env, ctrl, args.seed + i)
+        rows.append(outcome)
+        if i == 0:
+            plot(path, env.geometry, outcome, args.figure)
+    n = len(rows)
+    col = sum(r["collision"] for r in rows)
+    ok = sum(r["success"] for r in rows)
+    sep = np.array([r["min_separation"] for r in rows])
+    print(f"{args.formation} reconfiguration, {env.max_num_agents} followers, uncoordinated PD+, "
+          f"{n} episodes (seeds {args.seed}..{args.seed + n - 1})")
+    print("| controller | success (all followers) | collision rate | min separation [m] |")
+    print("|---|---|---|---|")
+    print(f"| PD+ per follower, no coordination | {ok}/{n} = {ok / n:.0%} | {col}/{n} = "
+          f"{col / n:.0%} | median {np.median(sep):.2f}, max {sep.max():.2f} |")
+    print(f"figure: {args.figure}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,131 @@
+"""m formations of n followers as one core batch (rows g * n + i): the stepping logic shared by
+the PettingZoo env (m = 1) and the SB3 VecEnv (one row per follower, parameter sharing).
+
+The rules (per formation g, independent of the others): the observation, reward and episode
+end of :func:`formation_env.multi.parallel_env`'s docstring.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from formation_env import core
+from formation_env.dynamics import layout as L
+from formation_env.envs.spec import AdapterSpec
+from formation_env.multi import formation as F
+
+#: The termination cause of the followers in a collision with each other.
+FOLLOWER_COLLISION = "follower_collision"
+
+
+class Coupling(NamedTuple):
+    """The coupling settings (see :func:`formation_env.multi.parallel_env`): k, and the
+    collision radius [m], separation radius [m], separation weight and neighbour scale [m]."""
+
+    neighbours: int
+    collision_radius: float
+    separation_radius: float
+    separation_weight: float
+    neighbour_scale: float
+
+
+class MultiStep(NamedTuple):
+    """One step (or reset) of m formations, rows g * n + i.
+
+    Attributes:
+        res: the core's :class:`~formation_env.core.Step` of the rows.
+        observation: (m n, obs_dim + 6 k) float32.
+        reward: (m n,) float64 (core reward + separation term + collision penalty).
+        terminated, truncated: (m n,) bool; ended: (m,) bool, the formations whose episode
+            ended (every row of one is terminated or truncated).
+        separation: (m n,) the separation term; min_separation: (m n,) [m] (inf for n = 1).
+        hit: (m n,) bool, in a follower collision; collided: (m,) bool.
+    """
+
+    res: core.Step
+    observation: np.ndarray
+    reward: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    ended: np.ndarray
+    separation: np.ndarray
+    min_separation: np.ndarray
+    hit: np.ndarray
+    collided: np.ndarray
+
+
+class MultiBatch:
+    """The state and rules of m formations of ``geom`` (see the module docstring)."""
+
+    def __init__(self, spec: AdapterSpec, geom: F.Geometry, coupling: Coupling, m: int = 1):
+        self.spec, self.geom, self.coupling, self.m = spec, geom, coupling, m
+        self.n = geom.n
+        self.params = spec.core_params
+        self.state: core.State | None = None
+        self.steps = np.zeros(m, dtype=np.int64)
+
+    def reset(self, groups, rngs) -> MultiStep:
+        """Start formations ``groups`` (indices) anew, formation groups[j] drawn from rngs[j];
+        returns their rows' :class:`MultiStep` (rows in group order)."""
+        starts = [F.start_state(g, self.params, self.geom) for g in rngs]
+        st = core.State(*(np.concatenate(parts) for parts in zip(*starts)))
+        res = core.evaluate_initial(st, self.params)
+        groups = np.asarray(groups, dtype=np.int64)
+        if self.state is None or len(groups) == self.m:
+            assert np.array_equal(groups, np.arange(self.m)), "a full reset starts all in order"
+            self.state = res.state
+        else:
+            rows = (groups[:, None] * self.n + np.arange(self.n)).ravel()
+            for name, new in zip(core.State._fields, res.state):
+                getattr(self.state, name)[rows] = new
+        self.steps[groups] = 0
+        zeros = np.zeros(len(groups) * self.n, dtype=np.bool_)
+        return self._evaluate(res, res.reward, zeros, zeros, np.zeros(len(groups), np.bool_))
+
+    def step(self, actions: np.ndarray) -> MultiStep:
+        """One step of every formation; ``actions`` (m n, 6) checked and finite."""
+        res = core.step(self.state, actions, self.params)
+        self.state = core.State(res.state.x, res.state.target, res.state.held,
+                                res.state.delta_v)
+        self.steps += 1
+        return self._evaluate(res, res.reward, None, None, None)
+
+    def _evaluate(self, res, core_reward, terminated, truncated, ended) -> MultiStep:
+        c, m, n = self.coupling, len(res.reward) // self.n, self.n
+        x = res.state.x.reshape(m, n, L.STATE_SIZE)
+        d = F.pair_distances(x[..., L.P])
+        sep = F.separation_term(d, c.separation_radius, c.separation_weight).ravel()
+        nb = F.neighbour_features(x, d, c.neighbours, c.neighbour_scale,
+                                  float(self.params.coef[core.K.O_VEL]),
+                                  float(self.params.coef[core.K.O_CLIP])).reshape(m * n, -1)
+        obs = np.concatenate([res.observation, nb], 1)
+        min_sep = d.min(-1).ravel() if n > 1 else np.full(m * n, np.inf)
+        hit = (d <= c.collision_radius).any(-1).ravel()
+        reward = core_reward + sep
+        if terminated is None:  # a step: collisions, the penalty and the episode ends
+            fresh = hit & ~res.terminated
+            reward[fresh] += F.terminal_penalty(reward[fresh], self.params.coef)
+            terminated = res.terminated | hit
+            ended = terminated.reshape(m, n).any(-1)
+            limit = self.spec.truncated(self.steps)
+            ended_rows = np.repeat(ended, n)
+            truncated = np.where(ended_rows, ~terminated, np.repeat(limit, n))
+            ended = ended | limit
+        return MultiStep(res, obs, reward, terminated, truncated, ended, sep, min_sep, hit,
+                         hit.reshape(m, n).any(-1))
+
+    def infos(self, out: MultiStep) -> list[dict]:
+        """One info dict per row: the single env's keys plus ``reward_separation``,
+        ``min_separation`` [m] and ``follower_collision``."""
+        infos = self.spec.infos(out.res)
+        collided = np.repeat(out.collided, self.n).tolist()
+        for i, info in enumerate(infos):
+            info["reward_separation"] = float(out.separation[i])
+            info["min_separation"] = float(out.min_separation[i])
+            info["follower_collision"] = collided[i]
+            if out.hit[i]:
+                info["termination"] = "+".join(filter(None, (info["termination"],
+                                                             FOLLOWER_COLLISION)))
+        return infos
