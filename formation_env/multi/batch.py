@@ -10,10 +10,12 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from gymnasium import spaces
 
 from formation_env import core
+from formation_env.config import make_config
 from formation_env.dynamics import layout as L
-from formation_env.envs.spec import AdapterSpec
+from formation_env.envs.spec import TASK_LIMIT, AdapterSpec
 from formation_env.multi import formation as F
 
 #: The termination cause of the followers in a collision with each other.
@@ -57,12 +59,18 @@ class MultiStep(NamedTuple):
 
 
 class MultiBatch:
-    """The state and rules of m formations of ``geom`` (see the module docstring)."""
+    """The state and rules of m formations of ``geom`` (see the module docstring); built by
+    :func:`make_batch`. ``observation_space``: one follower's."""
 
     def __init__(self, spec: AdapterSpec, geom: F.Geometry, coupling: Coupling, m: int = 1):
         self.spec, self.geom, self.coupling, self.m = spec, geom, coupling, m
         self.n = geom.n
-        self.params = spec.core_params
+        self.params = p = spec.core_params
+        extra = np.full(coupling.neighbours * F.NEIGHBOUR_FEATURES, p.coef[core.K.O_CLIP],
+                        dtype=np.float32)
+        low, high = spec.observation_space.low, spec.observation_space.high
+        self.observation_space = spaces.Box(np.concatenate([low, -extra]),
+                                            np.concatenate([high, extra]), dtype=np.float32)
         self.state: core.State | None = None
         self.steps = np.zeros(m, dtype=np.int64)
 
@@ -129,3 +137,37 @@ class MultiBatch:
                 info["termination"] = "+".join(filter(None, (info["termination"],
                                                              FOLLOWER_COLLISION)))
         return infos
+
+
+def make_batch(m: int = 1, scenario="default", formation="triangle", n_followers=None,
+               neighbours=None, collision_radius=2.0, separation_radius=10.0,
+               separation_weight=1.0, neighbour_scale=10.0,
+               max_episode_steps=TASK_LIMIT, **overrides) -> MultiBatch:
+    """A :class:`MultiBatch` of m formations from :func:`formation_env.multi.parallel_env`'s
+    arguments, each checked (ValueError / TypeError naming it and its allowed range)."""
+    config = make_config(scenario, **overrides)
+    if config.task.randomize_target:
+        raise ValueError("task.randomize_target must be False: the formation sets the targets")
+    geom = F.make_geometry(formation, n_followers)
+    n = geom.n
+    k = min(2, n - 1) if neighbours is None else neighbours
+    if not core._is_int(k) or not 0 <= k <= n - 1:
+        raise ValueError(f"neighbours must be an int in [0, n_followers - 1 = {n - 1}], "
+                         f"got {core._short(k)}")
+    coupling = Coupling(
+        int(k), _positive(collision_radius, "collision_radius", "m"),
+        _positive(separation_radius, "separation_radius", "m"),
+        _positive(separation_weight, "separation_weight", "", zero=True),
+        _positive(neighbour_scale, "neighbour_scale", "m"))
+    F.check_separated(geom.start, coupling.collision_radius, "formation start")
+    F.check_separated(geom.target, coupling.collision_radius, "formation target")
+    return MultiBatch(AdapterSpec(config, max_episode_steps), geom, coupling, m)
+
+
+def _positive(value, name, unit, zero=False) -> float:
+    ok = isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
+    if not ok or not np.isfinite(value) or value < 0 or (value == 0 and not zero):
+        bound = ">= 0" if zero else "> 0"
+        raise ValueError(f"{name} must be a finite number {bound}{' ' + unit if unit else ''}, "
+                         f"got {core._short(value)}")
+    return float(value)

@@ -14,10 +14,8 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from formation_env import core
-from formation_env.config import make_config
-from formation_env.envs.spec import AdapterSpec, Plant, generator
-from formation_env.multi import formation as F
-from formation_env.multi.batch import Coupling, MultiBatch, MultiStep
+from formation_env.envs.spec import Plant, generator
+from formation_env.multi.batch import MultiStep, make_batch
 
 
 class FormationMultiEnv(ParallelEnv):
@@ -26,45 +24,22 @@ class FormationMultiEnv(ParallelEnv):
 
     metadata: ClassVar[dict[str, Any]] = {"name": "formation_multi_6dof_v0", "render_modes": []}
 
-    def __init__(self, scenario="default", formation="triangle", n_followers=None,
-                 neighbours=None, collision_radius=2.0, separation_radius=10.0,
-                 separation_weight=1.0, neighbour_scale=10.0, render_mode=None, **overrides):
+    def __init__(self, render_mode=None, **kwargs):
         if render_mode is not None:
             raise ValueError(f"render_mode must be None (no rendering), got {render_mode!r}")
         self.render_mode = None
-        self.config = make_config(scenario, **overrides)
-        if self.config.task.randomize_target:
-            raise ValueError("task.randomize_target must be False: the formation sets the "
-                             "targets")
-        self.geometry = geom = F.make_geometry(formation, n_followers)
-        n = geom.n
-        k = min(2, n - 1) if neighbours is None else neighbours
-        if not core._is_int(k) or not 0 <= k <= n - 1:
-            raise ValueError(f"neighbours must be an int in [0, n_followers - 1 = {n - 1}], "
-                             f"got {core._short(k)}")
-        self.coupling = Coupling(
-            int(k), _positive(collision_radius, "collision_radius", "m"),
-            _positive(separation_radius, "separation_radius", "m"),
-            _positive(separation_weight, "separation_weight", "", zero=True),
-            _positive(neighbour_scale, "neighbour_scale", "m"))
-        self.neighbours, self.collision_radius, self.separation_radius = self.coupling[:3]
-        self.separation_weight, self.neighbour_scale = self.coupling[3:]
-        F.check_separated(geom.start, self.collision_radius, "formation start")
-        F.check_separated(geom.target, self.collision_radius, "formation target")
-        self.adapter_spec = spec = AdapterSpec(self.config)
-        self._p = spec.core_params
-        self._batch = MultiBatch(spec, geom, self.coupling)
+        self._batch = batch = make_batch(1, **kwargs)
+        self.config, self.adapter_spec, self.geometry = batch.spec.config, batch.spec, batch.geom
+        self.coupling = c = batch.coupling
+        self.neighbours, self.collision_radius, self.separation_radius = c[:3]
+        self.separation_weight, self.neighbour_scale = c[3:]
+        n = batch.n
         self.possible_agents = [f"follower_{i}" for i in range(n)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
-        clip = float(self._p.coef[core.K.O_CLIP])
-        low, high = spec.observation_space.low, spec.observation_space.high
-        extra = np.full(self.neighbours * F.NEIGHBOUR_FEATURES, clip, dtype=np.float32)
-        self._obs_space = spaces.Box(np.concatenate([low, -extra]),
-                                     np.concatenate([high, extra]), dtype=np.float32)
+        self._obs_spaces = {a: batch.observation_space for a in self.possible_agents}
         self._act_spaces = {a: spaces.Box(-1.0, 1.0, (6,), dtype=np.float32)
                             for a in self.possible_agents}
-        self._obs_spaces = {a: self._obs_space for a in self.possible_agents}
         self._started = False
 
     # --- spaces ------------------------------------------------------------------------------
@@ -154,12 +129,3 @@ class FormationMultiEnv(ParallelEnv):
 
     def _infos(self, out: MultiStep):
         return dict(zip(self.possible_agents, self._batch.infos(out)))
-
-
-def _positive(value, name, unit, zero=False):
-    ok = isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
-    if not ok or not np.isfinite(value) or value < 0 or (value == 0 and not zero):
-        bound = ">= 0" if zero else "> 0"
-        raise ValueError(f"{name} must be a finite number {bound}{' ' + unit if unit else ''}, "
-                         f"got {core._short(value)}")
-    return float(value)

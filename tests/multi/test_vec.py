@@ -1,0 +1,76 @@
+"""FormationMultiVecEnv: one SB3 row per follower, equal to the ParallelEnv's agents."""
+
+import numpy as np
+import pytest
+
+from formation_env.dynamics import layout as L
+from formation_env.multi.vec import FormationMultiVecEnv
+
+STEPS = 40
+
+
+def test_rows_equal_the_parallel_env_bit_for_bit():
+    pytest.importorskip("pettingzoo")
+    from formation_env.multi import parallel_env
+
+    venv = FormationMultiVecEnv(2, seed=7, formation="crossing")
+    obs = venv.reset()
+    rng = np.random.default_rng(0)
+    acts = rng.uniform(-1, 1, (STEPS, venv.num_envs, 6)).astype(np.float32)
+    vec_obs, vec_rew = [obs], []
+    for t in range(STEPS):
+        obs, rew, _, _ = venv.step(acts[t])
+        vec_obs.append(obs)
+        vec_rew.append(rew)
+    for g in range(2):
+        env = parallel_env(formation="crossing")
+        o, _ = env.reset(seed=7 + g)
+        rows = slice(3 * g, 3 * g + 3)
+        np.testing.assert_array_equal(np.stack(list(o.values())), vec_obs[0][rows])
+        for t in range(STEPS):
+            o, r, _, _, _ = env.step(dict(zip(env.possible_agents, acts[t, rows])))
+            np.testing.assert_array_equal(np.stack(list(o.values())), vec_obs[t + 1][rows])
+            np.testing.assert_array_equal(np.float32(list(r.values())), vec_rew[t][rows])
+
+
+def test_auto_reset_of_an_ended_formation_only():
+    venv = FormationMultiVecEnv(2, seed=0, task={"max_episode_steps": 5})
+    venv.reset()
+    for _ in range(4):
+        _, _, done, _ = venv.step(np.zeros((6, 6), np.float32))
+        assert not done.any()
+    obs, _, done, infos = venv.step(np.zeros((6, 6), np.float32))
+    assert done.all()
+    for i, info in enumerate(infos):
+        assert info["TimeLimit.truncated"] and info["episode"]["l"] == 5
+        assert info["terminal_observation"].shape == obs[i].shape
+        assert not np.array_equal(info["terminal_observation"], obs[i])
+
+
+def test_collision_ends_the_formation_and_resets_it():
+    geom = {"start": [[0, -10, 0], [0, -16, 0]], "target": [[0, -10, 0], [0, -16, 0]]}
+    venv = FormationMultiVecEnv(1, seed=0, formation=geom)
+    venv.reset()
+    for _ in range(500):
+        p = venv.plant.state[:, L.P]
+        u = np.zeros((2, 6), np.float32)
+        u[:, 1] = np.sign(p[::-1, 1] - p[:, 1])
+        _, rew, done, infos = venv.step(u)
+        if done.any():
+            break
+    assert done.all() and all(i["follower_collision"] for i in infos)
+    assert not any(i["TimeLimit.truncated"] for i in infos) and (rew < -100).all()
+    assert venv.plant.state[:, L.P][:, 1] == pytest.approx([-10, -16], abs=1.5)  # reset
+
+
+def test_bad_input():
+    with pytest.raises(ValueError, match="num_formations must be an int >= 1"):
+        FormationMultiVecEnv(0)
+    venv = FormationMultiVecEnv(1, seed=0)
+    venv.reset()
+    with pytest.raises(ValueError, match="action must have shape \\(3, 6\\)"):
+        venv.step(np.zeros((2, 6)))
+    bad = np.zeros((3, 6))
+    bad[1, 2] = np.nan
+    with pytest.raises(ValueError, match="action rows \\[1\\] contain NaN"):
+        venv.step(bad)
