@@ -74,3 +74,12 @@ def test_bad_input():
     bad[1, 2] = np.nan
     with pytest.raises(ValueError, match="action rows \\[1\\] contain NaN"):
         venv.step(bad)
+
+
+def test_training_make_function():
+    from agents.multi import is_multi, make_multi_venv
+
+    assert is_multi("FormationMulti6DOF-v0") and is_multi("formation_env:FormationMulti6DOF-v0")
+    assert not is_multi("Formation6DOF-v0")
+    venv = make_multi_venv(2, 3, {"formation": "tetrahedron"})
+    assert venv.num_envs == 8 and venv.reset().shape == (8, venv.observation_space.shape[0])
