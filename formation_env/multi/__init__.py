@@ -1,8 +1,11 @@
 """FormationMulti6DOF: one leader, n followers (default 3) on the 6-DOF model, as a PettingZoo
 ``ParallelEnv`` (``pip install "formation-env[multi]"``).
 
-:mod:`formation_env.multi.formation` (numpy only) holds the geometries and the coupling terms;
-:mod:`formation_env.multi.parallel` the PettingZoo env, imported by :func:`parallel_env`.
+:mod:`formation_env.multi.formation` (numpy only) holds the geometries and the coupling terms,
+:mod:`formation_env.multi.batch` the stepping rules of m formations in one core batch,
+:mod:`formation_env.multi.parallel` the PettingZoo env (imported by :func:`parallel_env`) and
+:mod:`formation_env.multi.vec` an SB3 VecEnv with one row per follower (parameter-shared
+training; no PettingZoo needed). The uncoordinated PD+ baseline: benchmarks/multi_pd.py.
 """
 
 from __future__ import annotations

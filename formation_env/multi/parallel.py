@@ -41,6 +41,7 @@ class FormationMultiEnv(ParallelEnv):
         self._act_spaces = {a: spaces.Box(-1.0, 1.0, (6,), dtype=np.float32)
                             for a in self.possible_agents}
         self._started = False
+        self._rng: np.random.Generator | None = None
 
     # --- spaces ------------------------------------------------------------------------------
     def observation_space(self, agent):
@@ -72,16 +73,17 @@ class FormationMultiEnv(ParallelEnv):
         seed = core.check_seed(seed)
         if options is not None and not isinstance(options, Mapping):
             raise TypeError(f"options must be a dict or None, got {type(options).__name__}")
-        rng = getattr(self, "_rng", None)
-        if seed is not None or rng is None:
-            rng, _ = generator(seed)
-            self._rng = rng
-        out = self._batch.reset([0], [rng])
+        if seed is not None or self._rng is None:
+            self._rng = generator(seed)[0]
+        out = self._batch.reset([0], [self._rng])
         self._started = True
         self.agents = list(self.possible_agents)
         return self._observations(out), self._infos(out)
 
     def step(self, actions):
+        """One step of every follower: ``actions`` a dict {agent: action (6,)} with exactly the
+        live agents' keys; returns PettingZoo's (observations, rewards, terminations,
+        truncations, infos), after which ``agents`` is empty when the episode ended."""
         if not self.agents:
             raise RuntimeError("the episode has ended (or reset() was not called): call reset()")
         out = self._batch.step(self._check_actions(actions))
