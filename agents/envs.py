@@ -103,6 +103,15 @@ class EpisodeMonitor(VecMonitor):
         return obs, rewards, dones, new_infos
 
 
+#: The id of several followers (:mod:`agents.multi`; not a Gymnasium registration).
+MULTI_ENV_ID = "FormationMulti6DOF-v0"
+
+
+def is_multi(env_id: str) -> bool:
+    """Whether ``env_id`` names FormationMulti6DOF (with or without a ``module:`` prefix)."""
+    return env_id.split(":")[-1] == MULTI_ENV_ID
+
+
 def time_limit_in_task(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
     """``env_kwargs`` with an int ``max_episode_steps`` moved into ``task.max_episode_steps`` for
     Formation envs (other envs' kwargs as they are): the env's own time limit, which every
@@ -140,7 +149,13 @@ def make_raw_venv(
     seed: int | None = None,
     env_kwargs: dict[str, Any] | None = None,
 ) -> VecEnv:
-    """``n_envs`` copies of ``env_id`` as an SB3 VecEnv of kind ``vec_env``, seeded, unwrapped."""
+    """``n_envs`` copies of ``env_id`` as an SB3 VecEnv of kind ``vec_env``, seeded, unwrapped.
+    ``FormationMulti6DOF-v0``: ``n_envs`` formations, one VecEnv row per follower (parameter
+    sharing; :mod:`agents.multi`), whatever ``vec_env`` says."""
+    if is_multi(env_id):
+        from agents.multi import make_multi_venv
+
+        return make_multi_venv(n_envs, seed, env_kwargs)
     import_env_package(env_id)
     env_kwargs = time_limit_in_task(env_id, env_kwargs or {})
     kind = resolve_vec_env(vec_env, env_id)

@@ -12,15 +12,8 @@ from typing import Any
 
 from stable_baselines3.common.vec_env import VecEnv
 
+from agents.envs import MULTI_ENV_ID, is_multi  # noqa: F401  (re-exported)
 from formation_env.multi.vec import FormationMultiVecEnv
-
-#: The id a training script maps to :func:`make_multi_venv`.
-MULTI_ENV_ID = "FormationMulti6DOF-v0"
-
-
-def is_multi(env_id: str) -> bool:
-    """Whether ``env_id`` names FormationMulti6DOF (with or without a ``module:`` prefix)."""
-    return env_id.split(":")[-1] == MULTI_ENV_ID
 
 
 def make_multi_venv(n_envs: int = 1, seed: int | None = None,

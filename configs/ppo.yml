@@ -55,3 +55,29 @@ Formation6DOF-v0@fuel:
   policy_kwargs:
     log_std_init: -0.5
     net_arch: {pi: [64, 64], vf: [64, 64]}
+
+# Several followers (formation_env.multi; pip install -e ".[multi]" for the PettingZoo env, not
+# needed here): parameter-shared PPO over one SB3 row per follower, n_envs formations of 3.
+# The crossing reconfiguration, where uncoordinated PD+ collides in every episode. A first
+# recipe, the single env's block with the crossing geometry: not yet tuned or benchmarked.
+FormationMulti6DOF-v0:
+  <<: *default
+  n_timesteps: 3000000
+  env_kwargs:
+    formation: crossing
+    observation: {guidance_features: true}
+    reward: {guidance_max_speed: 0.2}
+  n_envs: 8                 # 8 formations x 3 followers = 24 rows
+  normalize: {norm_obs: true, norm_reward: true}
+  n_steps: 256
+  batch_size: 512
+  n_epochs: 10
+  gamma: 0.97
+  gae_lambda: 0.95
+  learning_rate: 3.0e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  max_grad_norm: 0.5
+  policy_kwargs:
+    log_std_init: -0.5
+    net_arch: {pi: [64, 64], vf: [64, 64]}

@@ -95,8 +95,7 @@ class MultiBatch:
     def step(self, actions: np.ndarray) -> MultiStep:
         """One step of every formation; ``actions`` (m n, 6) checked and finite."""
         res = core.step(self.state, actions, self.params)
-        self.state = core.State(res.state.x, res.state.target, res.state.held,
-                                res.state.delta_v)
+        self.state = res.state
         self.steps += 1
         return self._evaluate(res, res.reward, None, None, None)
 
