@@ -11,7 +11,8 @@ Prints, for the machine it runs on:
 2. env-steps/s of the vector env (``make_vec(..., vectorization_mode="vector_entry_point")``)
    at n = 1, 16, 256, 1024 beside CartPole-v1's hand-batched ``CartPoleVectorEnv`` (its vector
    entry point) and beside ``SyncVectorEnv`` of CartPole-v1 (n single envs in a loop), with
-   the ratios (target at n = 256: >= 2x CartPole's vector env), and the SB3 VecEnv adapter.
+   the ratios (target at n = 256: >= 2x CartPole's vector env), the SB3 VecEnv adapter, the
+   bare RK4 kernel and the compiled step (RK4 fused with the evaluation) the vector env calls.
 
 Each figure is the best of several interleaved repeats, which is robust to other load on the
 machine; the ratios compare runs made moments apart.
@@ -109,6 +110,29 @@ def kernel_runner(n, n_steps):
     return run
 
 
+def step_kernel_runner(n, n_steps):
+    """The compiled step the vector env calls (``core.advance``: action map, RK4 and evaluation
+    fused) on preallocated outputs: the kernel plus the evaluation, without any Python."""
+    from formation_env import core
+    from formation_env.config import make_config
+
+    p = core.make_params(make_config())
+    st = core.initial(np.random.default_rng(0), p, n)
+    P = np.ascontiguousarray(np.broadcast_to(p.model, (n, p.model.size)))
+    A = np.zeros((n, 6))
+    args = (st.x, A, p.action_scale, p.action_exponent, P, p.dt, p.substeps, st.target,
+            st.held, st.delta_v, p.coef, np.empty_like(st.x), *core._outputs(st.x, p.obs_dim)[1:])
+    core.advance(*args)
+
+    def run():
+        t0 = time.perf_counter()
+        for _ in range(n_steps):
+            core.advance(*args)
+        return n * n_steps / (time.perf_counter() - t0)
+
+    return run
+
+
 def best_of(runners, repeats):
     """Interleave the runners ``repeats`` times; the best throughput of each."""
     best = [0.0] * len(runners)
@@ -137,9 +161,10 @@ def main():
     print()
     print("vector envs (env-steps/s)")
     head = (f"  {'n':>5} {'Formation vec':>14} {'SB3 VecEnv':>12} {'kernel only':>12} "
-            f"{'CartPole vec':>13} {'CartPole sync':>14} {'vs vec':>7} {'vs sync':>8}")
+            f"{'step kernel':>12} {'CartPole vec':>13} {'CartPole sync':>14} {'vs vec':>7} "
+            f"{'vs sync':>8}")
     print(head)
-    overhead = {}
+    overhead, evaluation = {}, {}
     for n in (1, 16, 256, 1024):
         steps = max(20, min(2000, 40000 // n))
         sync_steps = max(5, steps // 8)
@@ -149,6 +174,7 @@ def main():
                           n, steps),
             sb3_runner(n, steps),
             kernel_runner(n, steps),
+            step_kernel_runner(n, steps),
             vector_runner(lambda k: gym.make_vec("CartPole-v1", num_envs=k,
                                                  vectorization_mode="vector_entry_point"),
                           n, steps),
@@ -156,17 +182,19 @@ def main():
                                                  vectorization_mode="sync"),
                           n, sync_steps),
         ]
-        vec, sb3, kern, cp_vec, cp_sync = best_of(runners, repeats)
-        overhead[n] = kern / vec - 1.0
-        print(f"  {n:>5} {vec:14,.0f} {sb3:12,.0f} {kern:12,.0f} {cp_vec:13,.0f} "
+        vec, sb3, kern, step_k, cp_vec, cp_sync = best_of(runners, repeats)
+        overhead[n], evaluation[n] = kern / vec - 1.0, kern / step_k - 1.0
+        print(f"  {n:>5} {vec:14,.0f} {sb3:12,.0f} {kern:12,.0f} {step_k:12,.0f} {cp_vec:13,.0f} "
               f"{cp_sync:14,.0f} {vec / cp_vec:6.2f}x {vec / cp_sync:7.2f}x")
     print("  (target at n = 256: Formation vec >= 2x CartPole's vector env; 'kernel only' is the "
-          "bare RK4 call, the ceiling of any adapter)")
+          "bare RK4 call, the ceiling of any adapter; 'step kernel' the compiled call the vector "
+          "env makes: action map, RK4 and evaluation)")
     print()
     print("issue 12 ratios (same run)")
     print(f"  single env step cost / Pendulum-v1 step cost = {pend / ours:.2f}x (target <= 1.0x)")
     print(f"  vector env over the bare kernel at n = 256: +{100 * overhead[256]:.1f} % "
-          f"(target <= 15 %)")
+          f"(target <= 15 %), of which the compiled evaluation +{100 * evaluation[256]:.1f} % "
+          f"and the adapter's Python +{100 * (overhead[256] - evaluation[256]):.1f} %")
 
 
 if __name__ == "__main__":

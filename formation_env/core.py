@@ -6,11 +6,14 @@ and :mod:`formation_env.envs.sb3` at batch size n) are thin layers over four fun
 * :func:`initial` ``(rng, params, n) -> State`` -- draw n start states (and targets);
 * :func:`step` ``(state, action, params) -> Step`` -- one control step of every env: clip and
   scale the action, RK4 with zero-order hold (the physics kernel), then observation, reward and
-  its terms, termination and success, all in one compiled pass;
+  its terms, termination and success, all in one compiled call (:func:`advance`, on all
+  threads for large batches); :func:`step_into` is the same step into reusable
+  :class:`StepBuffers` (the single env's hot path);
 * :func:`observation`, :func:`reward` ``-> (reward, terms)``, :func:`terminal` -- the same pass
   exposed piecewise, for analysis and tests.
 
-Nothing is mutated: every call returns new arrays. The episode clock, time limit and auto-reset
+Nothing is mutated: every call returns new arrays (except :func:`step_into`, which writes the
+buffers it is given). The episode clock, time limit and auto-reset
 belong to the adapters. Units are SI except where a name says ``_deg``.
 
 State (:class:`State`), batch n:
@@ -26,8 +29,9 @@ from collections.abc import Mapping
 from enum import IntEnum
 from typing import NamedTuple
 
+import numba
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from formation_env.config import EnvConfig
 from formation_env.dynamics import kernel
@@ -860,32 +864,127 @@ def _evaluate_one(X0, x, A, T, i, held0, dv0, c, first, o, r):
     return code, h >= c[K.HOLD_STEPS] and code == 0, h, dvi
 
 
+@njit(cache=True, inline="always")
+def _finish_row(X0, X, A, T, held0, dv0, c, first, obs, rec, ints, flags, dv, i):
+    """Evaluate env i (:func:`_evaluate_one`) into its columns of the outputs (``ints`` rows:
+    reason, held; ``flags`` rows: terminated, success)."""
+    code, ok, h, dvi = _evaluate_one(X0, X[i], A, T, i, held0[i], dv0[i], c, first, obs[i], rec[i])
+    ints[0, i] = code
+    ints[1, i] = h
+    flags[0, i] = code != 0
+    flags[1, i] = ok
+    dv[i] = dvi
+
+
 @njit(cache=True)
-def _evaluate(X0, X, A, T, held0, dv0, c, first, obs, rec, reason, success, held, dv):
+def _evaluate(X0, X, A, T, held0, dv0, c, first, obs, rec, ints, flags, dv):
     """Post-step evaluation of each env (in place on the fresh outputs).
 
     X0 (n, 26) the states before the step, X (n, 26) after it (a non-finite row is replaced by
     its X0 row); A (n, 6) the clipped action; T (n, 7) targets; held0, dv0 the previous counters;
     c the coefficient vector; ``first`` marks a reset (no termination reward, counters zeroed).
+    Outputs: obs (n, obs_dim), rec (n, RECORD_SIZE), ints (2, n) reason and held, flags (2, n)
+    terminated and success, dv (n,).
     """
     for i in range(X.shape[0]):
-        reason[i], success[i], held[i], dv[i] = _evaluate_one(
-            X0, X[i], A, T, i, held0[i], dv0[i], c, first, obs[i], rec[i])
+        _finish_row(X0, X, A, T, held0, dv0, c, first, obs, rec, ints, flags, dv, i)
+
+
+#: Work rows of one RK4 row (x, xt, k1, k2, k3, k4 of :func:`kernel._rk4_row`).
+_WORK_ROWS = 6
+
+
+@njit(cache=True)
+def _finish_rows(X0, X, A, T, held0, dv0, c, first, obs, rec, ints, flags, dv, lo, hi):
+    """:func:`_finish_row` of rows lo..hi-1. Not inlined where it is called in parallel: numba's
+    parallel array analysis trips on the evaluation's tuple code."""
+    for i in range(lo, hi):
+        _finish_row(X0, X, A, T, held0, dv0, c, first, obs, rec, ints, flags, dv, i)
+
+
+@njit(cache=True, inline="always")
+def _advance_rows(X0, U, P, h, substeps, A, T, held0, dv0, c, X, obs, rec, ints, flags, dv,
+                  lo, hi):
+    """RK4 then evaluation of rows lo..hi-1 (at most :data:`_CHUNK` rows: evaluated while
+    their states are still in cache)."""
+    w = np.empty((_WORK_ROWS, X0.shape[1]))
+    for i in range(lo, hi):
+        kernel._rk4_row(X0, U, P, i, h, substeps, X, w[0], w[1], w[2], w[3], w[4], w[5])
+    _finish_rows(X0, X, A, T, held0, dv0, c, False, obs, rec, ints, flags, dv, lo, hi)
+
+
+@njit(cache=True)
+def _advance_serial(X0, A_in, scale, k, P, dt, substeps, T, held0, dv0, c, X, A, obs, rec, ints,
+                    flags, dv):
+    """One control step of every env on the calling thread: the action map of ``A_in`` into A
+    (:func:`_prepare_action`), RK4 (:func:`kernel.rk4_batch`'s rows) and :func:`_evaluate`'s
+    rows, in one compiled call. Returns the count of non-finite action entries (> 0: nothing
+    stepped, the outputs are garbage)."""
+    n = X0.shape[0]
+    U = np.empty((n, 6))
+    bad = _prepare_action(A_in, scale, k, A, U)
+    if bad:
+        return bad
+    for ch in range((n + _CHUNK - 1) // _CHUNK):
+        _advance_rows(X0, U, P, dt / substeps, substeps, A, T, held0, dv0, c, X, obs, rec, ints,
+                      flags, dv, ch * _CHUNK, min(n, (ch + 1) * _CHUNK))
+    return 0
+
+
+@njit(cache=True, parallel=True)
+def _advance_parallel(X0, A_in, scale, k, P, dt, substeps, T, held0, dv0, c, X, A, obs, rec,
+                      ints, flags, dv):
+    """:func:`_advance_serial` with the rows in chunks over all threads (rows are independent:
+    the same results bit for bit)."""
+    n = X0.shape[0]
+    U = np.empty((n, 6))
+    bad = _prepare_action(A_in, scale, k, A, U)
+    if bad:
+        return bad
+    for ch in prange((n + _CHUNK - 1) // _CHUNK):
+        _advance_rows(X0, U, P, dt / substeps, substeps, A, T, held0, dv0, c, X, obs, rec, ints,
+                      flags, dv, ch * _CHUNK, min(n, (ch + 1) * _CHUNK))
+    return 0
+
+
+#: Rows per parallel chunk (each chunk allocates its work rows once).
+_CHUNK = 16
+
+
+def advance(X0, A_in, scale, k, P, dt, substeps, T, held0, dv0, c, X, A, obs, rec, ints, flags,
+            dv):
+    """The compiled step of :func:`step` (one call for all rows; see :func:`_advance_serial`):
+    batches of ``kernel.PARALLEL_MIN_ROWS`` rows or more run on all threads, as
+    :func:`kernel.rk4_batch` does."""
+    if X0.shape[0] < kernel.PARALLEL_MIN_ROWS or numba.config.NUMBA_NUM_THREADS < 2:
+        return _advance_serial(X0, A_in, scale, k, P, dt, substeps, T, held0, dv0, c, X, A, obs,
+                               rec, ints, flags, dv)
+    with kernel.PARALLEL_LOCK:
+        return _advance_parallel(X0, A_in, scale, k, P, dt, substeps, T, held0, dv0, c, X, A,
+                                 obs, rec, ints, flags, dv)
+
+
+def _outputs(x0, obs_dim):
+    """Fresh output arrays of a step of the n states x0: X, A, obs, rec, ints, flags, dv."""
+    n = x0.shape[0]
+    return (np.empty_like(x0), np.empty((n, 6)), np.empty((n, obs_dim), dtype=np.float32),
+            np.empty((n, RECORD_SIZE)), np.empty((2, n), dtype=np.int64),
+            np.empty((2, n), dtype=np.bool_), np.empty(n))
+
+
+def _result(target, x, clipped, obs, rec, ints, flags, dv) -> Step:
+    """The :class:`Step` of filled outputs (views of rec, ints and flags)."""
+    return Step(State(x, target, ints[1], dv), obs, rec[:, R_REWARD],
+                rec[:, R_TERMS0:R_TERMS0 + N_TERMS], flags[0], ints[0], flags[1], rec, clipped)
 
 
 def _run(x0, x, clipped, state: State, params: Params, first):
-    n = x.shape[0]
-    obs = np.empty((n, params.obs_dim), dtype=np.float32)
-    rec = np.empty((n, RECORD_SIZE))
-    reason = np.empty(n, dtype=np.int64)
-    success = np.empty(n, dtype=np.bool_)
-    held = np.empty(n, dtype=np.int64)
-    dv = np.empty(n)
+    """Evaluate the states x (n, 26) reached from x0 under the applied action ``clipped``
+    (``first``: a reset) into a :class:`Step`; x is written in place (non-finite rows)."""
+    _, _, obs, rec, ints, flags, dv = _outputs(x0, params.obs_dim)
     _evaluate(x0, x, clipped, state.target, state.held, state.delta_v, params.coef, first,
-              obs, rec, reason, success, held, dv)
-    new = State(x, state.target, held, dv)
-    return Step(new, obs, rec[:, R_REWARD], rec[:, R_TERMS0:R_TERMS0 + N_TERMS], reason != 0,
-                reason, success, rec, clipped)
+              obs, rec, ints, flags, dv)
+    return _result(state.target, x, clipped, obs, rec, ints, flags, dv)
 
 
 def check_action(action, n, *, single=False):
@@ -924,6 +1023,18 @@ def nonfinite_action_message(a) -> str:
     )
 
 
+def _model_rows(params: Params, x0):
+    """params.model as (1 or n, PARAM_SIZE) rows for the n states x0 (one row is shared by
+    every env: the kernel reads row 0), else ValueError."""
+    model = params.model
+    if model.ndim == 1:
+        return model[None, :]
+    n = x0.shape[0]
+    if model.shape[0] not in (1, n):
+        raise ValueError(f"params.model must have 1 or {n} rows, got {model.shape[0]}")
+    return model
+
+
 def step(state: State, action, params: Params) -> Step:
     """One control step of every env.
 
@@ -932,21 +1043,64 @@ def step(state: State, action, params: Params) -> Step:
     finite values outside [-1, 1] are clipped, a non-finite value is a ValueError.
     The force is in the axes of ``scenario.actuators.force_frame``, the torque in body axes.
     """
-    n = state.x.shape[0]
+    x0 = state.x
+    n = x0.shape[0]
     a = check_action(action, n)
-    clipped = np.empty((n, 6))
-    u = np.empty((n, 6))
-    bad = _prepare_action(a, params.action_scale, params.action_exponent, clipped, u)
-    if bad:
+    model = _model_rows(params, x0)
+    out = _outputs(x0, params.obs_dim)
+    if advance(x0, a, params.action_scale, params.action_exponent, model, params.dt,
+               params.substeps, state.target, state.held, state.delta_v, params.coef, *out):
         raise ValueError(nonfinite_action_message(a))
-    model = params.model
-    if model.ndim == 1:
-        model = model[None, :]  # one row shared by every env (the kernel reads row 0)
-    elif model.shape[0] not in (1, n):
-        raise ValueError(f"params.model must have 1 or {n} rows, got {model.shape[0]}")
-    x = np.empty_like(state.x)
-    kernel.rk4_batch(state.x, u, model, params.dt, params.substeps, x)
-    return _run(state.x, x, clipped, state, params, False)
+    return _result(state.target, *out)
+
+
+class StepBuffers:
+    """Reusable outputs of :func:`step_into` for n envs: a cheaper :func:`step` for an adapter
+    that owns its state and copies what it hands out.
+
+    The :class:`Step` objects are built once (views of the buffers); each :func:`step_into`
+    overwrites the buffers of the Step it returns, except the physical state, which alternates
+    between two buffers (the step reads one and writes the other). So a returned Step is valid
+    until the next :func:`step_into` with these buffers; its ``state`` until the one after.
+    A copy (pickle, deepcopy) gets fresh buffers (copied views would no longer share them).
+
+    Args:
+        n: batch size; obs_dim: observation length (``Params.obs_dim``).
+    """
+
+    def __init__(self, n: int, obs_dim: int):
+        self.shape = (n, obs_dim)
+        x = np.empty((2, n, L.STATE_SIZE))
+        self.x = (x[0], x[1])
+        self.out = _outputs(self.x[0], obs_dim)[1:]  # A, obs, rec, ints, flags, dv
+        self.steps = [_result(None, xb, *self.out) for xb in self.x]
+
+    def __reduce__(self):
+        return StepBuffers, self.shape
+
+
+#: Action dtypes the compiled step reads as they are (float32 converts to float64 exactly).
+_STEP_DTYPES = (np.dtype(np.float64), np.dtype(np.float32))
+
+
+def step_into(state: State, action, params: Params, buffers: StepBuffers) -> Step:
+    """:func:`step` into ``buffers`` (see :class:`StepBuffers`): the same results bit for bit,
+    without allocating. ``state`` may be the state of a Step of these buffers; ``action`` a
+    float32 or float64 (n, 6) array is read as it is (float32 values convert exactly), anything
+    else goes through :func:`check_action`."""
+    x0 = state.x
+    a = action
+    if not (type(a) is np.ndarray and a.dtype in _STEP_DTYPES and a.shape == (x0.shape[0], 6)):
+        a = check_action(a, x0.shape[0])
+    b = 1 if x0 is buffers.x[0] else 0
+    if advance(x0, a, params.action_scale, params.action_exponent, _model_rows(params, x0),
+               params.dt, params.substeps, state.target, state.held, state.delta_v, params.coef,
+               buffers.x[b], *buffers.out):
+        raise ValueError(nonfinite_action_message(a))
+    res = buffers.steps[b]
+    if res.state.target is not state.target:  # a new episode's targets: rebuilt once
+        res = buffers.steps[b] = res._replace(state=res.state._replace(target=state.target))
+    return res
 
 
 def evaluate_initial(state: State, params: Params) -> Step:

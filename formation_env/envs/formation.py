@@ -256,6 +256,7 @@ class Formation6DOFEnv(gym.Env):
         self._steps = 0
         self._state: core.State | None = None
         self._p1 = self._p._replace(model=np.ascontiguousarray(self._p.model[None, :]))
+        self._buffers = core.StepBuffers(1, self._p1.obs_dim)  # step outputs, reused (copied out)
         self._history: list | None = None
         self._renderer = None
         self._ended: str | None = None  # the termination cause once terminated, until reset
@@ -328,10 +329,10 @@ class Formation6DOFEnv(gym.Env):
         if self._state is None:
             raise RuntimeError("call reset() before step()")
         if type(action) is np.ndarray and action.shape == (6,) and action.dtype in _FLOAT_DTYPES:
-            action = action.astype(np.float64).reshape(1, 6)  # valid as it is: skip the checks
+            action = action.reshape(1, 6)  # valid as it is: skip the checks
         else:
             action = core.check_action(action, 1, single=True)
-        res = core.step(self._state, action, self._p1)
+        res = core.step_into(self._state, action, self._p1, self._buffers)
         self._state = res.state
         self._steps += 1
         truncated = self._steps >= self._limit
@@ -344,7 +345,7 @@ class Formation6DOFEnv(gym.Env):
             terminated = bool(res.terminated[0])
             if terminated:
                 self._ended = info["termination"]
-            return res.observation[0], float(res.reward[0]), terminated, truncated, info
+            return res.observation[0].copy(), float(res.reward[0]), terminated, truncated, info
         # stepped past termination without reset: as Gymnasium's classic-control envs do
         if not self._warned_after_end:
             gym.logger.warn(
@@ -357,7 +358,7 @@ class Formation6DOFEnv(gym.Env):
             info[key] = 0.0
         info["is_success"] = False
         info["termination"] = self._ended
-        return res.observation[0], 0.0, True, truncated, info
+        return res.observation[0].copy(), 0.0, True, truncated, info
 
     def _info(self, res: core.Step):
         return self.adapter_spec.infos(res)[0]

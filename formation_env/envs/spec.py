@@ -22,6 +22,7 @@ one and take from it, and from nowhere else:
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -51,6 +52,9 @@ _RECORD_KEYS = tuple(key for key, _ in _RECORD_INFO)
 _RECORD_COLS = np.array([col for _, col in _RECORD_INFO])
 if np.array_equal(_RECORD_COLS, np.arange(_RECORD_COLS[0], _RECORD_COLS[0] + len(_RECORD_COLS))):
     _RECORD_COLS = slice(int(_RECORD_COLS[0]), int(_RECORD_COLS[0]) + len(_RECORD_COLS))  # a view
+#: The info values of one record row given as a list.
+_pick_record = operator.itemgetter(
+    _RECORD_COLS if isinstance(_RECORD_COLS, slice) else tuple(_RECORD_COLS.tolist()))
 #: Every info key, in order: the reward terms (``reward_*``), ``position_error`` [m],
 #: ``velocity_error`` [m/s], ``attitude_error`` [deg], ``rate_error`` [deg/s],
 #: ``distance_to_leader`` [m], ``delta_v`` [m/s], ``is_success``, ``termination`` (the cause's
@@ -196,6 +200,11 @@ class AdapterSpec:
         ``state`` and ``target`` arrays are rows of fresh copies."""
         st = res.state
         dv, ok, why = st.delta_v, res.is_success, res.reason
+        if len(dv) == 1:  # the single env's hot path
+            values = [*_pick_record(res.record[0].tolist())]
+            values += (float(dv[0]), bool(ok[0]), _REASON_NAMES[why[0]], st.x[0].copy(),
+                       st.target[0].copy())
+            return [dict(zip(INFO_KEYS, values))]
         x, tg = st.x.copy(), st.target.copy()
         out = []
         for k, values in enumerate(res.record[:, _RECORD_COLS].tolist()):

@@ -71,3 +71,23 @@ print(status)
                          timeout=300, check=False)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "0", out.stderr
+
+
+def test_fused_step_in_parallel_equals_serial_bit_for_bit():
+    # core.advance (action map, RK4 and evaluation in one compiled call) on several threads
+    from formation_env import core
+    from formation_env.config import make_config
+
+    n = kernel.PARALLEL_MIN_ROWS + 37  # not a multiple of the chunk
+    p = core.make_params(make_config(task={"randomize_target": True}))
+    st = core.initial(np.random.default_rng(3), p, n)
+    A = np.random.default_rng(4).uniform(-1.5, 1.5, (n, 6))
+    results = []
+    for fn in (core._advance_serial, core._advance_parallel):
+        out = (np.empty_like(st.x), *core._outputs(st.x, p.obs_dim)[1:])
+        assert fn(st.x, A, p.action_scale, p.action_exponent, p.model[None, :], p.dt,
+                  p.substeps, st.target, st.held, st.delta_v, p.coef, *out) == 0
+        results.append(out)
+    for a, b in zip(*results):
+        assert np.array_equal(a, b)
+    assert not np.array_equal(results[0][0], st.x)

@@ -1,5 +1,7 @@
 """The functional core: purity, consistency of the piecewise functions, bounds, q ~ -q."""
 
+import pickle
+
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -93,3 +95,32 @@ def test_batched_start_rows_equal_single_draws():
             one = core.initial(np.random.default_rng(s), p, 1)
             for a, b in zip(batch, one):
                 np.testing.assert_array_equal(a[s], b[0])
+
+
+def test_step_into_equals_step_bit_for_bit():
+    # the buffered step (the single env's path) against the allocating one, over a trajectory
+    # that feeds each buffered state back in (the state alternates between two buffers)
+    n = 3
+    s0 = core.initial(np.random.default_rng(4), PARAMS_RT, n)
+    actions = np.random.default_rng(5).uniform(-1.2, 1.2, (12, n, 6))
+    buffers = core.StepBuffers(n, PARAMS_RT.obs_dim)
+    ref, buf = s0, s0
+    held_obs = []
+    for k, a in enumerate(actions):
+        if k % 2:  # float32 actions (read as they are): the float64 of the same values
+            a = a.astype(np.float32)
+        r = core.step(ref, a.astype(np.float64), PARAMS_RT)
+        b = core.step_into(buf, a, PARAMS_RT, buffers)
+        for f in ("observation", "reward", "terms", "terminated", "reason", "is_success",
+                  "record", "action"):
+            np.testing.assert_array_equal(getattr(b, f), getattr(r, f), err_msg=f)
+        for fb, fr in zip(b.state, r.state):
+            np.testing.assert_array_equal(fb, fr)
+        held_obs.append((b.observation.copy(), r.observation))
+        ref, buf = r.state, b.state
+    assert not np.array_equal(held_obs[0][0], held_obs[-1][0])
+    for copied, fresh in held_obs:  # copies taken out are never written again
+        np.testing.assert_array_equal(copied, fresh)
+    clone = pickle.loads(pickle.dumps(buffers))  # fresh buffers, the same results
+    np.testing.assert_array_equal(core.step_into(buf, actions[0], PARAMS_RT, clone).record,
+                                  core.step(ref, actions[0], PARAMS_RT).record)

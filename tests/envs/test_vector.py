@@ -8,6 +8,7 @@ from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from formation_env import core
 from formation_env.dynamics import kernel
 from formation_env.envs.sb3 import FormationSB3VecEnv
 from formation_env.envs.vector import Formation6DOFVectorEnv
@@ -92,16 +93,22 @@ def test_next_step_autoreset_semantics():
 
 
 def test_one_kernel_call_per_step(monkeypatch):
+    # one compiled call advances and evaluates every env (core.advance: action map, RK4 and
+    # evaluation fused; the bare RK4 kernel is not called separately)
     env = Formation6DOFVectorEnv(num_envs=64)
     env.reset(seed=0)
     calls = []
-    real = kernel.rk4_batch
+    real = core.advance
 
-    def counting(X, *args):
-        calls.append(X.shape[0])
-        return real(X, *args)
+    def counting(X0, *args):
+        calls.append(X0.shape[0])
+        return real(X0, *args)
 
-    monkeypatch.setattr(kernel, "rk4_batch", counting)
+    def no_bare_kernel(*args):
+        raise AssertionError("core.step called the bare RK4 kernel")
+
+    monkeypatch.setattr(core, "advance", counting)
+    monkeypatch.setattr(kernel, "rk4_batch", no_bare_kernel)
     for _ in range(3):
         env.step(env.action_space.sample())
     assert calls == [64, 64, 64]
