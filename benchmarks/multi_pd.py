@@ -9,6 +9,11 @@ ends).
 
     python benchmarks/multi_pd.py [--episodes 100] [--formation crossing] [--followers N]
         [--figure PATH]
+    python benchmarks/multi_pd.py --run logs/ppo/FormationMulti6DOF-v0_1 [--load best|final]
+
+With ``--run`` it flies a policy trained by ``train.py --env FormationMulti6DOF-v0`` (one
+shared policy, each follower acting on its own observation, deterministic actions, the run's
+VecNormalize statistics) on the same episodes, with the run's env settings, beside PD+.
 """
 
 from __future__ import annotations
@@ -25,14 +30,48 @@ from formation_env.multi import parallel_env
 FIGURE = Path(__file__).resolve().parent.parent / "docs" / "figures" / "multi_crossing_pd.png"
 
 
+class LearnedPolicy:
+    """A train.py run's shared policy over the followers' observations."""
+
+    def __init__(self, run_dir, which="best"):
+        from agents.evaluate import load_policy, read_run
+
+        self.env_kwargs = read_run(run_dir)[0].get("env_kwargs") or {}
+        self.vecnorm = None
+
+        def factory(vecnorm_path):
+            if vecnorm_path is not None:
+                import pickle
+
+                with open(vecnorm_path, "rb") as f:
+                    self.vecnorm = pickle.load(f)
+            return None
+
+        self.model, _, self.path = load_policy(run_dir, factory, which)
+
+    def action(self, plant, obs):
+        if self.vecnorm is not None:
+            obs = self.vecnorm.normalize_obs(obs)
+        return self.model.predict(obs, deterministic=True)[0]
+
+
+class _PD:
+    def __init__(self, env):
+        self.ctrl = PDPlusController(env)
+
+    def action(self, plant, obs):
+        return self.ctrl.action(plant)
+
+
 def run_episode(env, ctrl, seed):
     """One episode: (outcome dict, positions (steps + 1, n, 3) [m])."""
-    _, info = env.reset(seed=seed)
+    obs, info = env.reset(seed=seed)
     path = [env.plant.state[:, L.P].copy()]
     min_sep = min(i["min_separation"] for i in info.values())
     while env.agents:
-        a = ctrl.action(env.plant).astype(np.float32)
-        info = env.step(dict(zip(env.possible_agents, a)))[4]
+        o = np.stack([obs[a] for a in env.possible_agents])
+        a = np.asarray(ctrl.action(env.plant, o), dtype=np.float32)
+        obs, _, _, _, info = env.step(dict(zip(env.possible_agents, a)))
         path.append(env.plant.state[:, L.P].copy())
         min_sep = min(min_sep, *(i["min_separation"] for i in info.values()))
     collided = any(i["follower_collision"] for i in info.values())
@@ -42,7 +81,7 @@ def run_episode(env, ctrl, seed):
              "min_separation": min_sep, "causes": causes}, np.array(path))
 
 
-def plot(path, geom, outcome, out: Path):
+def plot(path, geom, outcome, out: Path, name="Uncoordinated PD+"):
     """Along-track / cross-track view of one episode's follower paths."""
     import matplotlib
 
@@ -59,7 +98,7 @@ def plot(path, geom, outcome, out: Path):
     ax.plot(0, 0, "ks", label="leader")
     ax.set_xlabel("along-track y [m] (LVLH)")
     ax.set_ylabel("cross-track z [m] (LVLH)")
-    ax.set_title(f"Uncoordinated PD+ on the {geom.name} reconfiguration\n"
+    ax.set_title(f"{name} on the {geom.name} reconfiguration\n"
                  f"o start, x target; ended at step {outcome['steps']}"
                  f" ({', '.join(outcome['causes']) or 'time limit'})")
     ax.set_aspect("equal")
@@ -75,27 +114,40 @@ def main(argv=None):
     ap.add_argument("--followers", type=int, default=None, help="default: the preset's")
     ap.add_argument("--formation", default="crossing", help="triangle, tetrahedron, crossing")
     ap.add_argument("--seed", type=int, default=0, help="episode i is reset with seed + i")
-    ap.add_argument("--figure", type=Path, default=FIGURE)
+    ap.add_argument("--figure", type=Path, default=FIGURE,
+                    help="the first episode's paths (with --run: only when given)")
+    ap.add_argument("--run", type=Path, default=None, help="a train.py run to fly instead")
+    ap.add_argument("--load", default="best", help="with --run: best, final or a step count")
     args = ap.parse_args(argv)
-    env = parallel_env(formation=args.formation, n_followers=args.followers)
-    ctrl = PDPlusController(env)
+    kwargs = {"formation": args.formation, "n_followers": args.followers}
+    if args.run is not None:
+        ctrl = LearnedPolicy(args.run, args.load)
+        kwargs = {**kwargs, **ctrl.env_kwargs}
+        if args.followers is None:
+            kwargs.pop("n_followers")
+        name = f"{ctrl.model.__class__.__name__} ({ctrl.path.name}, shared by the followers)"
+    env = parallel_env(**kwargs)
+    if args.run is None:
+        ctrl, name = _PD(env), "PD+ per follower, no coordination"
     rows = []
     for i in range(args.episodes):
         outcome, path = run_episode(env, ctrl, args.seed + i)
         rows.append(outcome)
-        if i == 0:
-            plot(path, env.geometry, outcome, args.figure)
+        if i == 0 and (args.run is None or args.figure != FIGURE):
+            plot(path, env.geometry, outcome, args.figure,
+                 "Uncoordinated PD+" if args.run is None else "Shared learned policy")
     n = len(rows)
     col = sum(r["collision"] for r in rows)
     ok = sum(r["success"] for r in rows)
     sep = np.array([r["min_separation"] for r in rows])
-    print(f"{args.formation} reconfiguration, {env.max_num_agents} followers, uncoordinated PD+, "
+    print(f"{env.geometry.name} reconfiguration, {env.max_num_agents} followers, {name}, "
           f"{n} episodes (seeds {args.seed}..{args.seed + n - 1})")
     print("| controller | success (all followers) | collision rate | min separation [m] |")
     print("|---|---|---|---|")
-    print(f"| PD+ per follower, no coordination | {ok}/{n} = {ok / n:.0%} | {col}/{n} = "
+    print(f"| {name} | {ok}/{n} = {ok / n:.0%} | {col}/{n} = "
           f"{col / n:.0%} | median {np.median(sep):.2f}, max {sep.max():.2f} |")
-    print(f"figure: {args.figure}")
+    if args.run is None or args.figure != FIGURE:
+        print(f"figure: {args.figure}")
 
 
 if __name__ == "__main__":
