@@ -55,7 +55,9 @@ class LearnedPolicy:
         return self.model.predict(obs, deterministic=True)[0]
 
 
-class _PD:
+class PDPolicy:
+    """Uncoordinated PD+ per follower (``action(plant, obs)``, the observation unused)."""
+
     def __init__(self, env):
         self.ctrl = PDPlusController(env)
 
@@ -64,7 +66,9 @@ class _PD:
 
 
 def run_episode(env, ctrl, seed):
-    """One episode: (outcome dict, positions (steps + 1, n, 3) [m])."""
+    """One episode of ``ctrl`` (``action(plant, observations (n, obs_dim))`` -> (n, 6):
+    :class:`PDPolicy` or :class:`LearnedPolicy`): (outcome dict, positions (steps + 1, n, 3)
+    [m])."""
     obs, info = env.reset(seed=seed)
     path = [env.plant.state[:, L.P].copy()]
     min_sep = min(i["min_separation"] for i in info.values())
@@ -128,7 +132,7 @@ def main(argv=None):
         name = f"{ctrl.model.__class__.__name__} ({ctrl.path.name}, shared by the followers)"
     env = parallel_env(**kwargs)
     if args.run is None:
-        ctrl, name = _PD(env), "PD+ per follower, no coordination"
+        ctrl, name = PDPolicy(env), "PD+ per follower, no coordination"
     rows = []
     for i in range(args.episodes):
         outcome, path = run_episode(env, ctrl, args.seed + i)

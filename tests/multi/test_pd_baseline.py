@@ -8,7 +8,6 @@ import pytest
 
 pytest.importorskip("pettingzoo")
 
-from agents.controllers import PDPlusController
 from formation_env.multi import parallel_env
 
 _SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "multi_pd.py"
@@ -20,7 +19,7 @@ plot, run_episode = multi_pd.plot, multi_pd.run_episode
 
 def test_pd_collides_on_the_crossing(tmp_path):
     env = parallel_env(formation="crossing")
-    outcome, path = run_episode(env, PDPlusController(env), 0)
+    outcome, path = run_episode(env, multi_pd.PDPolicy(env), 0)
     assert outcome["collision"] and not outcome["success"]
     assert outcome["min_separation"] <= env.collision_radius
     assert path.shape == (outcome["steps"] + 1, 3, 3)
@@ -30,6 +29,6 @@ def test_pd_collides_on_the_crossing(tmp_path):
 
 def test_pd_keeps_apart_on_the_triangle():
     env = parallel_env(formation="triangle", task={"max_episode_steps": 400})
-    outcome, _ = run_episode(env, PDPlusController(env), 0)
+    outcome, _ = run_episode(env, multi_pd.PDPolicy(env), 0)
     assert not outcome["collision"] and outcome["causes"] == []
     assert outcome["steps"] == 400 and outcome["min_separation"] > 10.0
