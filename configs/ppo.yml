@@ -59,8 +59,9 @@ Formation6DOF-v0@fuel:
 # Several followers (formation_env.multi; pip install -e ".[multi]" for the PettingZoo env, not
 # needed here): parameter-shared PPO over one SB3 row per follower, n_envs formations of 3.
 # The crossing reconfiguration, where uncoordinated PD+ collides in every episode. The single
-# env's block with the crossing geometry; seed 0 stopped solved at 1.5 M steps (222 s) and
-# flew 100 of 100 held-out episodes with no collision (docs/multi.md; one seed so far).
+# env's block with the crossing geometry. Seed 0 stopped solved at 1.5 M steps (222 s) and flew
+# 100 of 100 held-out episodes with no collision; seeds 1 and 2 reached the cap and 74 % / 37 %
+# (docs/multi.md): not yet reliable.
 FormationMulti6DOF-v0:
   <<: *default
   n_timesteps: 3000000
