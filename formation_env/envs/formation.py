@@ -273,11 +273,7 @@ class Formation6DOFEnv(gym.Env):
         self.render_mode = render_mode
         self.adapter_spec = spec = AdapterSpec(self.config)
         self._p = spec.core_params
-        self.model_params = spec.model_params
-        self.params = self._p.model
-        self.action_scale = spec.action_scale.copy()
-        self.action_exponent = spec.action_exponent
-        self.dt = spec.dt
+        vars(self).update(spec.model_attributes())
         self.observation_space = spec.observation_space
         self.action_space = spec.action_space
         self._limit = spec.max_episode_steps or math.inf  # the time limit [steps]

@@ -72,11 +72,7 @@ class FormationSB3VecEnv(VecEnv):
         self._batch = FormationBatch(spec, num_envs)
         self.render_mode = None
         super().__init__(self._batch.num_envs, spec.observation_space, spec.action_space)
-        self.action_scale = spec.action_scale
-        self.action_exponent = spec.action_exponent
-        self.dt = spec.dt
-        self.model_params = spec.model_params
-        self.params = spec.core_params.model
+        vars(self).update(spec.model_attributes())
         self.max_episode_steps = spec.max_episode_steps
         self.full_info = bool(full_info)
         if seed is not None:

@@ -237,6 +237,13 @@ class AdapterSpec:
             info[key], info["_" + key] = arr, mask.copy()
         return info
 
+    def model_attributes(self) -> dict[str, Any]:
+        """The model attributes every adapter exposes as its own (``model_params``, ``params``
+        the packed parameter vector, ``action_scale`` a copy, ``action_exponent``, ``dt``)."""
+        return {"model_params": self.model_params, "params": self.core_params.model,
+                "action_scale": self.action_scale.copy(),
+                "action_exponent": self.action_exponent, "dt": self.dt}
+
     # --- the plant ---------------------------------------------------------------------------
     def plant(self, state: core.State) -> Plant:
         """The :class:`Plant` of the envs in core state ``state`` (copies of its arrays)."""

@@ -82,11 +82,7 @@ class Formation6DOFVectorEnv(VectorEnv):
         self.single_action_space = spec.action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self.action_scale = spec.action_scale
-        self.action_exponent = spec.action_exponent
-        self.dt = spec.dt
-        self.model_params = spec.model_params
-        self.params = spec.core_params.model
+        vars(self).update(spec.model_attributes())
         self._info = spec.batched_info
         self._prev_done = np.zeros(self.num_envs, dtype=np.bool_)
         self._obs: np.ndarray | None = None
