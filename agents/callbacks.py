@@ -28,7 +28,7 @@ from stable_baselines3.common.callbacks import (
     EvalCallback,
 )
 
-from agents.envs import EPISODE_INFO_KEYS, find_vecnormalize
+from agents.envs import MULTI_EPISODE_INFO_KEYS, find_vecnormalize
 
 
 # --- signals ----------------------------------------------------------------------------------
@@ -276,9 +276,10 @@ class EpisodeInfoCallback(BaseCallback):
     """Log each finished training episode's reward terms and outcome to TensorBoard.
 
     ``episode/<reward_term>``: the term summed over the episode (every ``reward_*`` info key);
-    ``episode/<key>``: the final value of :data:`~agents.envs.EPISODE_INFO_KEYS` (success,
-    final errors, delta-v), averaged over the episodes between two log dumps. SB3 itself logs
-    ``rollout/success_rate`` and ``eval/success_rate`` from ``info["is_success"]``.
+    ``episode/<key>``: the final value of :data:`~agents.envs.MULTI_EPISODE_INFO_KEYS` an env
+    provides (success, final errors, delta-v; a formation's success and collision), averaged
+    over the episodes between two log dumps. SB3 itself logs ``rollout/success_rate`` and
+    ``eval/success_rate`` from ``info["is_success"]``.
     """
 
     def __init__(self, verbose: int = 0):
@@ -306,7 +307,7 @@ class EpisodeInfoCallback(BaseCallback):
             for key, total in zip(keys, self._sums[i].tolist()):
                 self.logger.record_mean(f"episode/{key}", total)
             info = infos[i]
-            for key in EPISODE_INFO_KEYS:
+            for key in MULTI_EPISODE_INFO_KEYS:  # those the env has
                 value = info.get(key)
                 if value is not None and np.ndim(value) == 0:
                     self.logger.record_mean(f"episode/{key}", float(value))
@@ -343,7 +344,8 @@ class SuccessEvalCallback(EvalCallback):
 
     Stopping rule: training ends when ``patience`` consecutive evaluations each reached a success
     rate of at least ``stop_success`` (``None`` disables it). ``stopped_by_success`` says whether
-    it fired. The rule reads the env's ``info["is_success"]``; an env without it never stops.
+    it fired. The rule reads the env's ``info[success_key]`` (default ``"is_success"``) at each
+    episode's end; an env without it never stops.
 
     Args:
         eval_env: the evaluation VecEnv (one episode per env and evaluation).
@@ -352,11 +354,14 @@ class SuccessEvalCallback(EvalCallback):
         patience: consecutive solved evaluations needed to stop, >= 1.
         save_fn: ``save_fn(model, path)`` writes a model (default ``model.save``); the trainer
             passes its crash-safe writer.
+        success_key: the info key that says an episode succeeded (``"formation_success"`` for
+            FormationMulti6DOF: every follower at its pose and no collision).
         **kwargs: passed to ``EvalCallback`` (``n_eval_episodes``, ``eval_freq``, ...).
     """
 
     def __init__(self, eval_env, *, best_model_save_path: str | None = None,
-                 stop_success: float | None = 0.95, patience: int = 2, save_fn=None, **kwargs):
+                 stop_success: float | None = 0.95, patience: int = 2, save_fn=None,
+                 success_key: str = "is_success", **kwargs):
         if stop_success is not None and not 0.0 < stop_success <= 1.0:
             raise ValueError(f"stop_success must be in (0, 1] or None, got {stop_success!r}")
         if patience < 1:
@@ -369,6 +374,7 @@ class SuccessEvalCallback(EvalCallback):
         self.stop_success = stop_success
         self.patience = int(patience)
         self.save_fn = save_fn
+        self.success_key = success_key
         self.best_key: tuple[float, float] = (-np.inf, -np.inf)
         self.best_timestep: int | None = None
         self.solved_streak = 0
@@ -414,6 +420,13 @@ class SuccessEvalCallback(EvalCallback):
                       "consecutive evaluations; stopping")
             return False
         return continue_training
+
+    def _log_success_callback(self, locals_, globals_) -> None:
+        """SB3's, reading ``info[self.success_key]``."""
+        if locals_["done"]:
+            success = locals_["info"].get(self.success_key)
+            if success is not None:
+                self._is_success_buffer.append(success)
 
     def ranking(self, k: int) -> tuple[float, tuple[float, float]]:
         """(success rate or NaN when the env reports none, the ranking key (success, return))

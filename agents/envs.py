@@ -37,6 +37,8 @@ VEC_ENVS = ("auto", "dummy", "subproc", "batched")
 
 #: info keys written to the Monitor CSV at episode end when the env provides them.
 EPISODE_INFO_KEYS = ("is_success", "position_error", "attitude_error", "delta_v")
+#: and, for FormationMulti6DOF-v0, the formation's outcome.
+MULTI_EPISODE_INFO_KEYS = (*EPISODE_INFO_KEYS, "formation_success", "follower_collision")
 
 
 def import_env_package(env_id: str) -> None:
@@ -198,7 +200,8 @@ def make_venv(
         from agents.residual import ResidualVecEnv
 
         venv = ResidualVecEnv(venv, **residual)
-    venv = EpisodeMonitor(venv, str(monitor_file) if monitor_file else None)
+    venv = EpisodeMonitor(venv, str(monitor_file) if monitor_file else None,
+                          MULTI_EPISODE_INFO_KEYS if is_multi(env_id) else EPISODE_INFO_KEYS)
     if normalize is not None or normalize_path is not None:
         if normalize_path is not None and Path(normalize_path).is_file():
             venv = VecNormalize.load(str(normalize_path), venv)

@@ -73,6 +73,7 @@ from agents.envs import (
     DEFAULT_ENV,
     VEC_ENVS,
     find_vecnormalize,
+    is_multi,
     make_raw_venv,
     make_venv,
     quiet_load,
@@ -110,7 +111,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-f", "--log-folder", default="logs", help="root of the run folders")
     p.add_argument("--eval-freq", type=int, default=50_000,
                    help="evaluate every this many env steps, > 0 (-1: never)")
-    p.add_argument("--eval-episodes", type=int, default=20, help="episodes per evaluation, >= 1")
+    p.add_argument("--eval-episodes", type=int, default=20,
+                   help="episodes per evaluation, >= 1 (FormationMulti6DOF-v0: formations, "
+                        "each a success when all its followers are)")
     p.add_argument("--stop-success", type=float, default=0.95,
                    help="stop once this success rate in [0, 1] was reached in --stop-patience "
                         "consecutive evaluations (0: train for the full -n budget)")
@@ -896,8 +899,12 @@ def _callbacks(args, hp: dict, run_dir: Path, resume: bool, session: int,
                              args.env_kwargs, normalize=norm_kwargs, training=False,
                              residual=getattr(args, "residual", None))
         stop = getattr(args, "stop_success", 0.0) or 0.0
+        # several followers: one episode per follower row, success of the whole formation
+        multi = is_multi(args.env)
         eval_cb = SuccessEvalCallback(
-            eval_env, n_eval_episodes=n_eval, eval_freq=max(args.eval_freq // n_envs, 1),
+            eval_env, n_eval_episodes=eval_env.num_envs if multi else n_eval,
+            success_key="formation_success" if multi else "is_success",
+            eval_freq=max(args.eval_freq // n_envs, 1),
             best_model_save_path=str(run_dir), log_path=str(run_dir), deterministic=True,
             stop_success=stop if stop > 0 else None,
             patience=getattr(args, "stop_patience", 2), verbose=args.verbose, warn=False,
@@ -923,8 +930,11 @@ def _stop_reason(signame, budget, eval_cb, model, args, callbacks=()) -> str:
     if signame:
         return f"interrupted ({'Ctrl-C' if signame == 'SIGINT' else signame})"
     if eval_cb is not None and eval_cb.stopped_by_success:
+        episodes = (f"{eval_cb.eval_env.num_formations} formations"
+                    if eval_cb.success_key == "formation_success"
+                    else f"{eval_cb.n_eval_episodes} episodes")
         return (f"solved: success >= {eval_cb.stop_success:.0%} in {eval_cb.patience} "
-                f"consecutive evaluations of {eval_cb.n_eval_episodes} episodes")
+                f"consecutive evaluations of {episodes}")
     if budget is not None and budget.reached:
         return f"time budget (--max-minutes {args.max_minutes:g})"
     if model.num_timesteps >= args.n_timesteps:

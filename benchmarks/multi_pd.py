@@ -79,7 +79,7 @@ def run_episode(env, ctrl, seed):
         path.append(env.plant.state[:, L.P].copy())
         min_sep = min(min_sep, *(i["min_separation"] for i in info.values()))
     collided = any(i["follower_collision"] for i in info.values())
-    success = not collided and all(i["is_success"] for i in info.values())
+    success = info[env.possible_agents[0]]["formation_success"]  # all followers, no collision
     causes = sorted({i["termination"] for i in info.values() if i["termination"]})
     return ({"collision": collided, "success": success, "steps": len(path) - 1,
              "min_separation": min_sep, "causes": causes}, np.array(path))

@@ -29,8 +29,11 @@ def parallel_env(**kwargs):
     * reward: its Formation6DOF-v0 reward (pose error, fuel, terminal term) plus the separation
       term ``-separation_weight * sum_j max(0, 1 - d_ij / separation_radius)`` (``info``
       ``reward_separation``);
-    * info: the single env's keys, plus ``reward_separation``, ``min_separation`` [m] and
-      ``follower_collision`` (True on the step two followers came within collision_radius).
+    * info: the single env's keys, plus ``reward_separation``, ``min_separation`` [m],
+      ``follower_collision`` (True on the step two followers came within collision_radius) and
+      ``formation_success`` (the formation's success: every follower's ``is_success`` and no
+      follower collision; the same value for every agent; what train.py's evaluation and
+      stopping rule read for this env).
 
     Episode end (for all agents at once): two followers within ``collision_radius``, or any
     follower's single-env termination (leader collision, escape, tumbling, non-finite). The

@@ -125,13 +125,18 @@ class MultiBatch:
 
     def infos(self, out: MultiStep) -> list[dict]:
         """One info dict per row: the single env's keys plus ``reward_separation``,
-        ``min_separation`` [m] and ``follower_collision``."""
+        ``min_separation`` [m], ``follower_collision`` and ``formation_success`` (every
+        follower of the row's formation has ``is_success`` and none collided)."""
         infos = self.spec.infos(out.res)
-        collided = np.repeat(out.collided, self.n).tolist()
+        n = self.n
+        collided = np.repeat(out.collided, n).tolist()
+        whole = out.res.is_success.reshape(-1, n).all(-1) & ~out.collided
+        formation_success = np.repeat(whole, n).tolist()
         for i, info in enumerate(infos):
             info["reward_separation"] = float(out.separation[i])
             info["min_separation"] = float(out.min_separation[i])
             info["follower_collision"] = collided[i]
+            info["formation_success"] = formation_success[i]
             if out.hit[i]:
                 info["termination"] = "+".join(filter(None, (info["termination"],
                                                              FOLLOWER_COLLISION)))

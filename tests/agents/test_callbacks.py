@@ -117,3 +117,18 @@ def test_train_stops_when_solved_and_says_so(tmp_path):
     assert summary["timesteps"] <= 400 + 2  # two evaluations at 200 and 400 steps
     assert summary["best_eval_success"] == 1.0
     assert "stopped by solved" in out.stdout
+
+
+def test_success_eval_callback_reads_its_success_key():
+    from agents.envs import make_raw_venv
+
+    venv = make_raw_venv("Formation6DOF-v0", 1, "batched", 0, {})
+    try:
+        cb = SuccessEvalCallback(venv, success_key="formation_success", stop_success=None)
+        for info in ({"is_success": True, "formation_success": False},
+                     {"is_success": False, "formation_success": True}, {"is_success": True}):
+            cb._log_success_callback({"done": True, "info": info}, {})
+        cb._log_success_callback({"done": False, "info": {"formation_success": True}}, {})
+        assert cb._is_success_buffer == [False, True]
+    finally:
+        venv.close()

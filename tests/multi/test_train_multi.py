@@ -25,3 +25,28 @@ def test_the_env_factory_builds_one_row_per_follower_and_keeps_the_step_clock():
             np.testing.assert_allclose(obs[:, j], (limit - k) / limit, rtol=1e-6)
     finally:
         venv.close()
+
+
+def test_evaluation_counts_whole_formations(tmp_path):
+    """train.py evaluates one episode per follower row and ranks / stops on the formation's
+    success (every follower and no collision), reported per formation."""
+    import yaml
+
+    from agents.train import main
+    from tests.agents.conftest import TINY
+
+    easy = ("task:{success_position: 1000.0, success_velocity: 10.0, success_attitude_deg: 180.0, "
+            "success_rate_deg: 1000.0, success_hold_time: 0.0}")
+    main(["--algo", "ppo", "--env", "FormationMulti6DOF-v0", "-n", "400", "--seed", "0",
+          "-f", str(tmp_path), "--n-envs", "1", "--eval-freq", "60", "--eval-episodes", "2",
+          "--stop-success", "0.9", "--stop-patience", "2", "--save-freq", "-1",
+          "--summary-episodes", "0", "--no-progress", "--verbose", "0",
+          "--env-kwargs", "formation:triangle", "max_episode_steps:10", easy,
+          "-params", *TINY["ppo"]])
+    (run_dir,) = (tmp_path / "ppo").iterdir()
+    with np.load(run_dir / "evaluations.npz") as ev:
+        # 2 formations x 3 followers: one episode per row in every evaluation
+        assert ev["successes"].shape == (2, 6) and ev["successes"].all()
+    summary = yaml.safe_load((run_dir / "summary.yml").read_text())
+    assert summary["stopped_by"] == ("solved: success >= 90% in 2 consecutive evaluations of "
+                                     "2 formations")

@@ -83,3 +83,22 @@ def test_training_make_function():
     assert not is_multi("Formation6DOF-v0")
     venv = make_multi_venv(2, 3, {"formation": "tetrahedron"})
     assert venv.num_envs == 8 and venv.reset().shape == (8, venv.observation_space.shape[0])
+
+
+def test_formation_success_needs_every_follower_and_no_collision():
+    from formation_env.multi.batch import make_batch
+
+    batch = make_batch(2, formation="triangle")  # 2 formations x 3 followers
+    out = batch.reset([0, 1], [np.random.default_rng(0), np.random.default_rng(1)])
+    cases = [  # (per-row is_success, collided per formation) -> formation_success per formation
+        ([1, 1, 1, 1, 1, 1], [False, False], [True, True]),
+        ([1, 1, 0, 1, 1, 1], [False, False], [False, True]),
+        ([1, 1, 1, 1, 1, 1], [False, True], [True, False]),
+        ([0, 0, 0, 0, 0, 0], [False, False], [False, False]),
+    ]
+    for rows, collided, want in cases:
+        res = out.res._replace(is_success=np.array(rows, dtype=bool))
+        infos = batch.infos(out._replace(res=res, collided=np.array(collided)))
+        got = [info["formation_success"] for info in infos]
+        assert got == np.repeat(want, 3).tolist()
+        assert [info["is_success"] for info in infos] == [bool(r) for r in rows]
