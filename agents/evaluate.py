@@ -201,6 +201,12 @@ def evaluate(policy, venv, deterministic=True, tail=300.0):
     metrics = [episode_metrics(ep, tol_p, tol_a, tail) for ep in episodes]
     summary = summarize(metrics)
     summary.update({"tolerance_position": tol_p, "tolerance_attitude": tol_a, "wall_time_s": wall})
+    if episodes and all("formation_success" in ep.final_info for ep in episodes):
+        # FormationMulti6DOF: one episode per follower row, every formation the same number of
+        # rows, so the mean over rows is the mean over formations
+        for key, info_key in (("formation_success_rate", "formation_success"),
+                              ("collision_rate", "follower_collision")):
+            summary[key] = float(np.mean([ep.final_info[info_key] for ep in episodes]))
     return summary, episodes, metrics
 
 
@@ -574,6 +580,11 @@ def format_summary(name: str, s: dict) -> str:
              f"transfer, agents.optimal); delta-v / floor {f('delta_v_floor_ratio')} "
              f"(mean over {s.get('delta_v_floor_episodes', 0)} episodes)"]
             if "delta_v_floor_ratio" in s else []
+        )
+        + (
+            [f"  formations    success {f('formation_success_rate', '{:.0%}')} (every follower "
+             f"and no collision), collision rate {f('collision_rate', '{:.0%}')}"]
+            if "formation_success_rate" in s else []
         )
     )
 

@@ -812,7 +812,8 @@ def _setup(args, hp: dict, run_dir: Path, resume: bool):
     else:
         model = _new_model(args, hp, run_dir, venv)
     model.verbose = args.verbose
-    callbacks, eval_cb, budget = _callbacks(args, hp, run_dir, resume, session, norm_kwargs)
+    callbacks, eval_cb, budget = _callbacks(args, hp, run_dir, resume, session, norm_kwargs,
+                                            venv.num_envs)
     return model, venv, callbacks, eval_cb, budget
 
 
@@ -879,9 +880,11 @@ def _load_model(args, hp: dict, run_dir: Path, venv, model_path: Path):
 
 
 def _callbacks(args, hp: dict, run_dir: Path, resume: bool, session: int,
-               norm_kwargs: dict | None):
+               norm_kwargs: dict | None, rows: int):
     """The run's callbacks (episode statistics, evaluation, checkpoints, wall-time budget),
-    the evaluation callback and the budget (None where not asked for)."""
+    the evaluation callback and the budget (None where not asked for). ``rows``: the training
+    VecEnv's envs, whose steps the frequencies count (n_envs formations x followers for
+    FormationMulti6DOF-v0)."""
     from agents.callbacks import (
         AtomicCheckpointCallback,
         EpisodeInfoCallback,
@@ -890,7 +893,7 @@ def _callbacks(args, hp: dict, run_dir: Path, resume: bool, session: int,
         save_model,
     )
 
-    n_envs = int(hp.get("n_envs", 1))
+    n_envs = rows
     callbacks = [EpisodeInfoCallback()]
     eval_cb = None
     if args.eval_freq > 0:

@@ -40,13 +40,18 @@ def test_evaluation_counts_whole_formations(tmp_path):
     main(["--algo", "ppo", "--env", "FormationMulti6DOF-v0", "-n", "400", "--seed", "0",
           "-f", str(tmp_path), "--n-envs", "1", "--eval-freq", "60", "--eval-episodes", "2",
           "--stop-success", "0.9", "--stop-patience", "2", "--save-freq", "-1",
-          "--summary-episodes", "0", "--no-progress", "--verbose", "0",
+          "--summary-episodes", "2", "--no-progress", "--verbose", "0",
           "--env-kwargs", "formation:triangle", "max_episode_steps:10", easy,
           "-params", *TINY["ppo"]])
     (run_dir,) = (tmp_path / "ppo").iterdir()
     with np.load(run_dir / "evaluations.npz") as ev:
         # 2 formations x 3 followers: one episode per row in every evaluation
         assert ev["successes"].shape == (2, 6) and ev["successes"].all()
+        # the evaluation frequency counts env steps (follower rows): 60 steps = 20 vector steps
+        assert ev["timesteps"].tolist() == [60, 120]
     summary = yaml.safe_load((run_dir / "summary.yml").read_text())
     assert summary["stopped_by"] == ("solved: success >= 90% in 2 consecutive evaluations of "
                                      "2 formations")
+    final = summary["final_evaluation"]
+    assert final["episodes"] == 6  # 2 formations x 3 followers
+    assert final["formation_success_rate"] == 1.0 and final["collision_rate"] == 0.0
