@@ -5,8 +5,12 @@ These classes are also the user-facing configuration of the physics (``scenario.
 its default, range and unit is declared once here (:mod:`formation_env.schema`).
 
 ``ModelParams(...).pack()`` gives the ``(PARAM_SIZE,)`` float64 vector that the matrix model and
-the compiled kernel read (layout in :mod:`formation_env.dynamics.layout`). Domain randomisation is
-sampling these parameters; a batch of envs may carry one vector each, shape ``(n, PARAM_SIZE)``.
+the compiled kernel read. That vector is declared at the end of this module, :data:`PARAMS`: each
+block with its index name, meaning and how it is packed from :class:`ModelParams`, so a new
+perturbation adds its fields and its blocks here and nowhere else (the kernel and the matrix form
+read the blocks through :mod:`formation_env.dynamics.layout`, which re-exports the names).
+Domain randomisation is sampling these parameters; a batch of envs may carry one vector each,
+shape ``(n, PARAM_SIZE)``.
 """
 
 from __future__ import annotations
@@ -17,7 +21,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from formation_env import constants, schema
-from formation_env.dynamics import layout as L
+from formation_env.dynamics import packing as K
+from formation_env.dynamics.packing import Layout
 from formation_env.schema import FieldError, Section
 
 _INERTIA_ELEMENT = schema.Number(0.0, 1e6, lo_open=True, unit="kg m^2")
@@ -110,7 +115,7 @@ class Perturbations(Section):
 
 def leader_mode_field():
     """The ``leader_mode`` declaration (shared by :class:`ModelParams` and the scenario)."""
-    return schema.choice("free", L.LEADER_MODES, doc=(
+    return schema.choice("free", K.LEADER_MODES, doc=(
         "free: both spacecraft perturbed, W the differential perturbation; controlled: the "
         "seed's leader, perfectly controlled on a Keplerian orbit, the follower feeling its full "
         "perturbations"))
@@ -118,14 +123,14 @@ def leader_mode_field():
 
 def leader_attitude_field():
     """The ``leader_attitude`` declaration (shared by :class:`ModelParams` and the scenario)."""
-    return schema.choice("lvlh", L.LEADER_ATTITUDES, doc=(
+    return schema.choice("lvlh", K.LEADER_ATTITUDES, doc=(
         "lvlh: held on LVLH; inertial: held fixed in ECI; rigid: torque-driven rigid body "
         "(the non-LVLH modes start aligned with LVLH, rigid with LVLH's angular velocity)"))
 
 
 def force_frame_field():
     """The ``force_frame`` declaration (shared by :class:`ModelParams` and the actuators)."""
-    return schema.choice("lvlh", L.FORCE_FRAMES, doc=(
+    return schema.choice("lvlh", K.FORCE_FRAMES, doc=(
         "axes of the follower's force: the leader's LVLH axes or the follower's body axes"))
 
 
@@ -149,29 +154,66 @@ class ModelParams(Section):
     omega_earth: float = schema.number(constants.OMEGA_EARTH, -math.inf, unit="rad/s",
                                        doc="Earth's rotation rate")
 
+    solar_pressure: float = schema.number(
+        4.56e-6, 0.0, unit="N/m^2",
+        doc="solar radiation pressure at 1 AU on an absorbing surface (Vallado, 4.56e-6)")
+
     def pack(self):
-        """The parameter vector, shape ``(PARAM_SIZE,)`` float64."""
-        prm = np.zeros(L.PARAM_SIZE)
-        prm[[L.MU, L.RE, L.J2, L.WE]] = self.mu, self.r_earth, self.j2, self.omega_earth
-        prm[L.M_F], prm[L.M_L] = self.follower.mass, self.leader.mass
-        Jf, Jl = self.follower.inertia_matrix, self.leader.inertia_matrix
-        prm[L.J_F], prm[L.J_L] = Jf.ravel(), Jl.ravel()
-        prm[L.JINV_F], prm[L.JINV_L] = np.linalg.inv(Jf).ravel(), np.linalg.inv(Jl).ravel()
-        prm[L.CDA_F] = self.follower.drag_coefficient * self.follower.drag_area
-        prm[L.CDA_L] = self.leader.drag_coefficient * self.leader.drag_area
-        prm[L.CP_F], prm[L.CP_L] = self.follower.cp_offset, self.leader.cp_offset
-        pert = self.perturbations
-        prm[[L.USE_J2, L.USE_DRAG, L.USE_GG, L.USE_DRAG_TORQUE]] = (
-            pert.j2,
-            pert.drag,
-            pert.gravity_gradient,
-            pert.drag_torque,
-        )
-        prm[L.LEADER_MODE] = L.LEADER_MODE_CODES[self.leader_mode]
-        prm[L.LEADER_ATTITUDE] = L.LEADER_ATTITUDE_CODES[self.leader_attitude]
-        prm[L.FORCE_FRAME] = L.FORCE_FRAME_CODES[self.force_frame]
-        prm[L.USE_SRP], prm[L.P_SUN] = pert.srp, constants.SOLAR_PRESSURE
-        prm[L.CRA_F] = self.follower.reflectivity * self.follower.srp_area
-        prm[L.CRA_L] = self.leader.reflectivity * self.leader.srp_area
-        prm[L.SUN] = np.asarray(pert.sun_direction) / np.linalg.norm(pert.sun_direction)
-        return prm
+        """The parameter vector, shape ``(PARAM_SIZE,)`` float64 (the blocks of :data:`PARAMS`)."""
+        return PARAMS.pack(self)
+
+
+def _unit(v):
+    return np.asarray(v) / np.linalg.norm(v)
+
+
+# --- the parameter vector prm (PARAM_SIZE,) or (n, PARAM_SIZE): block, meaning, packing -------
+# m is the ModelParams being packed. New blocks go at the end (the indices of the others stay).
+PARAMS = Layout("Parameters ``prm`` (PARAM_SIZE,), float64 (packed by ``ModelParams.pack``):")
+MU = PARAMS.add("MU", 1, "mu", "Earth's gravitational parameter [m^3/s^2]", pack=lambda m: m.mu)
+RE = PARAMS.add("RE", 1, "R_E", "Earth's equatorial radius [m]", pack=lambda m: m.r_earth)
+J2 = PARAMS.add("J2", 1, "J_2", "second zonal harmonic [-]", pack=lambda m: m.j2)
+WE = PARAMS.add("WE", 1, "w_E", "Earth's rotation rate [rad/s]", pack=lambda m: m.omega_earth)
+M_F = PARAMS.add("M_F", 1, "m_f", "follower mass [kg]", pack=lambda m: m.follower.mass)
+M_L = PARAMS.add("M_L", 1, "m_l", "leader mass [kg]", pack=lambda m: m.leader.mass)
+J_F = PARAMS.add("J_F", 9, "J_f", "follower inertia, row-major [kg m^2]",
+                 pack=lambda m: m.follower.inertia_matrix.ravel())
+J_L = PARAMS.add("J_L", 9, "J_l", "leader inertia, row-major [kg m^2]",
+                 pack=lambda m: m.leader.inertia_matrix.ravel())
+CDA_F = PARAMS.add("CDA_F", 1, "C_d A_f", "follower drag coefficient times area [m^2]",
+                   pack=lambda m: m.follower.drag_coefficient * m.follower.drag_area)
+CDA_L = PARAMS.add("CDA_L", 1, "C_d A_l", "leader drag coefficient times area [m^2]",
+                   pack=lambda m: m.leader.drag_coefficient * m.leader.drag_area)
+CP_F = PARAMS.add("CP_F", 3, "c_f", "follower centre of pressure, body axes [m]",
+                  pack=lambda m: m.follower.cp_offset)
+CP_L = PARAMS.add("CP_L", 3, "c_l", "leader centre of pressure, body axes [m]",
+                  pack=lambda m: m.leader.cp_offset)
+USE_J2 = PARAMS.add("USE_J2", 1, "use_j2", "1: J2 on", pack=lambda m: m.perturbations.j2)
+USE_DRAG = PARAMS.add("USE_DRAG", 1, "use_drag", "1: drag on",
+                      pack=lambda m: m.perturbations.drag)
+USE_GG = PARAMS.add("USE_GG", 1, "use_gg", "1: gravity-gradient torque on",
+                    pack=lambda m: m.perturbations.gravity_gradient)
+USE_DRAG_TORQUE = PARAMS.add("USE_DRAG_TORQUE", 1, "use_dtq", "1: drag torque on (with drag)",
+                             pack=lambda m: m.perturbations.drag_torque)
+LEADER_MODE = PARAMS.add("LEADER_MODE", 1, "mode", "leader mode, LEADER_MODE_CODES",
+                         pack=lambda m: K.LEADER_MODE_CODES[m.leader_mode])
+LEADER_ATTITUDE = PARAMS.add("LEADER_ATTITUDE", 1, "attitude",
+                             "leader attitude, LEADER_ATTITUDE_CODES",
+                             pack=lambda m: K.LEADER_ATTITUDE_CODES[m.leader_attitude])
+FORCE_FRAME = PARAMS.add("FORCE_FRAME", 1, "frame", "force frame, FORCE_FRAME_CODES",
+                         pack=lambda m: K.FORCE_FRAME_CODES[m.force_frame])
+JINV_F = PARAMS.add("JINV_F", 9, "J_f^-1", "inverse follower inertia, row-major [1/(kg m^2)]",
+                    pack=lambda m: np.linalg.inv(m.follower.inertia_matrix).ravel())
+JINV_L = PARAMS.add("JINV_L", 9, "J_l^-1", "inverse leader inertia, row-major [1/(kg m^2)]",
+                    pack=lambda m: np.linalg.inv(m.leader.inertia_matrix).ravel())
+USE_SRP = PARAMS.add("USE_SRP", 1, "use_srp", "1: solar radiation pressure on",
+                     pack=lambda m: m.perturbations.srp)
+P_SUN = PARAMS.add("P_SUN", 1, "P_sun", "solar radiation pressure [N/m^2]",
+                   pack=lambda m: m.solar_pressure)
+CRA_F = PARAMS.add("CRA_F", 1, "C_r A_f", "follower reflectivity coefficient times SRP area [m^2]",
+                   pack=lambda m: m.follower.reflectivity * m.follower.srp_area)
+CRA_L = PARAMS.add("CRA_L", 1, "C_r A_l", "leader reflectivity coefficient times SRP area [m^2]",
+                   pack=lambda m: m.leader.reflectivity * m.leader.srp_area)
+SUN = PARAMS.add("SUN", 3, "s", "unit vector from the Earth to the Sun, ECI (fixed)",
+                 pack=lambda m: _unit(m.perturbations.sun_direction))
+PARAM_SIZE = PARAMS.size
