@@ -33,6 +33,7 @@ scenario:
     reflectivity: 1.3
   perturbations:
     j2: true
+    j3: false                       # third zonal harmonic (J3 = -2.53266e-6)
     drag: true
     gravity_gradient: true
     drag_torque: false

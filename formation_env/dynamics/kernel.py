@@ -140,6 +140,35 @@ def _j2_jerk(r, v, k, c):
 
 
 @njit(cache=_CACHE, inline="always")
+def _j3_acc(r, k, c):
+    """J3 acceleration at position r, pole k (unit, same axes), c = 5/2 mu J3 R_E^3:
+    -(c / r^7) [(3 z - 7 z^3 / r^2) r + (3 z^2 - 3 r^2 / 5) k], z = k . r (Vallado's
+    component form written for any axes; the gradient of -(mu / r) J3 (R_E / r)^3 P3(z / r))."""
+    rn = _norm(r)
+    z = _dot(k, r)
+    r2 = rn * rn
+    f = -c / rn**7
+    g = 3.0 * z - 7.0 * z * z * z / r2
+    h = 3.0 * z * z - 0.6 * r2
+    return (f * (g * r[0] + h * k[0]), f * (g * r[1] + h * k[1]), f * (g * r[2] + h * k[2]))
+
+
+@njit(cache=_CACHE, inline="always")
+def _j3_jerk(r, v, k, c):
+    """Time derivative of the J3 acceleration along (r, v), for a pole k fixed in these axes:
+    a = -c (A r + B k), A = 3 z r^-7 - 7 z^3 r^-9, B = 3 z^2 r^-7 - 3/5 r^-5."""
+    rn = _norm(r)
+    rd = _dot(r, v) / rn
+    z = _dot(k, r)
+    zd = _dot(k, v)
+    A = 3.0 * z * rn**-7 - 7.0 * z**3 * rn**-9
+    Ad = 3.0 * zd * rn**-7 - 21.0 * z * rn**-8 * rd - 21.0 * z * z * zd * rn**-9 \
+        + 63.0 * z**3 * rn**-10 * rd
+    Bd = 6.0 * z * zd * rn**-7 - 21.0 * z * z * rn**-8 * rd + 3.0 * rn**-6 * rd
+    return _scale(-c, _add(_add(_scale(Ad, r), _scale(A, v)), _scale(Bd, k)))
+
+
+@njit(cache=_CACHE, inline="always")
 def _drag_acc(rho_atm, u, beta):
     """Drag acceleration for air-relative velocity u; beta = C_d A / (2 m)."""
     s = -beta * rho_atm * _norm(u)
@@ -151,7 +180,7 @@ def _drag_acc(rho_atm, u, beta):
 #: scalars, 3-tuples and row-major 9-tuples. A record of plain values keeps numba's array
 #: reference counting out of the block functions below.
 Prm = namedtuple("Prm", "mu re j2 we m_f m_l j_f j_l jinv_f jinv_l cda_f cda_l cp_f cp_l "
-                 "p_sun cra_f cra_l sun")
+                 "p_sun cra_f cra_l sun j3")
 
 
 @njit(cache=_CACHE, inline="always")
@@ -171,7 +200,7 @@ def _record(prm):
                _mat(prm, L.J_F.start), _mat(prm, L.J_L.start), _mat(prm, L.JINV_F.start),
                _mat(prm, L.JINV_L.start), prm[L.CDA_F], prm[L.CDA_L], _vec(prm, L.CP_F.start),
                _vec(prm, L.CP_L.start), prm[L.P_SUN], prm[L.CRA_F], prm[L.CRA_L],
-               _vec(prm, L.SUN.start))
+               _vec(prm, L.SUN.start), prm[L.J3])
 
 
 @njit(cache=_CACHE, inline="always")
@@ -203,7 +232,7 @@ def _srp_acc(pr, cra, m, sun):
 
 # --- the derivative, block by block ------------------------------------------------------------
 @njit(cache=_CACHE, inline="always")
-def _leader_orbit(pr, rl, vl, free, use_j2, use_drag, use_srp, c_j2, kz):
+def _leader_orbit(pr, rl, vl, free, use_j2, use_drag, use_srp, use_j3, c_j2, c_j3, kz):
     """The leader's ECI translation: returns its acceleration dv_l/dt, |r_l|, its perturbing
     acceleration a_pl (acting only when free) and the time derivative j_pl, and its drag force
     fd_l (ECI, for the drag torque)."""
@@ -221,6 +250,9 @@ def _leader_orbit(pr, rl, vl, free, use_j2, use_drag, use_srp, c_j2, kz):
         if use_j2:
             a_pl = _add(a_pl, _j2_acc(rl, kz, c_j2))
             j_pl = _add(j_pl, _j2_jerk(rl, vl, kz, c_j2))
+        if use_j3:
+            a_pl = _add(a_pl, _j3_acc(rl, kz, c_j3))
+            j_pl = _add(j_pl, _j3_jerk(rl, vl, kz, c_j3))
         if use_drag:
             a_pl = _add(a_pl, ad_l)
             a_tot = _add(a_grav, a_pl)
@@ -288,8 +320,8 @@ def _leader_attitude(pr, att_mode, use_gg, use_dtq, use_drag, q, w_state, rl, rn
 
 
 @njit(cache=_CACHE, inline="always")
-def _relative_translation(pr, p, pv, force, free, use_j2, use_drag, use_srp, body_force, c_j2,
-                          rn, rd, hn, w, wd, k_l, a_rth, sun_l, F0, F1, F2):
+def _relative_translation(pr, p, pv, force, free, use_j2, use_drag, use_srp, use_j3, body_force,
+                          c_j2, c_j3, rn, rd, hn, w, wd, k_l, a_rth, sun_l, F0, F1, F2):
     """The follower's relative translation in LVLH: returns p_ddot, its position rho from the
     Earth's centre (LVLH axes), |rho| and its drag force fd_f (LVLH)."""
     mu, m_f = pr.mu, pr.m_f
@@ -300,6 +332,8 @@ def _relative_translation(pr, p, pv, force, free, use_j2, use_drag, use_srp, bod
     fd_f = (0.0, 0.0, 0.0)
     if use_j2:
         acc = _add(acc, _j2_acc(rho, k_l, c_j2))
+    if use_j3:
+        acc = _add(acc, _j3_acc(rho, k_l, c_j3))
     if use_drag:
         vf = _add(_add((rd, hn / rn, 0.0), pv), _cross(w, p))
         uf = _sub(vf, _scale(pr.we, _cross(k_l, rho)))
@@ -357,6 +391,8 @@ def derivative(x, u, prm, dx):
     use_gg = prm[L.USE_GG] != 0.0
     use_dtq = prm[L.USE_DRAG_TORQUE] != 0.0
     use_srp = prm[L.USE_SRP] != 0.0
+    use_j3 = prm[L.USE_J3] != 0.0
+    c_j3 = 2.5 * pr.mu * pr.j3 * pr.re**3
     free = prm[L.LEADER_MODE] == L.FREE
     att_mode = int(prm[L.LEADER_ATTITUDE])
     body_force = prm[L.FORCE_FRAME] == L.FRAME_BODY
@@ -367,8 +403,8 @@ def derivative(x, u, prm, dx):
     w_l, wr = _vec(x, L.W_L.start), _vec(x, L.W_R.start)
     p, pv = _vec(x, L.P.start), _vec(x, L.V.start)
 
-    a_l, rn, a_pl, j_pl, fd_l = _leader_orbit(pr, rl, vl, free, use_j2, use_drag, use_srp, c_j2,
-                                              kz)
+    a_l, rn, a_pl, j_pl, fd_l = _leader_orbit(pr, rl, vl, free, use_j2, use_drag, use_srp,
+                                              use_j3, c_j2, c_j3, kz)
     e_r, e_t, e_h, rd, hn, w, wd, a_rth = _lvlh_frame(rl, vl, rn, a_pl, j_pl)
     k_l = (e_r[2], e_t[2], e_h[2])  # Earth's pole in LVLH
     sun_l = (_dot(e_r, pr.sun), _dot(e_t, pr.sun), _dot(e_h, pr.sun))  # the Sun in LVLH
@@ -380,8 +416,8 @@ def derivative(x, u, prm, dx):
     F1 = _cols(L0, L1, L2, C1)
     F2 = _cols(L0, L1, L2, C2)
     acc, rho, rf, fd_f = _relative_translation(
-        pr, p, pv, (u[0], u[1], u[2]), free, use_j2, use_drag, use_srp, body_force, c_j2, rn,
-        rd, hn, w, wd, k_l, a_rth, sun_l, F0, F1, F2)
+        pr, p, pv, (u[0], u[1], u[2]), free, use_j2, use_drag, use_srp, use_j3, body_force, c_j2,
+        c_j3, rn, rd, hn, w, wd, k_l, a_rth, sun_l, F0, F1, F2)
     wrd = _relative_rotation(pr, wr, (u[3], u[4], u[5]), use_gg, use_dtq, use_drag, rho, rf,
                              fd_f, wlb, alpha, C0, C1, C2, F0, F1, F2)
 

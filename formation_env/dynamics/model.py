@@ -60,6 +60,32 @@ def _broadcast(x, u, prm):
     return x, u, prm
 
 
+def j3_acceleration(r, pole, mu, j3, r_e):
+    """J3 acceleration [m/s^2] at position r [m] (..., 3), the pole (unit) in the same axes.
+
+    a = grad of -(mu / r) J3 (R_E / r)^3 P3(z / r), P3(s) = (5 s^3 - 3 s) / 2, z = k . r:
+    a = -(5 mu J3 R_E^3 / (2 r^7)) [(3 z - 7 z^3 / r^2) r + (3 z^2 - 3 r^2 / 5) k]
+    (in ECI, k = e_z: Vallado's a_x = -(5 J3 mu R^3 / (2 r^7)) x (3 z - 7 z^3 / r^2), ...).
+    """
+    rn = np.linalg.norm(r, axis=-1, keepdims=True)
+    z = np.sum(pole * r, axis=-1, keepdims=True)
+    c = 2.5 * mu * j3 * r_e**3
+    return -c / rn**7 * ((3.0 * z - 7.0 * z**3 / rn**2) * r + (3.0 * z**2 - 0.6 * rn**2) * pole)
+
+
+def j3_jerk(r, v, pole, mu, j3, r_e):
+    """d/dt of :func:`j3_acceleration` along r_dot = v, for a pole fixed in these axes [m/s^3]:
+    a = -c (A r + B k), A = 3 z r^-7 - 7 z^3 r^-9, B = 3 z^2 r^-7 - 3/5 r^-5."""
+    rn = np.linalg.norm(r, axis=-1, keepdims=True)
+    rd = np.sum(r * v, axis=-1, keepdims=True) / rn
+    z, zd = np.sum(pole * r, axis=-1, keepdims=True), np.sum(pole * v, axis=-1, keepdims=True)
+    A = 3.0 * z * rn**-7 - 7.0 * z**3 * rn**-9
+    A_dot = (3.0 * zd * rn**-7 - 21.0 * z * rn**-8 * rd - 21.0 * z**2 * zd * rn**-9
+             + 63.0 * z**3 * rn**-10 * rd)
+    B_dot = 6.0 * z * zd * rn**-7 - 21.0 * z**2 * rn**-8 * rd + 3.0 * rn**-6 * rd
+    return -2.5 * mu * j3 * r_e**3 * (A_dot * r + A * v + B_dot * pole)
+
+
 def _flag(prm, i, code=None):
     """(n, 1) bool: prm[:, i] is on (non-zero), or equals ``code`` when given."""
     return (prm[:, i][:, None] != 0.0) if code is None else (prm[:, i][:, None] == code)
@@ -74,7 +100,7 @@ def leader_kinematics(x, prm):
     acceleration [rad/s^2] in LVLH axes, ``pole`` (n, 3) the Earth's pole in LVLH, ``drag_l``
     (n, 3) the leader's drag force in ECI [N] (for its drag torque).
     """
-    mu, re, j2, we = (prm[:, i][:, None] for i in (L.MU, L.RE, L.J2, L.WE))
+    mu, re, j2, we, j3 = (prm[:, i][:, None] for i in (L.MU, L.RE, L.J2, L.WE, L.J3))
     m_l, cda_l = prm[:, L.M_L], prm[:, L.CDA_L]
     rl, vl = x[:, L.R_L], x[:, L.V_L]
     rn = np.linalg.norm(rl, axis=-1, keepdims=True)
@@ -85,10 +111,12 @@ def leader_kinematics(x, prm):
     a_d = pert.drag_acceleration(rl, vl, ez, cda_l, m_l, we, re) * use_drag
     sun = prm[:, L.SUN]  # ECI, unit
     a_srp = -(prm[:, L.P_SUN] * prm[:, L.CRA_L] / m_l)[:, None] * sun * _flag(prm, L.USE_SRP)
-    a_p = (a_j2 + a_d + a_srp) * free
+    a_j3 = j3_acceleration(rl, ez, mu, j3, re) * _flag(prm, L.USE_J3)
+    j_j3 = j3_jerk(rl, vl, ez, mu, j3, re) * _flag(prm, L.USE_J3)
+    a_p = (a_j2 + a_j3 + a_d + a_srp) * free
     a_tot = -mu * rl / rn**3 + a_p
     j_d = pert.drag_jerk(rl, vl, a_tot, ez, cda_l, m_l, we, re) * use_drag
-    j_p = (j_j2 + j_d) * free  # the SRP acceleration is constant in ECI: no jerk
+    j_p = (j_j2 + j_j3 + j_d) * free  # the SRP acceleration is constant in ECI: no jerk
 
     R_il = lvlh_basis(rl, vl)
     e_r, e_t, e_h = R_il[..., 0], R_il[..., 1], R_il[..., 2]
@@ -167,7 +195,7 @@ def system_matrices(x, u, prm):
     n_env = x.shape[0]
     kin = leader_kinematics(x, prm)
     att = leader_attitude(x, prm, kin)
-    mu, re, j2, we = (prm[:, i][:, None] for i in (L.MU, L.RE, L.J2, L.WE))
+    mu, re, j2, we, j3 = (prm[:, i][:, None] for i in (L.MU, L.RE, L.J2, L.WE, L.J3))
     m_f = prm[:, L.M_F]
     Jf = prm[:, L.J_F].reshape(n_env, 3, 3)
     Jl_inv_ = prm[:, L.JINV_L].reshape(n_env, 3, 3)
@@ -194,6 +222,7 @@ def system_matrices(x, u, prm):
     pole = kin["pole"]
     v_f = np.stack([kin["r_dot"], kin["h"] / r, 0 * r], -1) + v + np.cross(w, p)
     a_f = pert.j2_acceleration(rho, pole, mu, j2, re) * _flag(prm, L.USE_J2)
+    a_f = a_f + j3_acceleration(rho, pole, mu, j3, re) * _flag(prm, L.USE_J3)
     a_df = pert.drag_acceleration(rho, v_f, pole, prm[:, L.CDA_F], m_f, we, re)
     a_df = a_df * _flag(prm, L.USE_DRAG)
     sun_l = _mv(_mT(kin["R_il"]), prm[:, L.SUN])  # LVLH

@@ -101,6 +101,7 @@ class Perturbations(Section):
 
     _path = "scenario.perturbations"
     j2: bool = schema.flag(True, doc="J2 gravity")
+    j3: bool = schema.flag(False, doc="J3 gravity (third zonal harmonic)")
     drag: bool = schema.flag(True, doc="atmospheric drag (piecewise-exponential density)")
     gravity_gradient: bool = schema.flag(True, doc="gravity-gradient torque")
     drag_torque: bool = schema.flag(False, doc="drag torque about the centre of pressure")
@@ -154,6 +155,9 @@ class ModelParams(Section):
     omega_earth: float = schema.number(constants.OMEGA_EARTH, -math.inf, unit="rad/s",
                                        doc="Earth's rotation rate")
 
+    #: J3 = -C30 (unnormalised) = -sqrt(7) * 9.57254e-7 (EGM-96's normalised C30) = -2.53266e-6,
+    #: the value of Vallado, Fundamentals of Astrodynamics and Applications, 4th ed.
+    j3: float = schema.number(-2.53266e-6, -math.inf, doc="third zonal harmonic, unnormalised")
     solar_pressure: float = schema.number(
         4.56e-6, 0.0, unit="N/m^2",
         doc="solar radiation pressure at 1 AU on an absorbing surface (Vallado, 4.56e-6)")
@@ -216,4 +220,6 @@ CRA_L = PARAMS.add("CRA_L", 1, "C_r A_l", "leader reflectivity coefficient times
                    pack=lambda m: m.leader.reflectivity * m.leader.srp_area)
 SUN = PARAMS.add("SUN", 3, "s", "unit vector from the Earth to the Sun, ECI (fixed)",
                  pack=lambda m: _unit(m.perturbations.sun_direction))
+USE_J3 = PARAMS.add("USE_J3", 1, "use_j3", "1: J3 on", pack=lambda m: m.perturbations.j3)
+J3 = PARAMS.add("J3", 1, "J_3", "third zonal harmonic [-]", pack=lambda m: m.j3)
 PARAM_SIZE = PARAMS.size

@@ -60,10 +60,35 @@ def _inertial_setup(leader_mode, leader_attitude):
 
 @pytest.mark.parametrize(("leader_mode", "leader_attitude", "force_frame"), CASES)
 def test_lvlh_model_matches_inertial_truth(leader_mode, leader_attitude, force_frame):
+    _check_against_truth(leader_mode, leader_attitude, force_frame)
+
+
+@pytest.mark.parametrize(("leader_mode", "leader_attitude", "force_frame"),
+                         [CASES[0], CASES[3]])
+def test_lvlh_model_matches_inertial_truth_with_j3(leader_mode, leader_attitude, force_frame):
+    """J3 on both spacecraft (free leader) or on the follower (controlled one), in the truth
+    and in the model, to the same tolerances; and J3 matters at that scale: switching it off in
+    the truth moves the compared quantity by far more than the tolerance (measured: errors
+    2.4e-9 m / 2.0e-9 rad controlled, 1.6e-9 m / 2.2e-9 rad free; J3's effect on p 25 m
+    controlled, on the free leader's orbit 29 m and on p 1.2 mm)."""
+    _, ref = _check_against_truth(leader_mode, leader_attitude, force_frame, j3=True)
+    _, ref_off = _check_against_truth(leader_mode, leader_attitude, force_frame, j3=True,
+                                      truth_j3=False, compare=False)
+    if leader_mode == "controlled":  # the follower feels the full J3
+        assert np.abs(ref["p"] - ref_off["p"]).max() > 1e3 * 1e-3
+    else:  # both feel it: the leader's orbit moves, the relative motion barely
+        assert np.abs(ref["r_l"] - ref_off["r_l"]).max() > 1e3 * 1e-3
+        assert np.abs(ref["p"] - ref_off["p"]).max() > 1e-4
+
+
+def _check_against_truth(leader_mode, leader_attitude, force_frame, j3=False, truth_j3=None,
+                         compare=True):
+    """The model against the truth over T (``truth_j3``: J3 in the truth, default as in the
+    model; ``compare=False`` only runs both)."""
     # Centre-of-pressure offsets of 1 mm: full_params' centimetres spin these CubeSat-inertia
     # bodies up to > 0.1 rad/s within 2000 s, where both integrators' own attitude errors reach
     # ~5e-6 rad (measured by halving rtol), so the comparison would test the integrators.
-    params = full_params(leader_mode, leader_attitude, force_frame)
+    params = full_params(leader_mode, leader_attitude, force_frame, j3=j3)
     params = replace(
         params,
         leader=replace(params.leader, cp_offset=(0.0, 1e-3, 0.0)),
@@ -97,6 +122,7 @@ def test_lvlh_model_matches_inertial_truth(leader_mode, leader_attitude, force_f
         drag=True,
         gravity_gradient=True,
         drag_torque=True,
+        j3=j3 if truth_j3 is None else truth_j3,
         cd_area_l=lead.drag_coefficient * lead.drag_area,
         cd_area_f=fol.drag_coefficient * fol.drag_area,
         cp_l=lead.cp_offset,
@@ -106,6 +132,8 @@ def test_lvlh_model_matches_inertial_truth(leader_mode, leader_attitude, force_f
         torque=torque,
     )
     model = simulate(params, x0, T, force, torque, method="adaptive", rtol=1e-12)
+    if not compare:
+        return model, ref
 
     # the relative motion is large enough for the comparison to mean something
     assert np.ptp(ref["p"], axis=0).max() > 50.0
@@ -117,6 +145,7 @@ def test_lvlh_model_matches_inertial_truth(leader_mode, leader_attitude, force_f
     np.testing.assert_allclose(model.leader_r, ref["r_l"], atol=1e-3)
     if leader_attitude == "rigid":
         assert truth.attitude_angle(model.states[:, L.Q_L], ref["q_il"]).max() < 1e-6
+    return model, ref
 
 
 # --- drag: the adaptive reference across the density table's band edges -----------------------

@@ -9,8 +9,9 @@ Model
 -----
 Both spacecraft are propagated in the Earth-centred inertial frame (ECI, Earth pole = z axis):
 
-* translation: point-mass gravity, optional J2, optional drag in a co-rotating atmosphere, and for
-  the follower an optional constant control force (given in LVLH or in follower body axes);
+* translation: point-mass gravity, optional J2 and J3, optional drag in a co-rotating atmosphere,
+  and for the follower an optional constant control force (given in LVLH or in follower body
+  axes);
 * attitude: rigid bodies ``J w_dot = -w x J w + tau`` with Hamilton, scalar-first quaternions,
   optional gravity-gradient and drag torques, and for the follower an optional constant control
   torque in its body axes.
@@ -117,6 +118,7 @@ __all__ = [
     "accel_central",
     "accel_drag",
     "accel_j2",
+    "accel_j3",
     "attitude_angle",
     "dcm_to_quat",
     "differential_central_gravity",
@@ -135,6 +137,9 @@ __all__ = [
     "relative_from_inertial",
     "skew",
 ]
+
+#: Third zonal harmonic, unnormalised: -C30 of EGM-96 (-sqrt(7) * 9.57254e-7), the truth's own copy.
+J3_EARTH = -2.53266e-6
 
 _K = np.array([0.0, 0.0, 1.0])  # Earth pole, ECI z
 _OMEGA_E_VEC = OMEGA_EARTH * _K  # Earth rotation vector in ECI [rad/s]
@@ -311,6 +316,24 @@ def accel_j2(r) -> np.ndarray:
     return a
 
 
+def accel_j3(r) -> np.ndarray:
+    """J3 acceleration [m/s^2], r (..., 3) ECI [m], in Vallado's component form::
+
+        a_x = -(5 J3 mu R^3 / (2 r^7)) x (3 z - 7 z^3 / r^2),   a_y: the same with y,
+        a_z = -(5 J3 mu R^3 / (2 r^7)) (6 z^2 - 7 z^4 / r^2 - 3 r^2 / 5),
+
+    ``-grad Phi`` with ``Phi = (mu J3 R_E^3 / (2 r^4)) (5 z^3 / r^3 - 3 z / r)``, i.e.
+    ``(mu / r) J3 (R_E / r)^3 P3(z / r)``, the J3 term of the potential energy.
+    """
+    r = np.asarray(r, dtype=float)
+    r2 = np.sum(r * r, axis=-1, keepdims=True)
+    z = r[..., 2:3]
+    c = -2.5 * J3_EARTH * MU_EARTH * R_EARTH**3 / r2**3.5
+    a = c * (3.0 * z - 7.0 * z**3 / r2) * r
+    a[..., 2:3] = c * (6.0 * z**2 - 7.0 * z**4 / r2 - 0.6 * r2)
+    return a
+
+
 def drag_force_per_cda(r, v, density: Callable) -> np.ndarray:
     """Drag force divided by Cd*A [N/m^2]: ``-rho(h) |u| u / 2``, ``u = v - omega_E k x r``.
 
@@ -382,7 +405,7 @@ def lvlh_rate(r, v, a_nc=None) -> tuple[np.ndarray, np.ndarray]:
     return w_eci, w_lvlh
 
 
-def _leader_nc_accel(r_l, v_l, *, leader_mode, j2, drag, m_l, cd_area_l, density):
+def _leader_nc_accel(r_l, v_l, *, leader_mode, j2, drag, m_l, cd_area_l, density, j3=False):
     """The leader's non-central acceleration (ECI, (..., 3)) implied by the model switches."""
     r_l = np.asarray(r_l, dtype=float)
     a = np.zeros_like(r_l)
@@ -392,6 +415,8 @@ def _leader_nc_accel(r_l, v_l, *, leader_mode, j2, drag, m_l, cd_area_l, density
         raise ValueError(f"leader_mode must be 'free' or 'controlled', not {leader_mode!r}")
     if j2:
         a = a + accel_j2(r_l)
+    if j3:
+        a = a + accel_j3(r_l)
     if drag:
         if m_l is None:
             raise ValueError("m_l is required for a free leader with drag")
@@ -604,6 +629,7 @@ def propagate_truth(
     drag=True,
     gravity_gradient=True,
     drag_torque=False,
+    j3=False,
     cd_area_l=2.2,
     cd_area_f=2.2,
     cp_l=(0, 0, 0),
@@ -627,7 +653,7 @@ def propagate_truth(
     leader_mode : "free" | "controlled" (two-body leader; the follower feels everything).
     leader_attitude : "rigid" | "lvlh" | "inertial" (leader_q0/leader_w0 ignored for "lvlh";
         for "inertial" q_il = leader_q0 and w_l = 0).
-    j2, drag : translational perturbation switches.
+    j2, drag, j3 : translational perturbation switches.
     gravity_gradient, drag_torque : torque switches (both spacecraft, where propagated).
     cd_area_l, cd_area_f : Cd * A [m^2]. cp_l, cp_f : (3,) centre of pressure in body axes [m].
     force : (3,) constant follower control force [N], in "lvlh" or "body" axes (``force_frame``).
@@ -718,6 +744,10 @@ def propagate_truth(
             ap_f = ap_f + _j2_single(r_f)
             if free:
                 ap_l = ap_l + _j2_single(r_l)
+        if j3:
+            ap_f = ap_f + accel_j3(r_f)
+            if free:
+                ap_l = ap_l + accel_j3(r_l)
         if drag:
             ap_f = ap_f + kf * fd_f
             if free:
@@ -799,7 +829,7 @@ def propagate_truth(
     q_if, w_f = Y[:, 12:16], Y[:, 16:19]
 
     model = {"leader_mode": leader_mode, "j2": j2, "drag": drag, "m_l": m_l,
-             "cd_area_l": cd_area_l, "density": density}
+             "cd_area_l": cd_area_l, "density": density, "j3": j3}
     a_nc = _leader_nc_accel(r_l, v_l, **model)
     n = len(t_eval)
     if rigid_leader:
