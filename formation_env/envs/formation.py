@@ -254,6 +254,9 @@ class Formation6DOFEnv(gym.Env):
       success tolerances, in ``reward_position_fine``; r_max grows by it) and
       ``observation.time_to_go`` (2 more features, last). The core's ``State`` has a step
       counter ``t`` (steps since the reset; None reads as 0).
+    * v0, later revision (same ID; the default dynamics and observation unchanged bit for bit):
+      optional J3 gravity, ``perturbations.j3`` (off by default; both spacecraft for the free
+      leader, the follower for the controlled one, like J2; docs/model.md).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
