@@ -57,6 +57,7 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -350,6 +351,101 @@ def solve_blocks(A, B, c, x0, lengths, dt, mass, p_d, hold_nodes, tol_p, tol_v, 
     return Solution(status, dv, forces, X.value.T.copy(), steps, solve_s, viol)
 
 
+class _Columns(NamedTuple):
+    """Where each variable of the Clarabel form starts in z, and its length ``nz``."""
+
+    ix: int  # X, 6 (n + 1)
+    jf: int  # F, 3 ng
+    jt: int  # tau, ng
+    js: int  # slack_p, slack_v, nh each (soft only)
+    nz: int
+
+    @classmethod
+    def of(cls, n, ng, nh, soft):
+        jf = 6 * (n + 1)
+        jt = jf + 3 * ng
+        js = jt + ng
+        return cls(0, jf, jt, js, js + (2 * nh if soft else 0))
+
+
+class _Rows:
+    """G's triplets and h, built one row block (one cone) after the other; ``m`` the rows so
+    far."""
+
+    def __init__(self):
+        self.rows, self.cols, self.vals, self.h, self.m = [], [], [], [], 0
+
+    def put(self, r, cc, v):
+        """G[m + r, cc] = v (broadcast), r relative to the current block's first row."""
+        r, cc, v = np.broadcast_arrays(r, cc, v)
+        self.rows.append(self.m + r.ravel())
+        self.cols.append(cc.ravel())
+        self.vals.append(np.asarray(v, dtype=float).ravel())
+
+    def close(self, *h):
+        """End the block with its h (its length the block's rows); returns that length."""
+        h = np.concatenate([np.asarray(x, dtype=float).ravel() for x in h])
+        self.h.append(h)
+        self.m += len(h)
+        return len(h)
+
+    def matrix(self, nz):
+        import scipy.sparse as sp
+
+        return sp.csc_matrix((np.concatenate(self.vals),
+                              (np.concatenate(self.rows), np.concatenate(self.cols))),
+                             shape=(self.m, nz))
+
+
+def _put_dynamics(G, z, A, B, c, x0, groups):
+    """The zero cone: X_0 = x0; X_{j+1} - A_j X_j - B_j F_{g(j)} = c_j. Returns its rows."""
+    n = len(groups)
+    r0 = np.arange(6)
+    G.put(r0, z.ix + r0, 1.0)
+    j = np.arange(n)[:, None, None]
+    rr = np.arange(6)[None, :, None]
+    base = 6 + 6 * j + rr  # (n, 6, 1)
+    G.put(base[:, :, 0], z.ix + 6 * (j[:, :, 0] + 1) + rr[:, :, 0], 1.0)
+    G.put(np.broadcast_to(base, (n, 6, 6)), z.ix + 6 * j + np.arange(6)[None, None, :], -A)
+    G.put(np.broadcast_to(base, (n, 6, 3)),
+          z.jf + 3 * groups[:, None, None] + np.arange(3)[None, None, :], -B)
+    return G.close(x0, c)
+
+
+def _put_bounds(G, z, max_force, ng, nh, soft):
+    """The nonnegative cone: +-F <= max_force, and -slack <= 0 when soft. Returns its rows."""
+    fi = z.jf + np.arange(3 * ng)
+    fmax = np.tile(np.asarray(max_force, dtype=float), ng)
+    r = np.arange(3 * ng)
+    G.put(r, fi, 1.0)
+    G.put(r + 3 * ng, fi, -1.0)
+    if not soft:
+        return G.close(fmax, fmax)
+    G.put(6 * ng + np.arange(2 * nh), z.js + np.arange(2 * nh), -1.0)
+    return G.close(fmax, fmax, np.zeros(2 * nh))
+
+
+def _put_cones(G, z, ng, hold, soft, tol_p, tol_v, p_d):
+    """The second-order cones, 4 rows each: (tau_g, F_g) for each force; (tol_p + s_p, p - p_d)
+    and (tol_v + s_v, v) for each hold node. Returns their count."""
+    g = np.arange(ng)
+    G.put(4 * g, z.jt + g, -1.0)
+    G.put(4 * g[:, None] + 1 + np.arange(3), z.jf + 3 * g[:, None] + np.arange(3), -1.0)
+    G.close(np.zeros(4 * ng))
+    nh = len(hold)
+    for k, (tol, off, ref) in enumerate(((tol_p, 0, p_d), (tol_v, 3, np.zeros(3)))):
+        i = np.arange(nh)
+        if soft:
+            G.put(4 * i, z.js + k * nh + i, -1.0)
+        G.put(4 * i[:, None] + 1 + np.arange(3), z.ix + 6 * hold[:, None] + off + np.arange(3),
+              -1.0)
+        hh = np.zeros((nh, 4))
+        hh[:, 0] = tol
+        hh[:, 1:] = -ref
+        G.close(hh)
+    return ng + 2 * nh
+
+
 def _solve_clarabel(A, B, c, x0, lengths, dt, mass, p_d, hold_nodes, tol_p, tol_v, max_force,
                     groups=None, soft_weight=None, verbose=False) -> Solution:
     """:func:`solve_blocks`'s program in Clarabel's form min q'z s.t. G z + s = h, s in K.
@@ -366,93 +462,44 @@ def _solve_clarabel(A, B, c, x0, lengths, dt, mass, p_d, hold_nodes, tol_p, tol_
     hold = np.asarray(hold_nodes, dtype=int)
     nh = len(hold)
     soft = soft_weight is not None and nh > 0
-    ix, jf = 0, 6 * (n + 1)
-    jt = jf + 3 * ng
-    js = jt + ng
-    nz = js + (2 * nh if soft else 0)
+    z = _Columns.of(n, ng, nh, soft)
     w = np.bincount(groups, weights=lengths, minlength=ng) * dt / mass
-    q = np.zeros(nz)
-    q[jt:js] = w
+    q = np.zeros(z.nz)
+    q[z.jt:z.js] = w
     if soft:
-        q[js:js + nh] = soft_weight
-        q[js + nh:] = 100.0 * soft_weight
-    rows, cols, vals, h = [], [], [], []
-
-    def put(r, cc, v):
-        r, cc, v = np.broadcast_arrays(r, cc, v)
-        rows.append(r.ravel())
-        cols.append(cc.ravel())
-        vals.append(np.asarray(v, dtype=float).ravel())
-
-    # zero cone: X_0 = x0; X_{j+1} - A_j X_j - B_j F_{g(j)} = c_j
-    r0 = np.arange(6)
-    put(r0, ix + r0, 1.0)
-    h.append(np.asarray(x0, dtype=float))
-    j = np.arange(n)[:, None, None]
-    rr = np.arange(6)[None, :, None]
-    base = 6 + 6 * j + rr  # (n, 6, 1)
-    put(base[:, :, 0], ix + 6 * (j[:, :, 0] + 1) + rr[:, :, 0], 1.0)
-    put(np.broadcast_to(base, (n, 6, 6)), ix + 6 * j + np.arange(6)[None, None, :], -A)
-    put(np.broadcast_to(base, (n, 6, 3)),
-        jf + 3 * groups[:, None, None] + np.arange(3)[None, None, :], -B)
-    h.append(np.asarray(c, dtype=float).ravel())
-    m_zero = 6 + 6 * n
-    # nonnegative cone: +-F <= max_force, -slack <= 0
-    fi = jf + np.arange(3 * ng)
-    fmax = np.tile(np.asarray(max_force, dtype=float), ng)
-    r = m_zero + np.arange(3 * ng)
-    put(r, fi, 1.0)
-    put(r + 3 * ng, fi, -1.0)
-    h += [fmax, fmax]
-    m = m_zero + 6 * ng
-    if soft:
-        r = m + np.arange(2 * nh)
-        put(r, js + np.arange(2 * nh), -1.0)
-        h.append(np.zeros(2 * nh))
-        m += 2 * nh
-    m_nonneg = m - m_zero
-    # second-order cones: (tau_g, F_g); (tol_p + s_p, p - p_d); (tol_v + s_v, v)
-    g = np.arange(ng)
-    put(m + 4 * g, jt + g, -1.0)
-    put(m + 4 * g[:, None] + 1 + np.arange(3), jf + 3 * g[:, None] + np.arange(3), -1.0)
-    h.append(np.zeros(4 * ng))
-    m += 4 * ng
-    p_d = np.asarray(p_d, dtype=float)
-    for k, (tol, off, ref) in enumerate(((tol_p, 0, p_d), (tol_v, 3, np.zeros(3)))):
-        i = np.arange(nh)
-        if soft:
-            put(m + 4 * i, js + k * nh + i, -1.0)
-        put(m + 4 * i[:, None] + 1 + np.arange(3), ix + 6 * hold[:, None] + off + np.arange(3),
-            -1.0)
-        hh = np.zeros((nh, 4))
-        hh[:, 0] = tol
-        hh[:, 1:] = -ref
-        h.append(hh.ravel())
-        m += 4 * nh
-    G = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(m, nz))
-    cones = [clarabel.ZeroConeT(m_zero), clarabel.NonnegativeConeT(m_nonneg)]
-    cones += [clarabel.SecondOrderConeT(4)] * (ng + 2 * nh)
+        q[z.js:z.js + nh] = soft_weight
+        q[z.js + nh:] = 100.0 * soft_weight
+    G = _Rows()
+    cones = [clarabel.ZeroConeT(_put_dynamics(G, z, A, B, c, x0, groups)),
+             clarabel.NonnegativeConeT(_put_bounds(G, z, max_force, ng, nh, soft))]
+    cones += [clarabel.SecondOrderConeT(4)] * _put_cones(G, z, ng, hold, soft, tol_p, tol_v,
+                                                        np.asarray(p_d, dtype=float))
     settings = clarabel.DefaultSettings()
     settings.verbose = bool(verbose)
     t0 = time.perf_counter()
-    solver = clarabel.DefaultSolver(sp.csc_matrix((nz, nz)), q, G, np.concatenate(h), cones,
-                                    settings)
+    solver = clarabel.DefaultSolver(sp.csc_matrix((z.nz, z.nz)), q, G.matrix(z.nz),
+                                    np.concatenate(G.h), cones, settings)
     sol = solver.solve()
     solve_s = time.perf_counter() - t0
+    return _clarabel_solution(sol, z, w, groups, lengths, max_force, soft, solve_s)
+
+
+def _clarabel_solution(sol, z, w, groups, lengths, max_force, soft, solve_s) -> Solution:
+    """The :class:`Solution` of a Clarabel result (forces clipped to the bounds, as cvxpy's)."""
+    n = len(lengths)
     status = str(sol.status)
     steps = np.r_[0, np.cumsum(lengths)].astype(int)
     if status not in ("Solved", "AlmostSolved"):
         return Solution(status, math.nan, np.full((int(lengths.sum()), 3), np.nan),
                         np.full((n + 1, 6), np.nan), steps, solve_s)
-    z = np.asarray(sol.x)
+    x = np.asarray(sol.x)
     fm = np.asarray(max_force, dtype=float)[:, None]
-    Fv = np.clip(z[jf:jt].reshape(ng, 3).T, -fm, fm)
+    Fv = np.clip(x[z.jf:z.jt].reshape(-1, 3).T, -fm, fm)
     dv = float(np.sum(w * np.linalg.norm(Fv, axis=0)))
     forces = np.repeat(Fv[:, groups].T, lengths.astype(int), axis=0)
-    viol = float(np.max(z[js:], initial=0.0)) if soft else 0.0
+    viol = float(np.max(x[z.js:], initial=0.0)) if soft else 0.0
     return Solution("optimal" if status == "Solved" else "optimal_inaccurate", dv, forces,
-                    z[:jf].reshape(n + 1, 6), steps, solve_s, viol)
+                    x[:z.jf].reshape(n + 1, 6), steps, solve_s, viol)
 
 
 def hold_nodes_of(steps, n_steps: int, hold_steps: int, offset: int = 0,
@@ -510,12 +557,26 @@ def fuel_floor(config: EnvConfig, x0, target, n_steps: int | None = None,
     return solve_transfer(model, tr, block, tol_scale=tol_scale), model, tr
 
 
+#: Fields of ``scenario`` and ``task`` that cannot change the floor, left out of its cache key:
+#: the floor is in physical forces (the action map's exponent does not enter), the torque costs
+#: no delta-v, and the program neither judges the attitude nor ends the episode early. A
+#: formulation that reads one of these must take it out of here (and bump FLOOR_VERSION).
+FLOOR_IGNORES = {
+    "scenario": {"actuators": ("action_exponent", "max_torque")},
+    "task": ("max_episode_steps",  # enters as n_steps (so keys from before it existed hold)
+             "keep_out_radius", "escape_radius", "max_rate", "success_attitude_deg",
+             "success_rate_deg"),
+}
+
+
 def config_key(config: EnvConfig, n_steps: int) -> str:
-    """Hash of what the floor depends on: physics, task, episode length, formulation (the
-    task's time limit enters as ``n_steps`` alone, so the keys of floors cached before the task
-    had one are kept)."""
+    """Hash of what the floor depends on: physics, task, episode length, formulation, less the
+    fields of :data:`FLOOR_IGNORES` (configs differing only there share their floors)."""
     d = config.to_dict()
-    d["task"].pop("max_episode_steps", None)
+    for name in FLOOR_IGNORES["scenario"]["actuators"]:
+        d["scenario"]["actuators"].pop(name, None)
+    for name in FLOOR_IGNORES["task"]:
+        d["task"].pop(name, None)
     blob = json.dumps({"scenario": d["scenario"], "task": d["task"], "n_steps": int(n_steps),
                        "version": FLOOR_VERSION}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]

@@ -196,6 +196,24 @@ def test_episode_floor_is_cached(tmp_path):
     assert math.isnan(d["delta_v"]) and d["status"].startswith("infeasible")
 
 
+def test_floor_cache_key_ignores_what_cannot_change_the_floor():
+    """The floor is in physical forces: the action map's exponent (and the torque limit, the
+    attitude tolerances, the episode-end radii) do not enter it, the force limit does."""
+    base = make_config("default")
+    key = optimal.config_key(base, SHORT_STEPS)
+    same = [make_config("default", actuators={"action_exponent": 3.0}),
+            make_config("default", actuators={"max_torque": 2e-4}),
+            make_config("default", task={"success_attitude_deg": 2.0, "keep_out_radius": 3.0})]
+    assert all(optimal.config_key(c, SHORT_STEPS) == key for c in same)
+    differ = [make_config("default", actuators={"max_force": 0.25}),
+              make_config("default", task={"success_velocity": 0.02}),
+              make_config("default", perturbations={"j3": True}),
+              make_config("default", dt=2.0)]
+    keys = {optimal.config_key(c, SHORT_STEPS) for c in differ}
+    assert len(keys) == len(differ) and key not in keys
+    assert optimal.config_key(base, SHORT_STEPS + 1) != key
+
+
 def test_mpc_evaluates_near_the_floor(tmp_path):
     """``python -m agents.evaluate mpc`` on two short episodes: success, and the floor ratio in
     the summary and evaluation.yml."""
