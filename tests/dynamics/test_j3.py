@@ -150,3 +150,21 @@ def test_kernel_equals_matrix_form_with_j3(rng, leader_mode, attitude, force_fra
         ref = derivative_reference(X, U, prm)
         scale = np.abs(ref).max(axis=0) + 1e-30
         assert np.max(np.abs(fast - ref) / scale) < 1e-11
+
+
+def test_the_env_core_integrates_j3_as_the_kernel_does():
+    """core.step (its own compiled pass, which calls the kernel's RK4 rows) against the kernel's
+    rk4_batch with J3 on. Numba caches core.py's compiled code keyed on core.py alone: a stale
+    cache after a kernel change ignores J3 here and fails this test (delete __pycache__)."""
+    from formation_env import core
+    from formation_env.dynamics import kernel
+
+    for mode in ("controlled", "free"):
+        P = core.make_params(make_config(perturbations={"j3": True}, leader_mode=mode))
+        s = core.initial(np.random.default_rng(4), P, 3)
+        got = core.step(s, np.zeros((3, 6)), P).state.x
+        want = np.empty_like(s.x)
+        kernel.rk4_batch(s.x, np.zeros((3, 6)), P.model[None, :], P.dt, P.substeps, want)
+        np.testing.assert_array_equal(got, want)
+        off = core.make_params(make_config(perturbations={"j3": False}, leader_mode=mode))
+        assert not np.array_equal(core.step(s, np.zeros((3, 6)), off).state.x, got)
