@@ -59,6 +59,7 @@ STATE_SIZE = STATE.size
 # Declared in params.py, each block beside the fields it is packed from; its index names (MU,
 # USE_J2, ...) are re-exported here so that every reader finds both layouts under ``L.``.
 PARAMS = _params.PARAMS
+assert not set(PARAMS.indices()) & set(globals()), "a parameter block shadows a name of layout"
 globals().update(PARAMS.indices())
 PARAM_SIZE = PARAMS.size
 
