@@ -5,6 +5,8 @@ Every property the seed claims is tested on random states and rates, the claims 
 asserted to fail, and the inertial equations are integrated and held to the LVLH model.
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -326,6 +328,22 @@ def test_inertial_simulation_agrees_with_lvlh_over_an_orbit():
         assert e["w"] < 1e-6, e
         assert e["q_norm"] < 1e-6, e
     assert errs[0]["p_scale"] > 1e5 and errs[1]["p_scale"] < 1e2  # the two regimes were covered
+
+
+@pytest.mark.slow
+def test_inertial_simulation_agrees_with_lvlh_with_j3_slow():
+    """The one-orbit comparison above with J3 on as well (both spacecraft for the free leader).
+    Measured (~50 s): |dp| 9.6e-9 m (162 km) and 2.2e-8 m (34 m), |dq| 1.7e-6, |dw_r| 7.8e-8."""
+    t = np.linspace(0.0, PERIOD, 41)
+    cases = []
+    for leader_mode in ("controlled", "free"):
+        params, x0 = _tumbling(leader_mode)
+        cases.append((replace(params, perturbations=replace(params.perturbations, j3=True)), x0))
+    for e in _compare(cases, t, FORCE, TORQUE, rtol=1e-10):
+        assert e["p"] < 1e-4 + 2e-7 * e["p_scale"], e
+        assert e["v"] < 1e-5, e
+        assert e["q"] < 1e-5, e
+        assert e["w"] < 1e-6, e
 
 
 @pytest.mark.slow
