@@ -6,7 +6,9 @@ An :class:`EnvConfig` has four sections:
   the perturbation switches (the physics core's own
   :class:`~formation_env.dynamics.params.Spacecraft` and
   :class:`~formation_env.dynamics.params.Perturbations`), actuators (:class:`ActuatorConfig`),
-  leader mode and attitude, control step and RK4 substeps;
+  relative navigation (:class:`NavigationConfig`), per-episode dispersion of the follower's
+  parameters (:class:`DispersionConfig`), leader mode and attitude, control step and RK4
+  substeps;
 * :class:`TaskConfig` -- start distribution, target, episode-ending limits, success tolerances;
 * :class:`RewardConfig` -- the guidance field and the reward weights;
 * :class:`ObservationConfig` -- the observation's scales.
@@ -51,7 +53,9 @@ __all__ = [
     "LEADER_MODES",
     "SCENARIO_DIR",
     "ActuatorConfig",
+    "DispersionConfig",
     "EnvConfig",
+    "NavigationConfig",
     "ObservationConfig",
     "OrbitConfig",
     "Perturbations",
@@ -79,6 +83,14 @@ SCENARIO_DIR = _scenario_dir()
 
 #: The allowed modes (one definition each: :mod:`formation_env.dynamics.layout`).
 LEADER_MODES, LEADER_ATTITUDES, FORCE_FRAMES = L.LEADER_MODES, L.LEADER_ATTITUDES, L.FORCE_FRAMES
+
+
+def _noise(default, hi, unit, doc):
+    return schema.number(default, 0.0, hi, unit=unit, doc=doc)
+
+
+def _positive(default, hi, unit="", doc=""):
+    return schema.number(default, 0.0, hi, lo_open=True, unit=unit, doc=doc)
 
 
 # --- sections ---------------------------------------------------------------------------------
@@ -122,6 +134,82 @@ class ActuatorConfig(Section):
                                       doc="torque limit per axis")
     force_frame: str = force_frame_field()
     action_exponent: float = schema.number(1.0, 1.0, 5.0, doc="k of the action map")
+    thrust_error_pct: float = schema.number(
+        0.0, 0.0, 50.0, unit="%",
+        doc="per-episode thrust magnitude error: each force axis delivers (1 + e) times its "
+            "command, e ~ U(-x, x) / 100 (0: exact)")
+    misalignment_deg: float = schema.number(
+        0.0, 0.0, 10.0, unit="deg",
+        doc="per-episode thruster misalignment: the force is rotated by an angle ~ U(0, x) "
+            "about a uniformly random axis (0: aligned)")
+    torque_noise: float = schema.number(
+        0.0, 0.0, 10.0, unit="N m",
+        doc="1-sigma per axis of a white torque noise added to the commanded torque, held "
+            "over the step (0: none)")
+    pulse_width: float = schema.number(
+        0.0, 0.0, 60.0, unit="s",
+        doc="on-off thrusters: the on-time |a_F| dt of each force axis is rounded to a "
+            "multiple of this pulse width (minimum impulse bit max_force x pulse_width; "
+            "0: continuous throttling)")
+
+    @property
+    def perfect(self):
+        """True when the actuators deliver exactly the command (the default)."""
+        return (self.thrust_error_pct == 0.0 and self.misalignment_deg == 0.0
+                and self.torque_noise == 0.0 and self.pulse_width == 0.0)
+
+
+@schema.section
+class NavigationConfig(Section):
+    """What the follower knows of its relative state (the observation; the reward and the success
+    use the true state). Each measured quantity is the true one plus a per-episode bias (drawn
+    at the reset, normal with the given 1-sigma per axis) plus a white noise (normal, drawn
+    every step): p and v in LVLH axes, w_r in body axes, the attitude as q_r times a small
+    rotation (bias + noise as a rotation vector, body axes). All zero (the default): perfect
+    knowledge. The ``realistic`` scenario's values are those of a carrier-phase differential
+    GPS receiver pair, star trackers and gyros (see the scenario file for the sources)."""
+
+    _path = "scenario.navigation"
+    position_noise: float = _noise(0.0, 100.0, "m", "1-sigma per axis of the position noise")
+    velocity_noise: float = _noise(0.0, 10.0, "m/s", "1-sigma per axis of the velocity noise")
+    attitude_noise_deg: float = _noise(0.0, 10.0, "deg",
+                                       "1-sigma per axis of the attitude noise (rotation vector)")
+    rate_noise_deg: float = _noise(0.0, 10.0, "deg/s", "1-sigma per axis of the rate noise")
+    position_bias: float = _noise(0.0, 100.0, "m", "1-sigma per axis of the per-episode bias")
+    velocity_bias: float = _noise(0.0, 10.0, "m/s", "1-sigma per axis of the per-episode bias")
+    attitude_bias_deg: float = _noise(0.0, 10.0, "deg",
+                                      "1-sigma per axis of the per-episode bias")
+    rate_bias_deg: float = _noise(0.0, 10.0, "deg/s", "1-sigma per axis of the per-episode bias")
+    delay: bool = schema.flag(
+        False, doc="one-step delay: the observation at step k is the measurement made at step "
+                   "k - 1 (at the reset, that of the start state)")
+
+    @property
+    def perfect(self):
+        """True when the observation is computed from the true state (the default)."""
+        return not self.delay and all(
+            getattr(self, f.name) == 0.0 for f in self.schema_fields() if f.name != "delay")
+
+
+@schema.section
+class DispersionConfig(Section):
+    """Per-episode draws of the follower's true physical parameters around the nominal values
+    of ``scenario.follower`` (uniform, drawn at each reset). The dynamics use the drawn values;
+    the nominal ones stay the model the env publishes to controllers (``plant.packed_model``).
+    All zero (the default): the follower is exactly the nominal one."""
+
+    _path = "scenario.dispersion"
+    mass_pct: float = _noise(0.0, 50.0, "%", "mass m (1 + U(-x, x) / 100)")
+    inertia_pct: float = _noise(
+        0.0, 50.0, "%", "inertia D J D, D = diag(sqrt(1 + U(-x, x) / 100)) (each principal "
+                        "moment of a diagonal J scaled by its own factor)")
+    cp_offset: float = _noise(0.0, 1.0, "m", "centre of pressure + U(-x, x) per body axis")
+    drag_coefficient_pct: float = _noise(0.0, 90.0, "%", "C_d (1 + U(-x, x) / 100)")
+
+    @property
+    def perfect(self):
+        """True when the follower is the nominal one (the default)."""
+        return all(getattr(self, f.name) == 0.0 for f in self.schema_fields())
 
 
 @schema.section
@@ -135,11 +223,29 @@ class ScenarioConfig(Section):
                                              doc="the follower")
     perturbations: Perturbations = schema.subsection(Perturbations, doc="switches")
     actuators: ActuatorConfig = schema.subsection(ActuatorConfig, doc="the follower's actuators")
+    navigation: NavigationConfig = schema.subsection(
+        NavigationConfig, doc="the follower's relative navigation (what the observation knows)")
+    dispersion: DispersionConfig = schema.subsection(
+        DispersionConfig, doc="per-episode draws of the follower's true mass, inertia, centre "
+                              "of pressure and drag coefficient")
     leader_mode: str = leader_mode_field()
     leader_attitude: str = leader_attitude_field()
     dt: float = schema.number(1.0, 0.0, 60.0, lo_open=True, unit="s",
                               doc="control step (the action is held over it)")
     substeps: int = schema.integer(2, 1, 100, doc="RK4 substeps per control step")
+
+    def _check(self):
+        if self.actuators.pulse_width > self.dt:
+            raise FieldError("actuators.pulse_width",
+                             f"must not exceed the control step dt = {self.dt:g} s "
+                             f"(in [0, {self.dt:g}] s), got {self.actuators.pulse_width!r}")
+
+    @property
+    def realistic(self):
+        """True when any navigation, actuator or dispersion option is on (the env then steps
+        through :mod:`formation_env.realism`)."""
+        return not (self.navigation.perfect and self.actuators.perfect
+                    and self.dispersion.perfect)
 
     def model_params(self):
         """The physics core's :class:`~formation_env.dynamics.params.ModelParams`."""
@@ -151,14 +257,6 @@ class ScenarioConfig(Section):
             leader_attitude=self.leader_attitude,
             force_frame=self.actuators.force_frame,
         )
-
-
-def _noise(default, hi, unit, doc):
-    return schema.number(default, 0.0, hi, unit=unit, doc=doc)
-
-
-def _positive(default, hi, unit="", doc=""):
-    return schema.number(default, 0.0, hi, lo_open=True, unit=unit, doc=doc)
 
 
 @schema.section
@@ -400,6 +498,8 @@ def config_tables() -> str:
     sections = [("scenario", ScenarioConfig), ("scenario.orbit", OrbitConfig),
                 ("scenario.leader, scenario.follower", Spacecraft),
                 ("scenario.perturbations", Perturbations), ("scenario.actuators", ActuatorConfig),
+                ("scenario.navigation", NavigationConfig),
+                ("scenario.dispersion", DispersionConfig),
                 ("task", TaskConfig), ("reward", RewardConfig),
                 ("observation", ObservationConfig)]
     out = ["# Configuration reference", "",

@@ -1216,3 +1216,65 @@ _REASON_NAMES = tuple(_reason_names(c) for c in range(16))
 def reason_names(code: int) -> str:
     """``"collision"``, ``"escape"``, ... joined with ``"+"``; ``""`` for 0."""
     return _REASON_NAMES[code]
+
+
+# --- the realistic step's compiled pieces (formation_env.realism) --------------------------------
+# The default step (advance) is not touched: these run only when a navigation, actuator or
+# dispersion option is on.
+@njit(cache=True)
+def _advance_given_input(X0, U, A, P, dt, substeps, T, held0, dv0, t0, c, X, obs, rec, ints,
+                         flags, dv):
+    """RK4 and evaluation of every row (on the calling thread) under a given input U (n, 6)
+    [N, N m] instead of the action map of the command: the delivered force and torque of an
+    imperfect actuator. A (n, 6) is the applied command in units of the limits (what the reward's
+    effort term and the delta-v count)."""
+    n = X0.shape[0]
+    for ch in range((n + _CHUNK - 1) // _CHUNK):
+        _advance_rows(X0, U, P, dt / substeps, substeps, A, T, held0, dv0, t0, c, X, obs, rec,
+                      ints, flags, dv, ch * _CHUNK, min(n, (ch + 1) * _CHUNK))
+
+
+def step_given_input(state: State, applied, U, params: Params, model) -> Step:
+    """One control step of every env under the delivered input ``U`` (n, 6) [N, N m] (in the
+    axes of ``force_frame`` and body axes), the physics of the (n, PARAM_SIZE) rows ``model``
+    (the envs' true parameters); ``applied`` (n, 6) the command in units of the actuator limits
+    (:attr:`Step.action`, priced by the reward's effort term and counted in the delta-v). The
+    observation is that of the true state (:func:`observe` gives one of another state)."""
+    x0 = state.x
+    out = _outputs(x0, params.obs_dim)
+    X, A = out[0], out[1]
+    A[:] = applied
+    _advance_given_input(x0, np.ascontiguousarray(U, dtype=np.float64), A,
+                         np.ascontiguousarray(model), params.dt, params.substeps, state.target,
+                         state.held, state.delta_v, _steps(state), params.coef, X, *out[2:])
+    return _result(state.target, *out)
+
+
+@njit(cache=True)
+def _observe(X, T, steps, c, obs):
+    """The observation rows of the states X (n, 26) with targets T at ``steps`` (n,) steps since
+    the reset (the features of :func:`_evaluate_one`, without reward or termination)."""
+    for i in range(X.shape[0]):
+        x = X[i]
+        t = (T[i, 0], T[i, 1], T[i, 2], T[i, 3], T[i, 4], T[i, 5], T[i, 6])
+        e = (x[_P] - t[0], x[_P + 1] - t[1], x[_P + 2] - t[2])
+        d = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+        vel = (x[_V], x[_V + 1], x[_V + 2])
+        q_e, theta, phi = _attitude_error(x, t)
+        w = (x[_WR], x[_WR + 1], x[_WR + 2])
+        gv = _guidance_error(vel, c[K.K_P], c[K.V_MAX], e, d)
+        gw = _guidance_error(w, c[K.K_Q], c[K.W_MAX], phi, theta)
+        o = obs[i]
+        _write_observation(o, c, t, e, vel, q_e, w, phi, _orbital_phase(x, c[K.MU]), gv, gw)
+        if c[K.TIME_OBS] != 0.0:
+            _write_time_to_go(o, c, steps[i])
+
+
+def observe(x, target, steps, params: Params) -> np.ndarray:
+    """The observation (n, obs_dim) float32 that states ``x`` (n, 26) with targets (n, 7) give
+    at ``steps`` (n,) steps since the reset: a measured state's (the reward and termination
+    stay the true state's)."""
+    obs = np.empty((x.shape[0], params.obs_dim), dtype=np.float32)
+    _observe(np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(target),
+             np.ascontiguousarray(steps, dtype=np.int64), params.coef, obs)
+    return obs

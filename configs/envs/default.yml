@@ -43,6 +43,25 @@ scenario:
     max_torque: 1.0e-4              # N m per axis
     force_frame: lvlh               # lvlh | body
     action_exponent: 1.0            # u = limit sign(a) |a|^k: 1 linear, 3 cubic (fine near 0)
+    thrust_error_pct: 0.0           # %, per-episode magnitude error per axis ~ U(-x, x)
+    misalignment_deg: 0.0           # deg, per-episode force rotation, angle ~ U(0, x)
+    torque_noise: 0.0               # N m, 1-sigma white torque noise per axis
+    pulse_width: 0.0                # s, on-time quantum of the force (0: continuous)
+  navigation:                       # measured = true + per-episode bias + white noise
+    position_noise: 0.0             # m, 1-sigma per axis (LVLH)
+    velocity_noise: 0.0             # m/s
+    attitude_noise_deg: 0.0         # deg (rotation vector, body axes)
+    rate_noise_deg: 0.0             # deg/s
+    position_bias: 0.0              # m, 1-sigma per axis of the per-episode bias
+    velocity_bias: 0.0              # m/s
+    attitude_bias_deg: 0.0          # deg
+    rate_bias_deg: 0.0              # deg/s
+    delay: false                    # observe the previous step's measurement
+  dispersion:                       # per-episode true follower parameters around the nominal
+    mass_pct: 0.0                   # %, m (1 + U(-x, x) / 100)
+    inertia_pct: 0.0                # %, per principal axis
+    cp_offset: 0.0                  # m, + U(-x, x) per body axis
+    drag_coefficient_pct: 0.0       # %, C_d (1 + U(-x, x) / 100)
   leader_mode: free                 # free (both perturbed) | controlled (the seed's)
   leader_attitude: lvlh             # lvlh | inertial | rigid
   dt: 1.0                           # s, control step (zero-order hold)

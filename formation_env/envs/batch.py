@@ -21,7 +21,7 @@ from collections import deque
 
 import numpy as np
 
-from formation_env import core
+from formation_env import core, realism
 from formation_env.dynamics import layout as L
 from formation_env.envs.spec import AdapterSpec, generator
 
@@ -125,6 +125,55 @@ class FormationBatch:
         if self.state is None:
             raise RuntimeError("call reset() before using the environments' state")
         return self.spec.plant(self.state)
+
+
+class RealisticBatch(FormationBatch):
+    """:class:`FormationBatch` with the navigation, actuator and dispersion models of
+    :mod:`formation_env.realism` (each env's models draw from a generator spawned from its own
+    generator, so env i still equals a single env seeded alike)."""
+
+    def __init__(self, spec: AdapterSpec, num_envs: int):
+        super().__init__(spec, num_envs)
+        self.realism = realism.Realism(self.base, self.num_envs)
+
+    def seed_envs(self, seed) -> None:
+        before = list(self.rngs)
+        super().seed_envs(seed)
+        for i, (old, new) in enumerate(zip(before, self.rngs)):
+            if new is not old:
+                self.realism.seed(i, new)
+
+    def reset_all(self) -> core.Step:
+        return self.realism.reset_rows(range(self.num_envs), super().reset_all())
+
+    def reset_rows(self, idx: np.ndarray) -> core.Step:
+        return self.realism.reset_rows(idx, super().reset_rows(idx))
+
+    def step(self, action, skip: np.ndarray | None = None):
+        if self.state is None:
+            raise RuntimeError("call reset() before step()")
+        a = core.check_action(action, self.num_envs)
+        if skip is not None and skip.any():
+            a = a.copy()
+            a[skip] = 0.0
+        res = self.realism.step(self.state, a, skip)
+        self.state = res.state
+        self.steps += 1
+        return res, self.spec.truncated(self.steps)
+
+    def plant(self):
+        """The :class:`~formation_env.envs.spec.Plant` of the n envs: the measured states and
+        the nominal model."""
+        if self.state is None:
+            raise RuntimeError("call reset() before using the environments' state")
+        return self.spec.plant(self.state._replace(x=self.realism.measured))
+
+
+def make_batch(spec: AdapterSpec, num_envs: int) -> FormationBatch:
+    """The batch of ``spec``'s configuration: a :class:`RealisticBatch` when a navigation,
+    actuator or dispersion option is on, else a :class:`FormationBatch`."""
+    cls = RealisticBatch if realism.enabled(spec.config) else FormationBatch
+    return cls(spec, num_envs)
 
 
 def take(res: core.Step, rows) -> core.Step:

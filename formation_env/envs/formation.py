@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.envs.registration import EnvSpec
 
-from formation_env import core
+from formation_env import core, realism
 from formation_env.config import EnvConfig, make_config
 from formation_env.envs.spec import TERM_KEYS, AdapterSpec, Plant
 
@@ -281,6 +281,8 @@ class Formation6DOFEnv(gym.Env):
         self._state: core.State | None = None
         self._p1 = self._p._replace(model=np.ascontiguousarray(self._p.model[None, :]))
         self._buffers = core.StepBuffers(1, self._p1.obs_dim)  # step outputs, reused (copied out)
+        # navigation, actuator and dispersion models (None: perfect, the default path)
+        self._realism = realism.Realism(self._p1, 1) if realism.enabled(self.config) else None
         self._history: list | None = None
         self._renderer = None
         self._ended: str | None = None  # the termination cause once terminated, until reset
@@ -294,8 +296,12 @@ class Formation6DOFEnv(gym.Env):
 
     @property
     def plant(self) -> Plant:
-        """The physical model and state, one row (:class:`~formation_env.envs.spec.Plant`)."""
-        return self.adapter_spec.plant(self._need_reset())
+        """The physical model and state, one row (:class:`~formation_env.envs.spec.Plant`; with
+        ``scenario.navigation`` its state is the measured one)."""
+        state = self._need_reset()
+        if self._realism is not None:
+            state = state._replace(x=self._realism.measured)
+        return self.adapter_spec.plant(state)
 
     @property
     def spec(self) -> EnvSpec | None:
@@ -340,6 +346,10 @@ class Formation6DOFEnv(gym.Env):
         if x0 is not None:
             st = core.from_physical(x0, self._p, st.target)
         res = core.evaluate_initial(st, self._p1)
+        if self._realism is not None:
+            if seed is not None or self._realism.rngs[0] is None:
+                self._realism.seed(0, self.np_random)
+            res = self._realism.reset_rows([0], res)
         self._state = res.state
         self._steps = 0
         self._ended = None
@@ -356,7 +366,10 @@ class Formation6DOFEnv(gym.Env):
             action = action.reshape(1, 6)  # valid as it is: skip the checks
         else:
             action = core.check_action(action, 1, single=True)
-        res = core.step_into(self._state, action, self._p1, self._buffers)
+        if self._realism is None:
+            res = core.step_into(self._state, action, self._p1, self._buffers)
+        else:
+            res = self._realism.step(self._state, action)
         self._state = res.state
         self._steps += 1
         truncated = self._steps >= self._limit

@@ -11,7 +11,7 @@ from gymnasium.vector.utils import batch_space
 
 from formation_env import core
 from formation_env.config import EnvConfig, make_config
-from formation_env.envs.batch import FormationBatch, take
+from formation_env.envs.batch import make_batch, take
 from formation_env.envs.spec import TASK_LIMIT, AdapterSpec, Plant
 
 
@@ -75,7 +75,7 @@ class Formation6DOFVectorEnv(VectorEnv):
         self.config = make_config(scenario, **overrides)
         self.render_mode = None
         self.adapter_spec = spec = AdapterSpec(self.config, max_episode_steps)
-        self._batch = FormationBatch(spec, num_envs)
+        self._batch = make_batch(spec, num_envs)
         self.num_envs = self._batch.num_envs
         self.max_episode_steps = spec.max_episode_steps
         self.single_observation_space = spec.observation_space

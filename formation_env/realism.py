@@ -1,0 +1,277 @@
+"""Imperfect navigation, actuators and spacecraft: the models behind ``scenario="realistic"``.
+
+Every option is a field of ``scenario.navigation``, ``scenario.actuators`` or
+``scenario.dispersion`` (:mod:`formation_env.config`), all off by default; with all of them off
+the adapters never call this module and draw nothing more (the default env is bit for bit the
+one without it). With any of them on, an adapter steps its envs through :class:`Realism`:
+
+Spacecraft (per episode, ``scenario.dispersion``): the follower's true mass, inertia, centre of
+pressure and drag coefficient are drawn uniformly around the nominal ``scenario.follower``
+values at each reset and packed into that env's own row of the physics parameters
+(``(n, PARAM_SIZE)``; the kernel reads one row per env). The nominal model is what the env
+publishes to controllers (``plant.packed_model``, ``plant.model_params``): a model-based
+controller keeps its nominal model, as a flight controller does.
+
+Actuators (``scenario.actuators``), applied to the command a (the action clipped and mapped, in
+units of the limits) in this order:
+
+1. on-off thrusters (``pulse_width`` tau > 0): each force axis is a pair of opposed thrusters
+   of thrust ``max_force`` fired for ``|a_F| dt``, rounded to a whole number of pulses of width
+   tau (at most floor(dt / tau)); the delivered impulse per axis is a multiple of the minimum
+   impulse bit ``max_force tau``. It is delivered as the mean force over the step (the RK4
+   zero-order hold), not as a pulse within it: at 1 s steps, where the relative motion changes
+   by a small fraction of a percent per step, the difference is second order;
+2. per-episode thrust magnitude error and misalignment: F = R diag(1 + e) F_cmd, e_j ~
+   U(-x, x) / 100 per axis (``thrust_error_pct``), R a rotation by an angle ~ U(0,
+   ``misalignment_deg``) about a uniformly random axis, in the axes of ``force_frame``;
+3. torque: the commanded torque plus a white noise of ``torque_noise`` [N m] 1-sigma per axis,
+   held over the step.
+
+The reward's effort term and the delta-v count the command after step 1 (the thrusters'
+on-time: what burns propellant), ``Step.action`` is that command.
+
+Navigation (``scenario.navigation``): the measured relative state is the true one plus a
+per-episode bias b (normal, drawn at the reset) plus a white noise (normal, drawn every step):
+p_m = p + b_p + n_p and v_m = v + b_v + n_v (LVLH axes), w_m = w_r + b_w + n_w (body axes),
+q_m = q_r (x) q(b_a + n_a) (a small rotation, rotation vector in body axes). With ``delay``
+the observation at step k shows the measurement made at step k - 1 (at the reset, the start
+state's). The observation is that of the measured state (the leader's orbit, hence the orbital
+phase, is taken as known); the reward, the termination and the success are computed on the
+true state, and ``info["state"]`` is the true state. ``plant.state`` is the measured state: a
+controller sees what the observation sees.
+
+The ``realistic`` scenario's values are of the class of a carrier-phase differential GPS
+relative navigation (centimetre position, millimetre-per-second velocity: Busse, Lightsey and
+How, "Demonstration of adaptive extended Kalman filter for low Earth orbit formation estimation
+using CDGPS", Navigation 50(2), 2003; the PRISMA flight results, D'Amico et al., "Navigation and
+control of the PRISMA formation", Acta Astronautica 82, 2013), star trackers of a few arcsec to
+about 0.01 deg and gyros of about 0.001 deg/s (Markley and Crassidis, "Fundamentals of
+Spacecraft Attitude Determination and Control", Springer 2014, ch. 4), cold-gas thrusters with a
+few per cent magnitude error, a fraction of a degree of misalignment and millisecond-class
+minimum on-times (Wertz, Everett and Puschell, "Space Mission Engineering: The New SMAD", 2011,
+ch. 18-19); see configs/envs/realistic.yml.
+
+Random numbers: each env has its own generator for these models, spawned from its env's
+generator's seed sequence when the env is seeded (``SeedSequence.spawn``, which draws nothing
+from the env's generator: its start states are those of the default env with the same seed).
+Per env and episode, in order: the :data:`EPISODE` numbers at the reset, then one :data:`NOISE`
+row at the reset (the start state's measurement) and one per step. Same seed, same trajectory.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from formation_env import core
+from formation_env.config import EnvConfig
+from formation_env.dynamics import layout as L
+from formation_env.dynamics.frames import quat_mul, rotvec_to_quat
+
+_DEG = math.pi / 180.0
+
+EPISODE = L.Layout("Random numbers of one env's episode, in draw order:")
+E_THRUST = EPISODE.add("thrust", 3, "U(-1, 1)", "thrust magnitude error per force axis")
+E_MIS_AXIS = EPISODE.add("misalignment_axis", 3, "N(0, 1)", "misalignment axis")
+E_MIS_ANGLE = EPISODE.add("misalignment_angle", 1, "U(0, 1)", "misalignment angle (fraction)")
+E_MASS = EPISODE.add("mass", 1, "U(-1, 1)", "mass dispersion")
+E_INERTIA = EPISODE.add("inertia", 3, "U(-1, 1)", "inertia dispersion per body axis")
+E_CP = EPISODE.add("cp_offset", 3, "U(-1, 1)", "centre-of-pressure dispersion per body axis")
+E_CD = EPISODE.add("drag_coefficient", 1, "U(-1, 1)", "drag coefficient dispersion")
+E_BIAS = EPISODE.add("bias", 12, "N(0, 1)", "navigation bias: position, velocity, attitude, rate")
+EPISODE_SIZE = EPISODE.size
+
+NOISE = L.Layout("Random numbers of one env's step, N(0, 1):")
+N_NAV = NOISE.add("navigation", 12, "N(0, 1)", "navigation noise: position, velocity, "
+                  "attitude, rate")
+N_TORQUE = NOISE.add("torque", 3, "N(0, 1)", "torque noise per body axis")
+NOISE_SIZE = NOISE.size
+
+
+def enabled(config: EnvConfig) -> bool:
+    """Whether any navigation, actuator or dispersion option of ``config`` is on."""
+    return config.scenario.realistic
+
+
+def spawn(generator: np.random.Generator) -> np.random.Generator:
+    """A generator for these models from an env's generator, drawing nothing from it."""
+    return np.random.Generator(np.random.PCG64(generator.bit_generator.seed_seq.spawn(1)[0]))
+
+
+def draw_episode(rng: np.random.Generator) -> np.ndarray:
+    """One env's episode numbers, (EPISODE_SIZE,) laid out as :data:`EPISODE`."""
+    row = np.empty(EPISODE_SIZE)
+    row[E_THRUST] = rng.uniform(-1.0, 1.0, 3)
+    row[E_MIS_AXIS] = rng.normal(size=3)
+    row[E_MIS_ANGLE] = rng.uniform(0.0, 1.0)
+    row[E_MASS:E_CD + 1] = rng.uniform(-1.0, 1.0, 8)  # mass, inertia, cp offset, C_d at once
+    row[E_BIAS] = rng.normal(size=12)
+    return row
+
+
+class Episode(NamedTuple):
+    """The per-episode draws of n envs, in physical units.
+
+    Attributes:
+        draws: (n, EPISODE_SIZE) the random numbers (:data:`EPISODE`).
+        model: (n, PARAM_SIZE) the true physics parameters (the dispersed follower).
+        thrust: (n, 3) the thrust magnitude factors 1 + e per force axis.
+        misalignment: (n, 3, 3) the force rotation R.
+        bias: (n, 12) the navigation bias: position [m], velocity [m/s], attitude (rotation
+            vector) [rad], rate [rad/s].
+    """
+
+    draws: np.ndarray
+    model: np.ndarray
+    thrust: np.ndarray
+    misalignment: np.ndarray
+    bias: np.ndarray
+
+
+def _nav_sigmas(nav, bias: bool) -> np.ndarray:
+    """The (12,) 1-sigmas [m, m/s, rad, rad/s] of the bias or of the noise."""
+    if bias:
+        s = (nav.position_bias, nav.velocity_bias, nav.attitude_bias_deg * _DEG,
+             nav.rate_bias_deg * _DEG)
+    else:
+        s = (nav.position_noise, nav.velocity_noise, nav.attitude_noise_deg * _DEG,
+             nav.rate_noise_deg * _DEG)
+    return np.repeat(np.asarray(s, dtype=float), 3)
+
+
+def _rotations(axis, angle):
+    """(n, 3, 3) rotations by ``angle`` (n,) [rad] about ``axis`` (n, 3) (Rodrigues)."""
+    u = axis / np.maximum(np.linalg.norm(axis, axis=1), 1e-300)[:, None]
+    k = np.zeros((len(u), 3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -u[:, 2], u[:, 1], -u[:, 0]
+    k = k - k.transpose(0, 2, 1)
+    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
+    return np.eye(3) + s * k + (1.0 - c) * (k @ k)
+
+
+def episode(draws, params: core.Params) -> Episode:
+    """The :class:`Episode` of the numbers ``draws`` (n, EPISODE_SIZE) for ``params``."""
+    sc = params.config.scenario
+    act, disp = sc.actuators, sc.dispersion
+    n = draws.shape[0]
+    nominal = np.asarray(params.model).reshape(-1, L.PARAM_SIZE)[-1]
+    model = np.tile(nominal, (n, 1))
+    if not disp.perfect:
+        model[:, L.M_F] *= 1.0 + disp.mass_pct / 100.0 * draws[:, E_MASS]
+        d = np.sqrt(1.0 + disp.inertia_pct / 100.0 * draws[:, E_INERTIA])
+        J = d[:, :, None] * nominal[L.J_F].reshape(3, 3) * d[:, None, :]
+        model[:, L.J_F] = J.reshape(n, 9)
+        model[:, L.JINV_F] = np.linalg.inv(J).reshape(n, 9)
+        model[:, L.CP_F] += disp.cp_offset * draws[:, E_CP]
+        model[:, L.CDA_F] *= 1.0 + disp.drag_coefficient_pct / 100.0 * draws[:, E_CD]
+    thrust = 1.0 + act.thrust_error_pct / 100.0 * draws[:, E_THRUST]
+    mis = _rotations(draws[:, E_MIS_AXIS], act.misalignment_deg * _DEG * draws[:, E_MIS_ANGLE])
+    bias = draws[:, E_BIAS] * _nav_sigmas(sc.navigation, True)
+    return Episode(draws, model, thrust, mis, bias)
+
+
+def actuate(applied, episode: Episode, noise, params: core.Params):
+    """``(command, U)``: the command (n, 6) in units of the limits after the pulse rounding,
+    and the delivered input U (n, 6) [N, N m] (see the module docstring) of the applied
+    command ``applied`` (n, 6) (the action clipped and mapped), with the step's ``noise``
+    (n, NOISE_SIZE)."""
+    act = params.config.scenario.actuators
+    cmd = np.array(applied, dtype=np.float64)
+    if act.pulse_width > 0.0:
+        per_step = params.dt / act.pulse_width
+        pulses = np.minimum(np.rint(np.abs(cmd[:, :3]) * per_step), math.floor(per_step + 1e-9))
+        cmd[:, :3] = np.sign(cmd[:, :3]) * pulses / per_step
+    U = cmd * params.action_scale
+    U[:, :3] = np.einsum("nij,nj->ni", episode.misalignment, U[:, :3] * episode.thrust)
+    if act.torque_noise > 0.0:
+        U[:, 3:] += act.torque_noise * noise[:, N_TORQUE]
+    return cmd, U
+
+
+def measure(x, bias, noise, params: core.Params) -> np.ndarray:
+    """The measured states (n, 26) of the true states x (n, 26): relative position, velocity,
+    attitude and rate with the episode's ``bias`` (n, 12) and the step's ``noise``
+    (n, NOISE_SIZE) (the leader's part is the true one)."""
+    err = bias + noise[:, N_NAV] * _nav_sigmas(params.config.scenario.navigation, False)
+    m = np.array(x, dtype=np.float64)
+    m[:, L.P] += err[:, 0:3]
+    m[:, L.V] += err[:, 3:6]
+    q = quat_mul(m[:, L.Q_R], rotvec_to_quat(err[:, 6:9]))
+    m[:, L.Q_R] = q / np.linalg.norm(q, axis=1)[:, None]
+    m[:, L.W_R] += err[:, 9:12]
+    return m
+
+
+class Realism:
+    """The models of this module for n envs of one configuration: each env's generator, its
+    episode's draws and the measurement the observation shows (the adapters' side of it).
+
+    Args:
+        params: the core parameters (nominal model).
+        n: the number of envs.
+
+    Attributes:
+        episode: the current :class:`Episode` of every env (nominal until a reset).
+        measured: (n, 26) the measured states behind the current observations (None before
+            the first reset).
+    """
+
+    def __init__(self, params: core.Params, n: int):
+        self.params = params
+        self.n = n
+        self.delay = params.config.scenario.navigation.delay
+        self.rngs: list[np.random.Generator | None] = [None] * n
+        self.episode = episode(np.zeros((n, EPISODE_SIZE)), params)
+        self.measured: np.ndarray | None = None
+        self._latest: np.ndarray | None = None  # the newest measurement (shown next, delayed)
+
+    def seed(self, i: int, generator: np.random.Generator) -> None:
+        """Env i's models draw from a generator spawned from its env's ``generator``."""
+        self.rngs[i] = spawn(generator)
+
+    def _noise(self, rows) -> np.ndarray:
+        noise = np.zeros((self.n, NOISE_SIZE))
+        for i in rows:
+            noise[i] = self.rngs[i].standard_normal(NOISE_SIZE)
+        return noise
+
+    def reset_rows(self, idx, res: core.Step) -> core.Step:
+        """Start the episodes of envs ``idx`` (whose start Step ``res`` holds, row k env
+        idx[k]): draw their episodes and measure their start states; ``res`` with the measured
+        observation."""
+        idx = list(idx)
+        draws = self.episode.draws.copy()
+        for i in idx:
+            draws[i] = draw_episode(self.rngs[i])
+        self.episode = episode(draws, self.params)
+        noise = self._noise(idx)[idx]
+        m = measure(res.state.x, self.episode.bias[idx], noise, self.params)
+        if self.measured is None:
+            self.measured = np.zeros((self.n, L.STATE_SIZE))
+            self._latest = np.zeros((self.n, L.STATE_SIZE))
+        self.measured[idx] = m
+        self._latest[idx] = m
+        obs = core.observe(m, res.state.target, res.state.t, self.params)
+        return res._replace(observation=obs)
+
+    def step(self, state: core.State, action, skip=None) -> core.Step:
+        """One step of every env (``action`` (n, 6), checked as :func:`core.step` does; rows in
+        the bool mask ``skip`` draw no noise: they are about to be reset)."""
+        p = self.params
+        a = core.check_action(action, self.n)
+        applied, nominal = np.empty((self.n, 6)), np.empty((self.n, 6))
+        if core._prepare_action(a, p.action_scale, p.action_exponent, applied, nominal):
+            raise ValueError(core.nonfinite_action_message(a))
+        rows = range(self.n) if skip is None else np.flatnonzero(~skip)
+        noise = self._noise(rows)
+        cmd, U = actuate(applied, self.episode, noise, p)
+        res = core.step_given_input(state, cmd, U, p, self.episode.model)
+        m = measure(res.state.x, self.episode.bias, noise, p)
+        if self.delay:
+            self.measured, self._latest = self._latest, m
+        else:
+            self.measured = self._latest = m
+        obs = core.observe(self.measured, res.state.target, res.state.t, p)
+        return res._replace(observation=obs)
