@@ -22,8 +22,10 @@ construct one with the env it controls (a ``gymnasium.Env``, a Gymnasium ``Vecto
 SB3 ``VecEnv``, wrappers allowed) and it reads the env's public model interface,
 ``env.unwrapped.plant`` (:class:`~formation_env.envs.spec.Plant`: state, target, packed physics
 parameters, actuator limits and action map), at every ``predict`` call (:class:`PlantSource`);
-the ``observation`` argument only fixes the output's shape. The math is batched over the envs of
-a vector env::
+the ``observation`` argument only fixes the output's shape. In ``scenario="realistic"`` that
+plant carries the measured state (navigation errors, delay) and the nominal model (not the
+per-episode dispersed follower), so the controllers fly on what a flight controller knows. The
+math is batched over the envs of a vector env::
 
     env = gym.make("Formation6DOF-v0")
     ctrl = PDPlusController(env)

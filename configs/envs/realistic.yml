@@ -28,10 +28,13 @@ scenario:
   actuators:
     # Cold-gas thrusters (New SMAD, Wertz, Everett & Puschell 2011, ch. 18-19): a few per cent
     # thrust magnitude error, a fraction of a degree of misalignment, 10 ms minimum on-time
-    # (minimum impulse bit 0.5 N x 10 ms = 5 mN s); reaction-wheel torque noise 1 % of the limit.
+    # (minimum impulse bit 0.5 N x 10 ms = 5 mN s); reaction-wheel torque noise (ripple,
+    # cogging) 0.2 % of the 1e-4 N m limit: on J_z = 0.003 kg m^2 it kicks the rate by
+    # 0.004 deg/s per step (1e-6 N m would kick it by 0.02 deg/s, a fifth of the 0.1 deg/s
+    # success tolerance, and PD+ then succeeds in about half of the episodes).
     thrust_error_pct: 3.0           # %, per axis, per episode, uniform
     misalignment_deg: 0.5           # deg, per episode
-    torque_noise: 1.0e-6            # N m, 1-sigma per axis, white
+    torque_noise: 2.0e-7            # N m, 1-sigma per axis, white
     pulse_width: 0.01               # s
   perturbations:
     drag_torque: true               # so that the centre-of-pressure dispersion acts

@@ -51,6 +51,13 @@ class Formation6DOFEnv(gym.Env):
     The force is in the leader's LVLH axes (``actuators.force_frame = "lvlh"``) or the
     follower's body axes (``"body"``); the torque is in the follower's body axes.
 
+    Imperfect actuators (off by default; on in ``scenario="realistic"``, models in
+    :mod:`formation_env.realism`): ``actuators.pulse_width`` rounds each force axis's on-time
+    ``|a_F| dt`` to whole pulses (minimum impulse bit ``max_force * pulse_width``; the reward's
+    effort term and the delta-v count the rounded command), ``thrust_error_pct`` and
+    ``misalignment_deg`` scale and rotate the delivered force (drawn per episode),
+    ``torque_noise`` adds a white torque noise [N m].
+
     ## Observation Space
     ``Box(low, high, (27,), float32)``; 7 more with ``task.randomize_target``, 12 more with
     ``observation.guidance_features`` (the shipped training recipes turn them on), 2 more with
@@ -89,6 +96,12 @@ class Formation6DOFEnv(gym.Env):
     T = ``task.max_episode_steps`` dt and to the arrival time t_a = ``task.arrival_time``,
     over T (t the time since the reset; the second is negative after the arrival). The fuel
     scenario turns them on: its reward depends on the time.
+
+    With ``scenario.navigation`` (the ``realistic`` scenario) the observation is computed from
+    the *measured* relative state -- p, v, q_r and w_r with a per-episode bias and white noise,
+    optionally one step old -- instead of the true one (the leader's orbit is known); see
+    :mod:`formation_env.realism`. The reward, the termination, the success and
+    ``info["state"]`` stay the true state's.
 
     The attitude enters only through q_e, so the observation (and the reward) are the same for
     q_r and -q_r. With ``force_frame = "body"`` and a leader not held on LVLH the policy does
@@ -141,6 +154,12 @@ class Formation6DOFEnv(gym.Env):
     ``task.randomize_target`` the target is p_d + uniform +-50 m per axis and q_d times a rotation
     of uniform angle in [0, 180] deg about a random axis.
 
+    With ``scenario.dispersion`` the follower's true mass, inertia, centre of pressure and drag
+    coefficient are drawn at each reset around the nominal ``follower`` values (the dynamics
+    use them; ``plant`` keeps the nominal model), and with ``scenario.navigation`` a navigation
+    bias is drawn; these draws (and the per-step noises) come from a generator spawned from the
+    env's own seed sequence, so the start state of a seed is the default env's.
+
     ## Episode End
     Terminated (a physical outcome): collision (within ``keep_out_radius`` = 2 m of the
     leader), escape (farther than ``escape_radius`` = 1 km from the target), tumbling
@@ -173,7 +192,7 @@ class Formation6DOFEnv(gym.Env):
     | Argument            | Default        | Meaning                                        |
     |---------------------|----------------|------------------------------------------------|
     | ``scenario``        | ``"default"``  | name in configs/envs (default, seed, hard,     |
-    |                     |                | fuel), a .yml path, a mapping or an            |
+    |                     |                | fuel, realistic), a .yml path, a mapping or an |
     |                     |                | ``EnvConfig``                                  |
     | ``render_mode``     | ``None``       | ``"rgb_array"`` (frame) or ``"human"`` (window)|
     | ``orbit``           | seed orbit     | mapping merged into ``OrbitConfig``            |
@@ -182,7 +201,10 @@ class Formation6DOFEnv(gym.Env):
     |                     |                | drag area 1 m^2, C_d 2.2)                      |
     | ``perturbations``   | J2, drag, GG   | mapping merged into ``Perturbations``          |
     | ``actuators``       | 0.5 N, 1e-4 N m| mapping merged into ``ActuatorConfig`` (also   |
-    |                     |                | ``force_frame``: ``"lvlh"`` or ``"body"``)     |
+    |                     |                | ``force_frame``: ``"lvlh"`` or ``"body"``, and |
+    |                     |                | the error models, off by default)              |
+    | ``navigation``      | perfect        | mapping merged into ``NavigationConfig``       |
+    | ``dispersion``      | none           | mapping merged into ``DispersionConfig``       |
     | ``leader_mode``     | ``"free"``     | ``"free"`` or ``"controlled"`` (the seed's)    |
     | ``leader_attitude`` | ``"lvlh"``     | ``"lvlh"``, ``"inertial"`` or ``"rigid"``      |
     | ``dt``              | 1.0 s          | control step (zero-order hold)                 |
@@ -207,15 +229,15 @@ class Formation6DOFEnv(gym.Env):
     changes.
 
     The public model interface is ``env.unwrapped.plant``
-    (:class:`~formation_env.envs.spec.Plant`: configuration, physical state, target, packed
-    physics parameters, actuator limits and action map, ``dt``, time limit, batch-first with one
-    row); the vector and SB3 adapters have the same ``plant`` with one row per env. Other
-    attributes: ``config`` (EnvConfig), ``adapter_spec``
-    (:class:`~formation_env.envs.spec.AdapterSpec`: spaces, time limit, info layout, seeding
-    rule), ``model_params`` (ModelParams), ``params`` (the packed parameter vector),
-    ``state`` (26,), ``target_p`` (3,), ``target_q`` (4,), ``action_scale`` (6,) the actuator
-    limits (action 1), ``action_exponent`` (the action map ``u = action_scale * sign(a) |a|^k``),
-    ``dt`` [s].
+    (:class:`~formation_env.envs.spec.Plant`: configuration, physical state -- the measured one
+    under ``scenario.navigation`` --, target, the *nominal* packed physics parameters, actuator
+    limits and action map, ``dt``, time limit, batch-first with one row); the vector and SB3
+    adapters have the same ``plant`` with one row per env. Other attributes: ``config``
+    (EnvConfig), ``adapter_spec`` (:class:`~formation_env.envs.spec.AdapterSpec`: spaces, time
+    limit, info layout, seeding rule), ``model_params`` (ModelParams), ``params`` (the packed
+    parameter vector), ``state`` (26,), ``target_p`` (3,), ``target_q`` (4,), ``action_scale``
+    (6,) the actuator limits (action 1), ``action_exponent`` (the action map
+    ``u = action_scale * sign(a) |a|^k``), ``dt`` [s].
 
     ## Version History
     * v0: initial version (physics core of the seed paper with its corrections, docs/model.md;
@@ -254,6 +276,16 @@ class Formation6DOFEnv(gym.Env):
       success tolerances, in ``reward_position_fine``; r_max grows by it) and
       ``observation.time_to_go`` (2 more features, last). The core's ``State`` has a step
       counter ``t`` (steps since the reset; None reads as 0).
+    * v0, later revision (same ID; the default env unchanged bit for bit, its random stream
+      too): a realistic GNC scenario, ``scenario="realistic"`` (configs/envs/realistic.yml,
+      models in :mod:`formation_env.realism`), from new options, all off by default:
+      ``navigation.*`` (white noise and per-episode bias on the measured p, v, attitude and
+      rate, ``navigation.delay`` one step; the observation is the measured state's, the reward
+      and the success the true state's), ``actuators.thrust_error_pct``,
+      ``actuators.misalignment_deg``, ``actuators.torque_noise``, ``actuators.pulse_width``
+      (on-off thrusters), and ``dispersion.*`` (the follower's mass, inertia, centre of
+      pressure and drag coefficient drawn per episode). ``plant.state`` is the measured state
+      (the true one without navigation errors); ``plant.packed_model`` stays the nominal model.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 10}

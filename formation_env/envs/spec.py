@@ -78,13 +78,23 @@ class Plant:
     interface of every adapter (``env.unwrapped.plant``; a snapshot: the state and targets are
     copies, ``packed_model`` a read-only view).
 
+    What it promises is what a flight controller may know: the state it has measured and the
+    nominal model. Without navigation errors (the default) ``state`` is the true state; with
+    ``scenario.navigation`` it is the measured state behind the current observation (bias,
+    noise and delay included; :mod:`formation_env.realism`). ``packed_model`` and
+    ``model_params`` are always the nominal model: with ``scenario.dispersion`` the true
+    per-episode parameters differ and are not exposed here. The true state is in every step's
+    ``info["state"]``.
+
     Attributes:
         config: the envs' configuration.
-        state: (n, 26) physical states [SI] (:mod:`formation_env.dynamics.layout`).
+        state: (n, 26) physical states [SI] (:mod:`formation_env.dynamics.layout`): the true
+            ones, or the measured ones under ``scenario.navigation``.
         target_p: (n, 3) desired relative position p_d [m], LVLH.
         target_q: (n, 4) desired relative attitude q_d, follower body relative to leader body.
-        packed_model: (n, PARAM_SIZE) the packed physics parameters (``model_params.pack()``),
-            what :mod:`formation_env.dynamics` (kernel and model) takes.
+        packed_model: (n, PARAM_SIZE) the nominal packed physics parameters
+            (``model_params.pack()``), what :mod:`formation_env.dynamics` (kernel and model)
+            takes.
         model_params: the :class:`~formation_env.dynamics.params.ModelParams` behind them.
         action_scale: (6,) the actuator limits [N, N, N, N m, N m, N m] (action 1 maps to them).
         action_exponent: k of the action map ``u = action_scale * sign(a) |a|^k``.
