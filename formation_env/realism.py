@@ -64,11 +64,11 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from formation_env import core
 from formation_env.config import EnvConfig
 from formation_env.dynamics import layout as L
-from formation_env.dynamics.frames import quat_mul, rotvec_to_quat
 
 _DEG = math.pi / 180.0
 
@@ -88,6 +88,8 @@ N_NAV = NOISE.add("navigation", 12, "N(0, 1)", "navigation noise: position, velo
                   "attitude, rate")
 N_TORQUE = NOISE.add("torque", 3, "N(0, 1)", "torque noise per body axis")
 NOISE_SIZE = NOISE.size
+_N_TORQUE = N_TORQUE.start
+_P, _V, _QR, _WR = L.P.start, L.V.start, L.Q_R.start, L.W_R.start
 
 
 def enabled(config: EnvConfig) -> bool:
@@ -178,16 +180,30 @@ def actuate(applied, episode: Episode, noise, params: core.Params):
     command ``applied`` (n, 6) (the action clipped and mapped), with the step's ``noise``
     (n, NOISE_SIZE)."""
     act = params.config.scenario.actuators
-    cmd = np.array(applied, dtype=np.float64)
-    if act.pulse_width > 0.0:
-        per_step = params.dt / act.pulse_width
-        pulses = np.minimum(np.rint(np.abs(cmd[:, :3]) * per_step), math.floor(per_step + 1e-9))
-        cmd[:, :3] = np.sign(cmd[:, :3]) * pulses / per_step
-    U = cmd * params.action_scale
-    U[:, :3] = np.einsum("nij,nj->ni", episode.misalignment, U[:, :3] * episode.thrust)
-    if act.torque_noise > 0.0:
-        U[:, 3:] += act.torque_noise * noise[:, N_TORQUE]
+    n = applied.shape[0]
+    cmd, U = np.empty((n, 6)), np.empty((n, 6))
+    per_step = params.dt / act.pulse_width if act.pulse_width > 0.0 else 0.0
+    _actuate_rows(np.ascontiguousarray(applied, dtype=np.float64), params.action_scale,
+                  episode.thrust, episode.misalignment, act.torque_noise,
+                  np.ascontiguousarray(noise), per_step, math.floor(per_step + 1e-9), cmd, U)
     return cmd, U
+
+
+@njit(cache=True)
+def _actuate_rows(A, scale, thrust, R, torque_noise, noise, per_step, max_pulses, cmd, U):
+    """:func:`actuate`'s rows (per_step = dt / pulse width, 0: no rounding)."""
+    for i in range(A.shape[0]):
+        f = np.empty(3)
+        for j in range(3):
+            a = A[i, j]
+            if per_step > 0.0:
+                a = math.copysign(min(np.rint(abs(a) * per_step), max_pulses) / per_step, a)
+            cmd[i, j] = a
+            f[j] = a * scale[j] * thrust[i, j]
+        for j in range(3):
+            U[i, j] = R[i, j, 0] * f[0] + R[i, j, 1] * f[1] + R[i, j, 2] * f[2]
+            cmd[i, 3 + j] = A[i, 3 + j]
+            U[i, 3 + j] = A[i, 3 + j] * scale[3 + j] + torque_noise * noise[i, _N_TORQUE + j]
 
 
 def measure(x, bias, noise, params: core.Params) -> np.ndarray:
@@ -196,12 +212,30 @@ def measure(x, bias, noise, params: core.Params) -> np.ndarray:
     (n, NOISE_SIZE) (the leader's part is the true one)."""
     err = bias + noise[:, N_NAV] * _nav_sigmas(params.config.scenario.navigation, False)
     m = np.array(x, dtype=np.float64)
-    m[:, L.P] += err[:, 0:3]
-    m[:, L.V] += err[:, 3:6]
-    q = quat_mul(m[:, L.Q_R], rotvec_to_quat(err[:, 6:9]))
-    m[:, L.Q_R] = q / np.linalg.norm(q, axis=1)[:, None]
-    m[:, L.W_R] += err[:, 9:12]
+    _measure_rows(m, err)
     return m
+
+
+@njit(cache=True)
+def _measure_rows(m, err):
+    """:func:`measure` in place on the rows of m (err (n, 12) the errors [m, m/s, rad,
+    rad/s]): q_r (x) q(err[6:9]), normalised (frames.rotvec_to_quat's quaternion)."""
+    for i in range(m.shape[0]):
+        for j in range(3):
+            m[i, _P + j] += err[i, j]
+            m[i, _V + j] += err[i, 3 + j]
+            m[i, _WR + j] += err[i, 9 + j]
+        r0, r1, r2 = err[i, 6], err[i, 7], err[i, 8]
+        angle = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+        k = math.sin(0.5 * angle) / angle if angle > 1e-12 else 0.5
+        b0, b1, b2, b3 = math.cos(0.5 * angle), r0 * k, r1 * k, r2 * k
+        a0, a1, a2, a3 = m[i, _QR], m[i, _QR + 1], m[i, _QR + 2], m[i, _QR + 3]
+        e0 = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
+        e1 = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
+        e2 = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
+        e3 = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
+        nq = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3)
+        m[i, _QR], m[i, _QR + 1], m[i, _QR + 2], m[i, _QR + 3] = e0 / nq, e1 / nq, e2 / nq, e3 / nq
 
 
 class Realism:
