@@ -147,6 +147,11 @@ def make_batch(m: int = 1, scenario="default", formation="triangle", n_followers
     config = make_config(scenario, **overrides)
     if config.task.randomize_target:
         raise ValueError("task.randomize_target must be False: the formation sets the targets")
+    if config.scenario.realistic:
+        # the multi-follower batch steps through core.step: it would silently ignore them
+        raise ValueError("scenario.navigation, scenario.dispersion and the actuators' error "
+                         "models (scenario='realistic') are not supported by the multi-follower "
+                         "env: leave them at their defaults (off)")
     geom = F.make_geometry(formation, n_followers)
     n = geom.n
     k = min(2, n - 1) if neighbours is None else neighbours

@@ -264,3 +264,13 @@ def test_sb3_vecenv_equals_dummy_vec_env_of_single_envs():
             assert np.array_equal(a["state"], b["state"])
             if "terminal_observation" in b:
                 assert np.array_equal(a["terminal_observation"], b["terminal_observation"])
+
+
+def test_the_multi_follower_env_refuses_the_options_it_would_ignore():
+    from formation_env.multi.batch import make_batch
+
+    with pytest.raises(ValueError, match="not supported by the multi-follower env"):
+        make_batch(scenario="realistic")
+    with pytest.raises(ValueError, match="not supported"):
+        make_batch(navigation={"position_noise": 0.1})
+    make_batch()  # the default stays accepted
