@@ -48,6 +48,8 @@ class FormationBatch:
         self.seeds: list[int | None] = [None] * n
         self.state: core.State | None = None
         self.steps = np.zeros(n, dtype=np.int64)
+        # the outputs of step(), reused: what an adapter hands out of them it copies
+        self._buffers = core.StepBuffers(n, base.obs_dim)
         # per env: start states (x (26,), target (7,)) of its next episodes, drawn ahead
         self._ahead: list[deque] = [deque() for _ in range(n)]
 
@@ -107,18 +109,24 @@ class FormationBatch:
 
     # --- stepping ----------------------------------------------------------------------------
     def step(self, action, skip: np.ndarray | None = None):
-        """Step every env; rows in ``skip`` (bool mask) get a zero action (they are about to be
-        reset). Returns ``(Step, truncated)``; the state and counters are updated."""
+        """Step every env; rows in ``skip`` (a bool mask with a True, or None) get a zero action
+        (they are about to be reset). Returns ``(Step, truncated)``; the state and counters are
+        updated.
+
+        The Step is :func:`core.step_into` this batch's :class:`~formation_env.core.StepBuffers`:
+        valid until the next step, so an adapter copies whatever it hands out (observations,
+        rewards, flags, infos) and never keeps a reference to it past the step. The batch's
+        state may live in those buffers too: :meth:`reset_rows` replaces it, never writes it."""
         if self.state is None:
             raise RuntimeError("call reset() before step()")
-        a = core.check_action(action, self.num_envs)
-        if skip is not None and skip.any():
-            a = a.copy()
-            a[skip] = 0.0
-        res = core.step(self.state, a, self.params)
+        if skip is not None:
+            action = core.check_action(action, self.num_envs).copy()
+            action[skip] = 0.0
+        res = core.step_into(self.state, action, self.params, self._buffers)
         self.state = res.state
-        self.steps += 1
-        return res, self.spec.truncated(self.steps)
+        steps = self.steps
+        steps += 1
+        return res, self.spec.truncated(steps)
 
     def plant(self):
         """The :class:`~formation_env.envs.spec.Plant` of the n envs (after a reset)."""

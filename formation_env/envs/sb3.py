@@ -113,12 +113,13 @@ class FormationSB3VecEnv(VecEnv):
         for i in range(self.num_envs):
             infos[i]["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
             self._returns[i] += rlist[i]
-        obs = res.observation
+        # a copy: the batch's buffers are overwritten by the next step, and SB3's algorithms
+        # keep the previous observations (DummyVecEnv returns a copy too)
+        obs = res.observation.copy()
         if done.any():
             idx = np.flatnonzero(done)
             lengths = b.steps[idx].tolist()
             sub = b.reset_rows(idx)
-            obs = obs.copy()
             now = round(time.time() - self._t_start, 6)
             reset_infos = self._infos(sub)
             for k, i in enumerate(idx):

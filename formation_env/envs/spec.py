@@ -60,6 +60,8 @@ _pick_record = operator.itemgetter(
 #: ``distance_to_leader`` [m], ``delta_v`` [m/s], ``is_success``, ``termination`` (the cause's
 #: name, ``""`` while running), ``state`` (26,) and ``target`` (7,).
 INFO_KEYS = (*_RECORD_KEYS, "delta_v", "is_success", "termination", "state", "target")
+#: The keys of a batched info, each followed by its mask, as ``SyncVectorEnv`` orders them.
+_BATCHED_KEYS = tuple(k for key in INFO_KEYS for k in (key, "_" + key))
 #: The reward-term keys of an info (zeroed by the single env after the end of an episode).
 TERM_KEYS = _RECORD_KEYS[: core.N_TERMS]
 _REASON_NAMES = np.array([core.reason_names(c) for c in range(2 ** len(core.REASONS))],
@@ -215,19 +217,20 @@ class AdapterSpec:
     def batched_info(self, n: int, rows, res: core.Step) -> dict[str, Any]:
         """The infos of ``res`` (a Step whose rows are envs ``rows`` of n, or all n envs when
         ``rows`` is None) in ``SyncVectorEnv``'s layout: each key of :data:`INFO_KEYS` an
-        (n, ...) array with a ``_key`` bool mask."""
+        (n, ...) array with a ``_key`` bool mask, in the order key, ``_key``, next key, ...
+        Every array is fresh (copied out of ``res``, whose arrays may be reused buffers); the
+        record keys of one call are rows of one (len(record keys), n) array, the masks rows of
+        another."""
         st = res.state
+        if rows is None:  # every step's: as few Python operations as the layout allows
+            values = [None] * len(_BATCHED_KEYS)
+            values[0::2] = (*res.record[:, _RECORD_COLS].T.copy(), st.delta_v.copy(),
+                            res.is_success.copy(), _REASON_NAMES[res.reason], st.x.copy(),
+                            st.target.copy())
+            values[1::2] = np.ones((len(INFO_KEYS), n), dtype=np.bool_)
+            return dict(zip(_BATCHED_KEYS, values))
         tail = (st.delta_v, res.is_success, _REASON_NAMES[res.reason], st.x, st.target)
-        n_rec = len(_RECORD_KEYS)
         info = {}
-        if rows is None:
-            masks = np.ones((len(INFO_KEYS), n), dtype=np.bool_)
-            cols = np.ascontiguousarray(res.record[:, _RECORD_COLS].T)  # each key one row
-            for k, key in enumerate(_RECORD_KEYS):
-                info[key], info["_" + key] = cols[k], masks[k]
-            for k, (key, v) in enumerate(zip(INFO_KEYS[n_rec:], tail), n_rec):
-                info[key], info["_" + key] = v.copy(), masks[k]
-            return info
         mask = np.zeros(n, dtype=np.bool_)
         mask[rows] = True
         for key, v in zip(INFO_KEYS, (*res.record[:, _RECORD_COLS].T, *tail)):

@@ -85,6 +85,7 @@ class Formation6DOFVectorEnv(VectorEnv):
         vars(self).update(spec.model_attributes())
         self._info = spec.batched_info
         self._prev_done = np.zeros(self.num_envs, dtype=np.bool_)
+        self._any_done = False  # self._prev_done.any()
         self._obs: np.ndarray | None = None
 
     @property
@@ -137,6 +138,7 @@ class Formation6DOFVectorEnv(VectorEnv):
             b.seed_envs(seeds)
             res = b.reset_all()
             self._prev_done[:] = False
+            self._any_done = False
             self._obs = res.observation
             return self._obs.copy(), self._info(self.num_envs, None, res)
         if not mask.any():
@@ -146,35 +148,34 @@ class Formation6DOFVectorEnv(VectorEnv):
             b.seed_envs([seeds[i] if mask[i] else None for i in range(n)])
         res = b.reset_rows(idx)
         self._prev_done[idx] = False
+        self._any_done = bool(self._prev_done.any())
         obs = self._obs.copy()
         obs[idx] = res.observation
         self._obs = obs
         return obs.copy(), self._info(self.num_envs, idx, res)
 
     def step(self, actions):
+        # the batch's Step lives in buffers that the next step overwrites: everything handed
+        # out (and the final observations kept in an info) is copied out of it
         b = self._batch
         mode = self.autoreset_mode
         n = self.num_envs
-        if mode == AutoresetMode.NEXT_STEP:
-            skip = self._prev_done
+        if mode is AutoresetMode.NEXT_STEP:
+            skip = self._prev_done if self._any_done else None
             res, trunc = b.step(actions, skip)
-            term = res.terminated
+            term = res.terminated.copy()
             reward = res.reward.copy()
-            obs = res.observation
-            if skip.any():
+            if skip is not None:
                 idx = np.flatnonzero(skip)
                 sub = b.reset_rows(idx)
                 res = _merge(res, idx, sub)
-                obs = res.observation
                 reward[idx] = 0.0
-                term = term.copy()
                 term[idx] = False
                 trunc[idx] = False
             info = self._info(n, None, res)
-            self._prev_done = term | trunc
-        elif mode == AutoresetMode.SAME_STEP:
+        elif mode is AutoresetMode.SAME_STEP:
             res, trunc = b.step(actions)
-            term = res.terminated
+            term = res.terminated.copy()
             reward = res.reward.copy()
             done = term | trunc
             info = {}
@@ -182,7 +183,7 @@ class Formation6DOFVectorEnv(VectorEnv):
                 idx = np.flatnonzero(done)
                 final_obs = np.full(n, None, dtype=object)
                 for i in idx:
-                    final_obs[i] = res.observation[i]
+                    final_obs[i] = res.observation[i].copy()
                 fmask = np.zeros(n, dtype=np.bool_)
                 fmask[idx] = True
                 info["final_obs"], info["_final_obs"] = final_obs, fmask.copy()
@@ -191,21 +192,21 @@ class Formation6DOFVectorEnv(VectorEnv):
                 sub = b.reset_rows(idx)
                 res = _merge(res, idx, sub)
             info.update(self._info(n, None, res))
-            obs = res.observation
         else:
-            if self._prev_done.any():
+            if self._any_done:
                 raise RuntimeError(
                     f"envs {np.flatnonzero(self._prev_done).tolist()} have ended; with "
                     "autoreset_mode DISABLED reset them with reset(options={'reset_mask': mask})"
                 )
             res, trunc = b.step(actions)
-            term = res.terminated
+            term = res.terminated.copy()
             reward = res.reward.copy()
-            obs = res.observation
             info = self._info(n, None, res)
-            self._prev_done = term | trunc
-        self._obs = obs
-        return obs.copy(), reward, term.copy(), trunc.copy(), info
+        if mode is not AutoresetMode.SAME_STEP:
+            self._prev_done = done = term | trunc
+            self._any_done = bool(done.any())
+        self._obs = res.observation  # the latest observations, until the next step
+        return res.observation.copy(), reward, term, trunc, info
 
     def render(self):
         return None
