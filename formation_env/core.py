@@ -453,12 +453,29 @@ def check_state(x, params: Params, name: str = "state", *, single: bool = False)
     """The physical states x as a float64 (n, 26) array (a copy), or ValueError naming the bad
     part (``name[19:23] (relative quaternion q_r)``) and what is allowed.
 
-    ``single``: one state, (26,) or (1, 26). Checked: real numeric dtype, shape, finite, both
-    quaternions unit (:data:`QUAT_TOL`), the leader and the follower outside the Earth (distance
-    from its centre >= R_E), the leader's velocity not parallel to its position (the LVLH frame
-    needs r_l x v_l != 0; with drag on a free leader also not co-rotating with the Earth), and
+    ``single``: one state, (26,) or (1, 26). Checked, in this order (the first failure is
+    raised): real numeric dtype, shape, finite (:func:`_state_array`); the leader outside the
+    Earth (distance from its centre >= R_E), its velocity not parallel to its position (the LVLH
+    frame needs r_l x v_l != 0; with drag on a free leader also not co-rotating with the Earth)
+    (:func:`_check_leader`); both quaternions unit (:data:`QUAT_TOL`) and the rates
+    (:func:`_check_attitudes`); the follower outside the Earth (:func:`_check_follower`); and
     the sanity bounds :data:`MAX_POSITION`, :data:`MAX_SPEED`, :data:`MAX_RATE`.
     """
+    x = _state_array(x, name, single)
+    model = np.asarray(params.model).reshape(-1, L.PARAM_SIZE)[0]
+    norm = [_norms(x[:, sl]) for sl, _, _ in STATE_FIELDS]
+
+    def check(k, ok, requirement, quantity, values, unit=""):
+        _require(name, single, k, ok, requirement, quantity, values, unit)
+
+    _check_leader(x, norm, model, check)
+    _check_attitudes(norm, check)
+    _check_follower(x, norm, float(model[L.RE]), check)
+    return x
+
+
+def _state_array(x, name: str, single: bool) -> np.ndarray:
+    """:func:`check_state`'s dtype, shape and finiteness checks: x as a float64 (n, 26) copy."""
     shape = f"({L.STATE_SIZE},)" if single else f"(n, {L.STATE_SIZE})"
     a = _real_array(x, name, shape)
     x = np.array(a, dtype=np.float64, ndmin=2)
@@ -477,25 +494,32 @@ def check_state(x, params: Params, name: str = "state", *, single: bool = False)
         raise ValueError(
             f"{name} must be finite, got NaN/inf at index {_first(cols)} ({fields}){where}"
         )
-    model = np.asarray(params.model).reshape(-1, L.PARAM_SIZE)[0]
+    return x
+
+
+def _require(name, single, k, ok, requirement, quantity, values, unit=""):
+    """ValueError unless ``ok`` (n,) holds for every state: names state block k
+    (:data:`STATE_FIELDS`), the requirement, the offending ``quantity`` ``values`` and rows."""
+    if ok.all():
+        return
+    sl, sym, desc = STATE_FIELDS[k]
+    rows = np.flatnonzero(~ok)
+    if single:
+        got, where, at = f"{values[0]:.6g}", "", ""
+    else:
+        got = _first(f"{v:.6g}" for v in values[rows]).replace("'", "")
+        where, at = f" in rows {_first(rows.tolist())}", ":, "
+    raise ValueError(
+        f"{name}[{at}{sl.start}:{sl.stop}] ({desc} {sym}) must {requirement}, "
+        f"got {quantity} {got}{unit}{where}"
+    )
+
+
+def _check_leader(x, norm, model, check) -> None:
+    """The leader's position (outside the Earth, bounded) and velocity (bounded, not along r_l,
+    not co-rotating with the atmosphere for a free leader with drag); ``norm`` the block norms
+    of x, ``check`` :func:`_require` bound to the state's name."""
     r_e = float(model[L.RE])
-
-    def check(k, ok, requirement, quantity, values, unit=""):
-        if ok.all():
-            return
-        sl, sym, desc = STATE_FIELDS[k]
-        rows = np.flatnonzero(~ok)
-        if single:
-            got, where, at = f"{values[0]:.6g}", "", ""
-        else:
-            got = _first(f"{v:.6g}" for v in values[rows]).replace("'", "")
-            where, at = f" in rows {_first(rows.tolist())}", ":, "
-        raise ValueError(
-            f"{name}[{at}{sl.start}:{sl.stop}] ({desc} {sym}) must {requirement}, "
-            f"got {quantity} {got}{unit}{where}"
-        )
-
-    norm = [_norms(x[:, sl]) for sl, _, _ in STATE_FIELDS]
     r, v = x[:, L.R_L], x[:, L.V_L]
     check(
         0,
@@ -525,6 +549,11 @@ def check_state(x, params: Params, name: str = "state", *, single: bool = False)
             air,
             " m/s",
         )
+
+
+def _check_attitudes(norm, check) -> None:
+    """Both quaternions unit, both angular rates bounded (``norm``, ``check``: as for
+    :func:`_check_leader`)."""
     for k in (2, 6):
         check(
             k,
@@ -535,6 +564,12 @@ def check_state(x, params: Params, name: str = "state", *, single: bool = False)
         )
     for k in (3, 7):
         check(k, norm[k] <= MAX_RATE, f"have norm <= {MAX_RATE:g} rad/s", "norm", norm[k], " rad/s")
+
+
+def _check_follower(x, norm, r_e: float, check) -> None:
+    """The follower's relative position (bounded, outside the Earth: |r_l + p| >= R_E) and
+    velocity (bounded); ``r_e`` the Earth's radius [m], ``norm`` and ``check`` as for
+    :func:`_check_leader`."""
     check(4, norm[4] <= MAX_POSITION, f"have norm <= {MAX_POSITION:g} m", "norm", norm[4], " m")
     rho = x[:, L.P].copy()
     rho[:, 0] += norm[0]  # the follower's position from the Earth's centre, LVLH axes
@@ -548,7 +583,6 @@ def check_state(x, params: Params, name: str = "state", *, single: bool = False)
         " m",
     )
     check(5, norm[5] <= MAX_SPEED, f"have norm <= {MAX_SPEED:g} m/s", "norm", norm[5], " m/s")
-    return x
 
 
 def check_target(target, n: int, name: str = "target") -> np.ndarray:
