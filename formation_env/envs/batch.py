@@ -18,15 +18,65 @@ draw of that row alone.
 from __future__ import annotations
 
 from collections import deque
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from formation_env import core
 from formation_env.dynamics import layout as L
+from formation_env.envs import spec as S
 from formation_env.envs.spec import AdapterSpec, generator
 
 #: Start states an auto-reset draws ahead for an env (the first for this episode) [episodes].
 DRAW_AHEAD = 8
+#: The step limit of the compiled counters when there is none.
+_NO_LIMIT = np.iinfo(np.int64).max
+
+
+class Copies(NamedTuple):
+    """Fresh copies of what an adapter hands out of one step of n envs (nothing here is shared
+    with the batch or with another step).
+
+    Attributes:
+        observation: (n, obs_dim) float32; reward: (n,) float64; terminated, truncated: (n,) bool.
+        any_done: whether an env terminated or was truncated.
+        record: (len(record info keys), n) float64, the record's info columns, one row per key
+            (:data:`formation_env.envs.spec.INFO_KEYS`' first ones).
+        delta_v: (n,) [m/s]; is_success: (n,) bool; x: (n, 26) states; target: (n, 7).
+        masks: (len(INFO_KEYS), n) bool, all True (the ``_key`` masks of a batched info).
+    """
+
+    observation: np.ndarray
+    reward: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    any_done: bool
+    record: np.ndarray
+    delta_v: np.ndarray
+    is_success: np.ndarray
+    x: np.ndarray
+    target: np.ndarray
+    masks: np.ndarray
+
+
+@njit(cache=True)
+def _copy_out(obs, reward, term, ok, rec, cols, dv, x, target, steps, limit, n_keys):
+    """Count the step (``steps`` += 1 in place; truncated where it reaches ``limit``) and copy
+    the outputs of a step into :class:`Copies`' fields (``cols`` the record's info columns), in
+    one compiled call: after the kernel, each Python-level numpy call pays for cold caches."""
+    n = x.shape[0]
+    trunc = np.empty(n, dtype=np.bool_)
+    rec_t = np.empty((cols.size, n))
+    any_done = False
+    for i in range(n):
+        steps[i] += 1
+        trunc[i] = steps[i] >= limit
+        any_done = any_done or term[i] or trunc[i]
+        for k in range(cols.size):
+            rec_t[k, i] = rec[i, cols[k]]
+    return (obs.copy(), reward.copy(), term.copy(), trunc, any_done, rec_t, dv.copy(), ok.copy(),
+            x.copy(), target.copy(), np.ones((n_keys, n), dtype=np.bool_))
 
 
 class FormationBatch:
@@ -128,11 +178,29 @@ class FormationBatch:
         steps += 1
         return res, self.spec.truncated(steps)
 
+    def step_copied(self, action) -> tuple[core.Step, Copies]:
+        """:meth:`step` with no row skipped, and the :class:`Copies` of its outputs made in the
+        same pass (the steps counted there): ``(Step, Copies)``; the Step is valid until the
+        next step, the Copies are the caller's."""
+        if self.state is None:
+            raise RuntimeError("call reset() before step()")
+        res = core.step_into(self.state, action, self.params, self._buffers)
+        st = self.state = res.state
+        limit = self.spec.max_episode_steps
+        copies = _copy_out(res.observation, res.reward, res.terminated, res.is_success,
+                           res.record, _RECORD_COLS, st.delta_v, st.x, st.target, self.steps,
+                           _NO_LIMIT if limit is None else limit, len(S.INFO_KEYS))
+        return res, Copies(*copies)
+
     def plant(self):
         """The :class:`~formation_env.envs.spec.Plant` of the n envs (after a reset)."""
         if self.state is None:
             raise RuntimeError("call reset() before using the environments' state")
         return self.spec.plant(self.state)
+
+
+#: The record's info columns (those of the record keys of :data:`spec.INFO_KEYS`, in order).
+_RECORD_COLS = np.array([col for _, col in S._RECORD_INFO], dtype=np.int64)
 
 
 def take(res: core.Step, rows) -> core.Step:

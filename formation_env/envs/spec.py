@@ -240,6 +240,16 @@ class AdapterSpec:
             info[key], info["_" + key] = arr, mask.copy()
         return info
 
+    def batched_info_of(self, copies, reason: np.ndarray) -> dict[str, Any]:
+        """:meth:`batched_info` of every env from the fresh arrays of a
+        :class:`~formation_env.envs.batch.Copies` (the same keys and values, no copy made
+        here) and the (n,) termination codes ``reason``."""
+        values = [None] * len(_BATCHED_KEYS)
+        values[0::2] = (*copies.record, copies.delta_v, copies.is_success,
+                        _REASON_NAMES[reason], copies.x, copies.target)
+        values[1::2] = copies.masks
+        return dict(zip(_BATCHED_KEYS, values))
+
     def model_attributes(self) -> dict[str, Any]:
         """The model attributes every adapter exposes as its own (``model_params``, ``params``
         the packed parameter vector, ``action_scale`` a copy, ``action_exponent``, ``dt``)."""

@@ -84,6 +84,7 @@ class Formation6DOFVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         vars(self).update(spec.model_attributes())
         self._info = spec.batched_info
+        self._info_of = spec.batched_info_of
         self._prev_done = np.zeros(self.num_envs, dtype=np.bool_)
         self._any_done = False  # self._prev_done.any()
         self._obs: np.ndarray | None = None
@@ -155,58 +156,61 @@ class Formation6DOFVectorEnv(VectorEnv):
         return obs.copy(), self._info(self.num_envs, idx, res)
 
     def step(self, actions):
-        # the batch's Step lives in buffers that the next step overwrites: everything handed
-        # out (and the final observations kept in an info) is copied out of it
+        # The batch's Step lives in buffers that the next step overwrites: everything handed
+        # out is a copy (the common case's copies all made in one compiled pass, Copies).
         b = self._batch
         mode = self.autoreset_mode
-        n = self.num_envs
-        if mode is AutoresetMode.NEXT_STEP:
-            skip = self._prev_done if self._any_done else None
-            res, trunc = b.step(actions, skip)
-            term = res.terminated.copy()
-            reward = res.reward.copy()
-            if skip is not None:
-                idx = np.flatnonzero(skip)
-                sub = b.reset_rows(idx)
-                res = _merge(res, idx, sub)
-                reward[idx] = 0.0
-                term[idx] = False
-                trunc[idx] = False
-            info = self._info(n, None, res)
-        elif mode is AutoresetMode.SAME_STEP:
-            res, trunc = b.step(actions)
-            term = res.terminated.copy()
-            reward = res.reward.copy()
-            done = term | trunc
-            info = {}
-            if done.any():
-                idx = np.flatnonzero(done)
-                final_obs = np.full(n, None, dtype=object)
-                for i in idx:
-                    final_obs[i] = res.observation[i].copy()
-                fmask = np.zeros(n, dtype=np.bool_)
-                fmask[idx] = True
-                info["final_obs"], info["_final_obs"] = final_obs, fmask.copy()
-                info["final_info"] = self._info(n, idx, take(res, idx))
-                info["_final_info"] = fmask.copy()
-                sub = b.reset_rows(idx)
-                res = _merge(res, idx, sub)
-            info.update(self._info(n, None, res))
-        else:
-            if self._any_done:
+        if self._any_done and mode is not AutoresetMode.SAME_STEP:
+            if mode is AutoresetMode.DISABLED:
                 raise RuntimeError(
                     f"envs {np.flatnonzero(self._prev_done).tolist()} have ended; with "
                     "autoreset_mode DISABLED reset them with reset(options={'reset_mask': mask})"
                 )
-            res, trunc = b.step(actions)
-            term = res.terminated.copy()
-            reward = res.reward.copy()
-            info = self._info(n, None, res)
-        if mode is not AutoresetMode.SAME_STEP:
-            self._prev_done = done = term | trunc
-            self._any_done = bool(done.any())
+            return self._step_resetting(actions)
+        res, c = b.step_copied(actions)
+        if mode is AutoresetMode.SAME_STEP:
+            if c.any_done:
+                return self._same_step_resets(res, c)
+        elif c.any_done:
+            self._prev_done = c.terminated | c.truncated
+            self._any_done = True
         self._obs = res.observation  # the latest observations, until the next step
-        return res.observation.copy(), reward, term, trunc, info
+        return c.observation, c.reward, c.terminated, c.truncated, self._info_of(c, res.reason)
+
+    def _step_resetting(self, actions):
+        """A NEXT_STEP step after some envs ended: those are reset, their actions ignored."""
+        b = self._batch
+        skip = self._prev_done
+        res, trunc = b.step(actions, skip)
+        term = res.terminated.copy()
+        reward = res.reward.copy()
+        idx = np.flatnonzero(skip)
+        res = _merge(res, idx, b.reset_rows(idx))  # fresh arrays
+        reward[idx] = 0.0
+        term[idx] = False
+        trunc[idx] = False
+        self._prev_done = done = term | trunc
+        self._any_done = bool(done.any())
+        self._obs = res.observation
+        return res.observation.copy(), reward, term, trunc, self._info(self.num_envs, None, res)
+
+    def _same_step_resets(self, res, c):
+        """A SAME_STEP step in which envs ended: their last observations and infos go into
+        ``final_obs`` and ``final_info``, and they are reset."""
+        b = self._batch
+        n = self.num_envs
+        idx = np.flatnonzero(c.terminated | c.truncated)
+        final_obs = np.full(n, None, dtype=object)
+        for i in idx:
+            final_obs[i] = c.observation[i]
+        fmask = np.zeros(n, dtype=np.bool_)
+        fmask[idx] = True
+        info = {"final_obs": final_obs, "_final_obs": fmask.copy(),
+                "final_info": self._info(n, idx, take(res, idx)), "_final_info": fmask.copy()}
+        res = _merge(res, idx, b.reset_rows(idx))  # fresh arrays
+        info.update(self._info(n, None, res))
+        self._obs = res.observation
+        return res.observation.copy(), c.reward, c.terminated, c.truncated, info
 
     def render(self):
         return None

@@ -270,3 +270,67 @@ def test_start_states_drawn_ahead_change_nothing(mode):
         _same(ours.reset(seed=seed), ref.reset(seed=seed), f"reset {seed}")
         for t in range(3 * (DRAW_AHEAD + 2)):
             _same(ours.step(a), ref.step(a), f"step {t} after reset {seed}")
+
+
+def _snapshot(out):
+    """A deep copy of a step's or reset's output (arrays, dicts, object arrays, lists)."""
+    import copy
+
+    return copy.deepcopy(out)
+
+
+@pytest.mark.parametrize("mode", list(AutoresetMode))
+def test_what_a_step_hands_out_is_never_written_again(mode):
+    # the batch steps into reused buffers: observations, rewards, flags and every info array a
+    # step returned must stay as they were through the following steps and resets (a caller
+    # such as a replay buffer keeps them)
+    env = Formation6DOFVectorEnv(num_envs=N, max_episode_steps=LIMIT, autoreset_mode=mode)
+    kept = [(env.reset(seed=3), None)]
+    kept[0] = (kept[0], _snapshot(kept[0]))
+    actions = mixed_actions(np.random.default_rng(7), N, STEPS)
+    for t in range(STEPS):
+        out = env.step(actions[t])
+        kept.append((out, _snapshot(out)))
+        if mode == AutoresetMode.DISABLED and (out[2] | out[3]).any():
+            out = env.reset(options={"reset_mask": out[2] | out[3]})
+            kept.append((out, _snapshot(out)))
+    for k, (out, copy) in enumerate(kept):
+        _same(out, copy, f"output {k} changed after it was returned")
+
+
+def test_sb3_hands_out_nothing_it_writes_again():
+    env = FormationSB3VecEnv(N, seed=1, max_episode_steps=LIMIT)
+    kept = [env.reset()]
+    kept = [(kept[0], _snapshot(kept[0]))]
+    actions = mixed_actions(np.random.default_rng(8), N, STEPS)
+    for t in range(STEPS):
+        out = env.step(actions[t])
+        kept.append((out, _snapshot(out)))
+    for k, (out, copy) in enumerate(kept):
+        _same(out, copy, f"output {k} changed after it was returned")
+
+
+def test_parallel_batch_equals_single_envs():
+    # a batch large enough for the threaded step (kernel.PARALLEL_MIN_ROWS rows) steps into
+    # its reused buffers in place: still each single env bit for bit
+    n = kernel.PARALLEL_MIN_ROWS + 3
+    vec = Formation6DOFVectorEnv(num_envs=n, max_episode_steps=25)
+    singles = [gym.make("Formation6DOF-v0", max_episode_steps=25) for _ in range(n)]
+    obs, info = vec.reset(seed=100)
+    ref = [s.reset(seed=100 + i) for i, s in enumerate(singles)]
+    for i, (o, inf) in enumerate(ref):
+        np.testing.assert_array_equal(obs[i], o)
+        np.testing.assert_array_equal(info["state"][i], inf["state"])
+    actions = mixed_actions(np.random.default_rng(9), n, 30, tumble=(1, 5))
+    for t in range(30):
+        obs, reward, term, trunc, info = vec.step(actions[t])
+        for i, s in enumerate(singles):
+            if t == 25:  # NEXT_STEP: the step after the time limit resets every env
+                o, inf = s.reset()
+                r, te, tr = 0.0, False, False
+            else:
+                o, r, te, tr, inf = s.step(actions[t][i])
+            np.testing.assert_array_equal(obs[i], o, err_msg=f"step {t} env {i}")
+            assert (reward[i], term[i], trunc[i]) == (r, te, tr), f"step {t} env {i}"
+            for key, value in inf.items():
+                np.testing.assert_array_equal(info[key][i], value, err_msg=f"{t} {i} {key}")
