@@ -14,6 +14,12 @@ Prints, for the machine it runs on:
    the ratios (target at n = 256: >= 2x CartPole's vector env), the SB3 VecEnv adapter, the
    bare RK4 kernel and the compiled step (RK4 fused with the evaluation) the vector env calls.
 
+At n = 256 the vector env's cost is given over two references: over the compiled step
+(``core.advance``, the one call the env makes: the physics and the evaluation of observation,
+reward and termination that any adapter needs), which is what the adapter adds (issue 12's
+target: <= 15 %); and over the bare RK4 kernel (the physics alone), which counts the compiled
+evaluation too.
+
 Each figure is the best of several interleaved repeats, which is robust to other load on the
 machine; the ratios compare runs made moments apart.
 """
@@ -92,19 +98,22 @@ def sb3_runner(n, n_steps):
 
 
 def kernel_runner(n, n_steps):
-    from formation_env.simulation import seed_scenario
+    """The bare RK4 kernel (``kernel.rk4_batch``, the physics alone) on the start states and
+    the packed parameters the env steps (``Formation6DOF-v0``'s defaults)."""
+    from formation_env import core
+    from formation_env.config import make_config
 
-    prm, x0 = seed_scenario(leader_mode="free")
-    X = np.ascontiguousarray(np.tile(x0, (n, 1)))
+    p = core.make_params(make_config())
+    X = core.initial(np.random.default_rng(0), p, n).x
     U = np.zeros((n, 6))
-    P = np.ascontiguousarray(np.tile(prm.pack(), (n, 1)))
+    P = np.ascontiguousarray(np.broadcast_to(p.model, (n, p.model.size)))
     out = np.empty_like(X)
-    kernel.rk4_batch(X, U, P, 1.0, 2, out)
+    kernel.rk4_batch(X, U, P, p.dt, p.substeps, out)
 
     def run():
         t0 = time.perf_counter()
         for _ in range(n_steps):
-            kernel.rk4_batch(X, U, P, 1.0, 2, out)
+            kernel.rk4_batch(X, U, P, p.dt, p.substeps, out)
         return n * n_steps / (time.perf_counter() - t0)
 
     return run
@@ -165,7 +174,7 @@ def main():
             f"{'step kernel':>12} {'CartPole vec':>13} {'CartPole sync':>14} {'vs vec':>7} "
             f"{'vs sync':>8}")
     print(head)
-    overhead, evaluation = {}, {}
+    overhead = {}
     for n in (1, 16, 256, 1024):
         steps = max(20, min(2000, 40000 // n))
         sync_steps = max(5, steps // 8)
@@ -184,7 +193,8 @@ def main():
                           n, sync_steps),
         ]
         vec, sb3, kern, step_k, cp_vec, cp_sync = best_of(runners, repeats)
-        overhead[n], evaluation[n] = kern / vec - 1.0, kern / step_k - 1.0
+        overhead[n] = (kern / vec - 1.0, step_k / vec - 1.0, kern / step_k - 1.0,
+                       step_k / sb3 - 1.0)
         print(f"  {n:>5} {vec:14,.0f} {sb3:12,.0f} {kern:12,.0f} {step_k:12,.0f} {cp_vec:13,.0f} "
               f"{cp_sync:14,.0f} {vec / cp_vec:6.2f}x {vec / cp_sync:7.2f}x")
     print("  (target at n = 256: Formation vec >= 2x CartPole's vector env; 'kernel only' is the "
@@ -192,11 +202,15 @@ def main():
           "env makes: action map, RK4 and evaluation)")
     print()
     print("issue 12 ratios (same run)")
+    total, adapter, evaluation, sb3_adapter = overhead[256]
     print(f"  single env step cost / Pendulum-v1 step cost = {pend / ours:.2f}x (target <= 1.0x)")
-    print(f"  vector env over the bare kernel at n = 256: +{100 * overhead[256]:.1f} % "
-          f"(target <= 15 %), of which the compiled evaluation +{100 * evaluation[256]:.1f} % "
-          f"and the adapter's Python +{100 * (overhead[256] - evaluation[256]):.1f} %")
-
+    print(f"  at n = 256, the vector env's step over the compiled step it makes (RK4 and the "
+          f"evaluation): +{100 * adapter:.1f} % (the adapter; target <= 15 %)")
+    print(f"  at n = 256, the vector env's step over the bare RK4 kernel: +{100 * total:.1f} % "
+          f"= the compiled evaluation +{100 * evaluation:.1f} %, then the adapter "
+          f"+{100 * adapter:.1f} % (compounded)")
+    print(f"  (the SB3 VecEnv's step over the compiled step at n = 256: "
+          f"+{100 * sb3_adapter:.1f} %, its per-env info dicts)")
 
 if __name__ == "__main__":
     main()
