@@ -8,7 +8,7 @@ and :mod:`formation_env.envs.sb3` at batch size n) are thin layers over four fun
   scale the action, RK4 with zero-order hold (the physics kernel), then observation, reward and
   its terms, termination and success, all in one compiled call (:func:`advance`, on all
   threads for large batches); :func:`step_into` is the same step into reusable
-  :class:`StepBuffers` (the single env's hot path);
+  :class:`StepBuffers` (the hot path of every adapter, which copies out what it hands out);
 * :func:`observation`, :func:`reward` ``-> (reward, terms)``, :func:`terminal` -- the same pass
   exposed piecewise, for analysis and tests.
 

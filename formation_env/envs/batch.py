@@ -174,9 +174,8 @@ class FormationBatch:
             action[skip] = 0.0
         res = core.step_into(self.state, action, self.params, self._buffers)
         self.state = res.state
-        steps = self.steps
-        steps += 1
-        return res, self.spec.truncated(steps)
+        self.steps += 1
+        return res, self.spec.truncated(self.steps)
 
     def step_copied(self, action) -> tuple[core.Step, Copies]:
         """:meth:`step` with no row skipped, and the :class:`Copies` of its outputs made in the

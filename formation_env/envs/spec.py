@@ -207,12 +207,10 @@ class AdapterSpec:
             values += (float(dv[0]), bool(ok[0]), _REASON_NAMES[why[0]], st.x[0].copy(),
                        st.target[0].copy())
             return [dict(zip(INFO_KEYS, values))]
-        x, tg = st.x.copy(), st.target.copy()
-        out = []
-        for k, values in enumerate(res.record[:, _RECORD_COLS].tolist()):
-            values += (float(dv[k]), bool(ok[k]), _REASON_NAMES[why[k]], x[k], tg[k])
-            out.append(dict(zip(INFO_KEYS, values)))
-        return out
+        tails = zip(dv.tolist(), ok.tolist(), _REASON_NAMES[why].tolist(), st.x.copy(),
+                    st.target.copy())
+        return [dict(zip(INFO_KEYS, (*values, *tail)))
+                for values, tail in zip(res.record[:, _RECORD_COLS].tolist(), tails)]
 
     def batched_info(self, n: int, rows, res: core.Step) -> dict[str, Any]:
         """The infos of ``res`` (a Step whose rows are envs ``rows`` of n, or all n envs when

@@ -34,6 +34,11 @@ class Formation6DOFVectorEnv(VectorEnv):
       in ``info["final_obs"]`` and ``info["final_info"]`` (masks ``_final_obs``, ``_final_info``).
     * ``DISABLED``: the caller resets ended envs with ``reset(options={"reset_mask": mask})``.
 
+    Every array that ``step`` and ``reset`` return, the info's included, is fresh: the env
+    never writes it again, so a caller may keep observations and infos across steps (as
+    ``SyncVectorEnv`` with ``copy=True``). The envs step into reused buffers
+    (:func:`formation_env.core.step_into`) and copy out what they hand out, in one compiled pass.
+
     ``reset(seed=..., options=...)``: ``seed`` an int >= 0 (env i gets seed + i), a list of
     ``num_envs`` ints >= 0 or Nones, or None; ``options`` None or a dict with the one key
     ``"reset_mask"`` (a bool array (num_envs,)). Anything else is a ``TypeError`` or
