@@ -143,6 +143,43 @@ def step_kernel_runner(n, n_steps):
     return run
 
 
+def paired_ratios(n, n_steps):
+    """Per-step cost ratios at batch n, each from three calls made back to back on the same
+    state and action: the vector env's step, the compiled step it makes (``core.advance`` into
+    preallocated outputs) and the bare RK4 kernel. The medians over ``n_steps`` such triples:
+    (vector env / compiled step, vector env / bare kernel, compiled step / bare kernel).
+
+    Unlike a ratio of two throughputs measured seconds apart, each triple sees the same load
+    on a shared machine, so the medians hold steady where the best-of figures move by 20 %."""
+    from formation_env import core
+
+    env = gym.make_vec("Formation6DOF-v0", num_envs=n, vectorization_mode="vector_entry_point")
+    env.action_space.seed(0)
+    env.reset(seed=0)
+    b = env.unwrapped._batch
+    p = b.params
+    actions = [env.action_space.sample() for _ in range(n_steps + 3)]
+    for a in actions[:3]:
+        env.step(a)
+    out = core._outputs(b.state.x, p.obs_dim)
+    zero, x_out = np.zeros((n, 6)), np.empty((n, b.state.x.shape[1]))
+    clock = time.perf_counter
+    t = np.empty((n_steps, 3))
+    for k, a in enumerate(actions[3:]):
+        st = b.state
+        t0 = clock()
+        core.advance(st.x, a, p.action_scale, p.action_exponent, p.model, p.dt, p.substeps,
+                     st.target, st.held, st.delta_v, core._steps(st), p.coef, *out)
+        t1 = clock()
+        kernel.rk4_batch(st.x, zero, p.model, p.dt, p.substeps, x_out)
+        t2 = clock()
+        env.step(a)
+        t[k] = t1 - t0, t2 - t1, clock() - t2
+    step_k, kern, vec = t.T
+    return (float(np.median(vec / step_k)), float(np.median(vec / kern)),
+            float(np.median(step_k / kern)))
+
+
 def best_of(runners, repeats):
     """Interleave the runners ``repeats`` times; the best throughput of each."""
     best = [0.0] * len(runners)
@@ -203,6 +240,7 @@ def main():
     print()
     print("issue 12 ratios (same run)")
     total, adapter, evaluation, sb3_adapter = overhead[256]
+    pair = paired_ratios(256, 150 if args.quick else 400)
     print(f"  single env step cost / Pendulum-v1 step cost = {pend / ours:.2f}x (target <= 1.0x)")
     print(f"  at n = 256, the vector env's step over the compiled step it makes (RK4 and the "
           f"evaluation): +{100 * adapter:.1f} % (the adapter; target <= 15 %)")
@@ -211,6 +249,10 @@ def main():
           f"+{100 * adapter:.1f} % (compounded)")
     print(f"  (the SB3 VecEnv's step over the compiled step at n = 256: "
           f"+{100 * sb3_adapter:.1f} %, its per-env info dicts)")
+    print(f"  paired, step by step (median of per-step ratios, n = 256): vector env over the "
+          f"compiled step +{100 * (pair[0] - 1):.1f} % (target <= 15 %); over the bare RK4 "
+          f"kernel +{100 * (pair[1] - 1):.1f} %; the compiled step over the bare kernel "
+          f"+{100 * (pair[2] - 1):.1f} % (the evaluation)")
 
 if __name__ == "__main__":
     main()
