@@ -18,15 +18,65 @@ draw of that row alone.
 from __future__ import annotations
 
 from collections import deque
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from formation_env import core, realism
 from formation_env.dynamics import layout as L
+from formation_env.envs import spec as S
 from formation_env.envs.spec import AdapterSpec, generator
 
 #: Start states an auto-reset draws ahead for an env (the first for this episode) [episodes].
 DRAW_AHEAD = 8
+#: The step limit of the compiled counters when there is none.
+_NO_LIMIT = np.iinfo(np.int64).max
+
+
+class Copies(NamedTuple):
+    """Fresh copies of what an adapter hands out of one step of n envs (nothing here is shared
+    with the batch or with another step).
+
+    Attributes:
+        observation: (n, obs_dim) float32; reward: (n,) float64; terminated, truncated: (n,) bool.
+        any_done: whether an env terminated or was truncated.
+        record: (len(record info keys), n) float64, the record's info columns, one row per key
+            (:data:`formation_env.envs.spec.INFO_KEYS`' first ones).
+        delta_v: (n,) [m/s]; is_success: (n,) bool; x: (n, 26) states; target: (n, 7).
+        masks: (len(INFO_KEYS), n) bool, all True (the ``_key`` masks of a batched info).
+    """
+
+    observation: np.ndarray
+    reward: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    any_done: bool
+    record: np.ndarray
+    delta_v: np.ndarray
+    is_success: np.ndarray
+    x: np.ndarray
+    target: np.ndarray
+    masks: np.ndarray
+
+
+@njit(cache=True)
+def _copy_out(obs, reward, term, ok, rec, cols, dv, x, target, steps, limit, n_keys):
+    """Count the step (``steps`` += 1 in place; truncated where it reaches ``limit``) and copy
+    the outputs of a step into :class:`Copies`' fields (``cols`` the record's info columns), in
+    one compiled call: after the kernel, each Python-level numpy call pays for cold caches."""
+    n = x.shape[0]
+    trunc = np.empty(n, dtype=np.bool_)
+    rec_t = np.empty((cols.size, n))
+    any_done = False
+    for i in range(n):
+        steps[i] += 1
+        trunc[i] = steps[i] >= limit
+        any_done = any_done or term[i] or trunc[i]
+        for k in range(cols.size):
+            rec_t[k, i] = rec[i, cols[k]]
+    return (obs.copy(), reward.copy(), term.copy(), trunc, any_done, rec_t, dv.copy(), ok.copy(),
+            x.copy(), target.copy(), np.ones((n_keys, n), dtype=np.bool_))
 
 
 class FormationBatch:
@@ -48,6 +98,8 @@ class FormationBatch:
         self.seeds: list[int | None] = [None] * n
         self.state: core.State | None = None
         self.steps = np.zeros(n, dtype=np.int64)
+        # the outputs of step(), reused: what an adapter hands out of them it copies
+        self._buffers = core.StepBuffers(n, base.obs_dim)
         # per env: start states (x (26,), target (7,)) of its next episodes, drawn ahead
         self._ahead: list[deque] = [deque() for _ in range(n)]
 
@@ -107,24 +159,51 @@ class FormationBatch:
 
     # --- stepping ----------------------------------------------------------------------------
     def step(self, action, skip: np.ndarray | None = None):
-        """Step every env; rows in ``skip`` (bool mask) get a zero action (they are about to be
-        reset). Returns ``(Step, truncated)``; the state and counters are updated."""
+        """Step every env; rows in ``skip`` (a bool mask with a True, or None) get a zero action
+        (they are about to be reset). Returns ``(Step, truncated)``; the state and counters are
+        updated.
+
+        The Step is :func:`core.step_into` this batch's :class:`~formation_env.core.StepBuffers`:
+        valid until the next step, so an adapter copies whatever it hands out (observations,
+        rewards, flags, infos) and never keeps a reference to it past the step. The batch's
+        state may live in those buffers too: :meth:`reset_rows` replaces it, never writes it."""
         if self.state is None:
             raise RuntimeError("call reset() before step()")
-        a = core.check_action(action, self.num_envs)
-        if skip is not None and skip.any():
-            a = a.copy()
-            a[skip] = 0.0
-        res = core.step(self.state, a, self.params)
+        if skip is not None:
+            action = core.check_action(action, self.num_envs).copy()
+            action[skip] = 0.0
+        res = core.step_into(self.state, action, self.params, self._buffers)
         self.state = res.state
         self.steps += 1
         return res, self.spec.truncated(self.steps)
+
+    def step_copied(self, action) -> tuple[core.Step, Copies]:
+        """:meth:`step` with no row skipped, and the :class:`Copies` of its outputs made in the
+        same pass (the steps counted there): ``(Step, Copies)``; the Step is valid until the
+        next step, the Copies are the caller's."""
+        if self.state is None:
+            raise RuntimeError("call reset() before step()")
+        res = self._advance(action)
+        st = self.state = res.state
+        limit = self.spec.max_episode_steps
+        copies = _copy_out(res.observation, res.reward, res.terminated, res.is_success,
+                           res.record, _RECORD_COLS, st.delta_v, st.x, st.target, self.steps,
+                           _NO_LIMIT if limit is None else limit, len(S.INFO_KEYS))
+        return res, Copies(*copies)
+
+    def _advance(self, action) -> core.Step:
+        """One step of every env from the current state (the step counters untouched)."""
+        return core.step_into(self.state, action, self.params, self._buffers)
 
     def plant(self):
         """The :class:`~formation_env.envs.spec.Plant` of the n envs (after a reset)."""
         if self.state is None:
             raise RuntimeError("call reset() before using the environments' state")
         return self.spec.plant(self.state)
+
+
+#: The record's info columns (those of the record keys of :data:`spec.INFO_KEYS`, in order).
+_RECORD_COLS = np.array([col for _, col in S._RECORD_INFO], dtype=np.int64)
 
 
 class RealisticBatch(FormationBatch):
@@ -160,6 +239,9 @@ class RealisticBatch(FormationBatch):
         self.state = res.state
         self.steps += 1
         return res, self.spec.truncated(self.steps)
+
+    def _advance(self, action) -> core.Step:
+        return self.realism.step(self.state, action, None)
 
     def plant(self):
         """The :class:`~formation_env.envs.spec.Plant` of the n envs: the measured states and

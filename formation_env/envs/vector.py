@@ -34,6 +34,11 @@ class Formation6DOFVectorEnv(VectorEnv):
       in ``info["final_obs"]`` and ``info["final_info"]`` (masks ``_final_obs``, ``_final_info``).
     * ``DISABLED``: the caller resets ended envs with ``reset(options={"reset_mask": mask})``.
 
+    Every array that ``step`` and ``reset`` return, the info's included, is fresh: the env
+    never writes it again, so a caller may keep observations and infos across steps (as
+    ``SyncVectorEnv`` with ``copy=True``). The envs step into reused buffers
+    (:func:`formation_env.core.step_into`) and copy out what they hand out, in one compiled pass.
+
     ``reset(seed=..., options=...)``: ``seed`` an int >= 0 (env i gets seed + i), a list of
     ``num_envs`` ints >= 0 or Nones, or None; ``options`` None or a dict with the one key
     ``"reset_mask"`` (a bool array (num_envs,)). Anything else is a ``TypeError`` or
@@ -84,7 +89,9 @@ class Formation6DOFVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         vars(self).update(spec.model_attributes())
         self._info = spec.batched_info
+        self._info_of = spec.batched_info_of
         self._prev_done = np.zeros(self.num_envs, dtype=np.bool_)
+        self._any_done = False  # self._prev_done.any()
         self._obs: np.ndarray | None = None
 
     @property
@@ -137,6 +144,7 @@ class Formation6DOFVectorEnv(VectorEnv):
             b.seed_envs(seeds)
             res = b.reset_all()
             self._prev_done[:] = False
+            self._any_done = False
             self._obs = res.observation
             return self._obs.copy(), self._info(self.num_envs, None, res)
         if not mask.any():
@@ -146,66 +154,68 @@ class Formation6DOFVectorEnv(VectorEnv):
             b.seed_envs([seeds[i] if mask[i] else None for i in range(n)])
         res = b.reset_rows(idx)
         self._prev_done[idx] = False
+        self._any_done = bool(self._prev_done.any())
         obs = self._obs.copy()
         obs[idx] = res.observation
         self._obs = obs
         return obs.copy(), self._info(self.num_envs, idx, res)
 
     def step(self, actions):
+        # The batch's Step lives in buffers that the next step overwrites: everything handed
+        # out is a copy (the common case's copies all made in one compiled pass, Copies).
         b = self._batch
         mode = self.autoreset_mode
-        n = self.num_envs
-        if mode == AutoresetMode.NEXT_STEP:
-            skip = self._prev_done
-            res, trunc = b.step(actions, skip)
-            term = res.terminated
-            reward = res.reward.copy()
-            obs = res.observation
-            if skip.any():
-                idx = np.flatnonzero(skip)
-                sub = b.reset_rows(idx)
-                res = _merge(res, idx, sub)
-                obs = res.observation
-                reward[idx] = 0.0
-                term = term.copy()
-                term[idx] = False
-                trunc[idx] = False
-            info = self._info(n, None, res)
-            self._prev_done = term | trunc
-        elif mode == AutoresetMode.SAME_STEP:
-            res, trunc = b.step(actions)
-            term = res.terminated
-            reward = res.reward.copy()
-            done = term | trunc
-            info = {}
-            if done.any():
-                idx = np.flatnonzero(done)
-                final_obs = np.full(n, None, dtype=object)
-                for i in idx:
-                    final_obs[i] = res.observation[i]
-                fmask = np.zeros(n, dtype=np.bool_)
-                fmask[idx] = True
-                info["final_obs"], info["_final_obs"] = final_obs, fmask.copy()
-                info["final_info"] = self._info(n, idx, take(res, idx))
-                info["_final_info"] = fmask.copy()
-                sub = b.reset_rows(idx)
-                res = _merge(res, idx, sub)
-            info.update(self._info(n, None, res))
-            obs = res.observation
-        else:
-            if self._prev_done.any():
+        if self._any_done and mode is not AutoresetMode.SAME_STEP:
+            if mode is AutoresetMode.DISABLED:
                 raise RuntimeError(
                     f"envs {np.flatnonzero(self._prev_done).tolist()} have ended; with "
                     "autoreset_mode DISABLED reset them with reset(options={'reset_mask': mask})"
                 )
-            res, trunc = b.step(actions)
-            term = res.terminated
-            reward = res.reward.copy()
-            obs = res.observation
-            info = self._info(n, None, res)
-            self._prev_done = term | trunc
-        self._obs = obs
-        return obs.copy(), reward, term.copy(), trunc.copy(), info
+            return self._step_resetting(actions)
+        res, c = b.step_copied(actions)
+        if mode is AutoresetMode.SAME_STEP:
+            if c.any_done:
+                return self._same_step_resets(res, c)
+        elif c.any_done:
+            self._prev_done = c.terminated | c.truncated
+            self._any_done = True
+        self._obs = res.observation  # the latest observations, until the next step
+        return c.observation, c.reward, c.terminated, c.truncated, self._info_of(c, res.reason)
+
+    def _step_resetting(self, actions):
+        """A NEXT_STEP step after some envs ended: those are reset, their actions ignored."""
+        b = self._batch
+        skip = self._prev_done
+        res, trunc = b.step(actions, skip)
+        term = res.terminated.copy()
+        reward = res.reward.copy()
+        idx = np.flatnonzero(skip)
+        res = _merge(res, idx, b.reset_rows(idx))  # fresh arrays
+        reward[idx] = 0.0
+        term[idx] = False
+        trunc[idx] = False
+        self._prev_done = done = term | trunc
+        self._any_done = bool(done.any())
+        self._obs = res.observation
+        return res.observation.copy(), reward, term, trunc, self._info(self.num_envs, None, res)
+
+    def _same_step_resets(self, res, c):
+        """A SAME_STEP step in which envs ended: their last observations and infos go into
+        ``final_obs`` and ``final_info``, and they are reset."""
+        b = self._batch
+        n = self.num_envs
+        idx = np.flatnonzero(c.terminated | c.truncated)
+        final_obs = np.full(n, None, dtype=object)
+        for i in idx:
+            final_obs[i] = c.observation[i]
+        fmask = np.zeros(n, dtype=np.bool_)
+        fmask[idx] = True
+        info = {"final_obs": final_obs, "_final_obs": fmask.copy(),
+                "final_info": self._info(n, idx, take(res, idx)), "_final_info": fmask.copy()}
+        res = _merge(res, idx, b.reset_rows(idx))  # fresh arrays
+        info.update(self._info(n, None, res))
+        self._obs = res.observation
+        return res.observation.copy(), c.reward, c.terminated, c.truncated, info
 
     def render(self):
         return None
