@@ -1,6 +1,7 @@
 """formation-env: 6-DOF leader-follower spacecraft formation flying, and its Gymnasium env.
 
-Importing the package registers ``Formation6DOF-v0`` with Gymnasium (also reachable as
+Importing the package registers ``Formation6DOF-v0`` and ``FormationGoal6DOF-v0`` (the
+goal-conditioned variant, :mod:`formation_env.envs.goal`) with Gymnasium (also reachable as
 ``gym.make("formation_env:Formation6DOF-v0")`` without a prior import). Imported by
 rl-baselines3-zoo (``python -m rl_zoo3.train --gym-packages formation_env``), it also makes the
 zoo's evaluation env use the recipe's ``env_kwargs`` like its training envs
@@ -17,6 +18,8 @@ import importlib.util
 import sys
 
 ENV_ID = "Formation6DOF-v0"
+#: The goal-conditioned variant (Gymnasium-Robotics' convention, for HER).
+GOAL_ENV_ID = "FormationGoal6DOF-v0"
 #: The default time limit [steps] (2000 steps of 1 s): the default of ``task.max_episode_steps``,
 #: at which the env truncates its episodes itself (the registration adds no ``TimeLimit``).
 MAX_EPISODE_STEPS = 2000
@@ -31,6 +34,12 @@ def _register():
             id=ENV_ID,
             entry_point="formation_env.envs.formation:Formation6DOFEnv",
             vector_entry_point="formation_env.envs.vector:Formation6DOFVectorEnv",
+        )
+    if GOAL_ENV_ID not in registry:
+        register(
+            id=GOAL_ENV_ID,
+            entry_point="formation_env.envs.goal:FormationGoal6DOFEnv",
+            vector_entry_point="formation_env.envs.goal:FormationGoal6DOFVectorEnv",
         )
 
 

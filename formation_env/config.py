@@ -167,8 +167,13 @@ class TaskConfig(Section):
 
     Noise is uniform per axis in [-half-width, +half-width]; the start attitude is the nominal
     one times a rotation with a uniform rotation vector (each component within the half-width).
-    The random target attitude is ``target_quaternion`` times a rotation of angle uniform in
-    [0, range] about a uniformly random axis.
+    The random target (``randomize_target``) is drawn from ``target_distribution``: ``box``
+    (the default) is ``target_position`` plus uniform noise per axis within
+    ``target_position_range`` and ``target_quaternion`` times a rotation of angle uniform in
+    [0, ``target_attitude_range_deg``] about a uniformly random axis; ``shell`` (the goal env's)
+    is a position uniform in the volume of the spherical shell ``target_radius_range`` around
+    the leader and an attitude uniform on SO(3) (``target_position``, ``target_quaternion`` and
+    the two ranges of ``box`` are not used).
     """
 
     _path = "task"
@@ -192,6 +197,13 @@ class TaskConfig(Section):
                                           "half-width per axis around target_position")
     target_attitude_range_deg: float = _noise(180.0, 180.0, "deg",
                                               "largest random target rotation")
+    target_distribution: str = schema.choice(
+        "box", ("box", "shell"),
+        doc="the random target's distribution: box (around target_position) or shell (around "
+            "the leader, any attitude)")
+    target_radius_range: tuple = schema.vector(
+        (20.0, 200.0), 2, 0.0, 1e5, unit="m",
+        doc="shell: inner and outer radius of the random target position around the leader")
     keep_out_radius: float = _positive(2.0, 1000.0, "m", "collision sphere around the leader")
     escape_radius: float = _positive(1000.0, 1e5, "m",
                                      "the episode ends farther than this from the target")
@@ -229,6 +241,9 @@ class TaskConfig(Section):
                 f"{closest:.3g} m of the leader, inside task.keep_out_radius = "
                 f"{self.keep_out_radius} m",
             )
+        if self.randomize_target and self.target_distribution == "shell":
+            self._check_shell(p0, spread)
+            return
         pd = np.asarray(self.target_position)
         t_spread = math.sqrt(3.0) * self.target_position_range if self.randomize_target else 0.0
         if float(np.linalg.norm(pd)) - t_spread <= self.keep_out_radius:
@@ -238,6 +253,25 @@ class TaskConfig(Section):
                 f"task.keep_out_radius = {self.keep_out_radius} m",
             )
         farthest = float(np.linalg.norm(pd - p0)) + spread + t_spread
+        if farthest >= self.escape_radius:
+            raise FieldError(
+                "escape_radius",
+                f"= {self.escape_radius} m must exceed the largest start distance to the "
+                f"target, {farthest:.4g} m",
+            )
+
+
+    def _check_shell(self, p0, spread):
+        r_in, r_out = self.target_radius_range
+        if r_in > r_out:
+            raise FieldError("target_radius_range", f"must have inner <= outer radius, got "
+                                                    f"{list(self.target_radius_range)}")
+        if r_in <= self.keep_out_radius:
+            raise FieldError(
+                "target_radius_range",
+                f"inner radius {r_in:g} m must exceed task.keep_out_radius = "
+                f"{self.keep_out_radius} m (a target inside the keep-out sphere is a collision)")
+        farthest = float(np.linalg.norm(p0)) + spread + r_out
         if farthest >= self.escape_radius:
             raise FieldError(
                 "escape_radius",

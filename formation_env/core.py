@@ -196,6 +196,12 @@ D_RATE = DRAWS.add("rate", 3, "U(-1, 1)", "start rate noise")
 D_TARGET_P = DRAWS.add("target_position", 3, "U(-1, 1)", "random target position")
 D_TARGET_AXIS = DRAWS.add("target_axis", 3, "N(0, 1)", "random target rotation axis")
 D_TARGET_ANGLE = DRAWS.add("target_angle", 1, "U(0, 1)", "random target angle (fraction)")
+D_SHELL_DIRECTION = DRAWS.add("shell_direction", 3, "N(0, 1)",
+                              "shell target: direction of the position")
+D_SHELL_RADIUS = DRAWS.add("shell_radius", 1, "U(0, 1)",
+                           "shell target: radius (fraction of the shell's volume)")
+D_SHELL_QUATERNION = DRAWS.add("shell_quaternion", 4, "N(0, 1)",
+                               "shell target: attitude (normalised: uniform on SO(3))")
 DRAW_SIZE = DRAWS.size
 
 
@@ -312,7 +318,11 @@ def _draw(rng, cfg: EnvConfig):
     row = np.zeros(DRAW_SIZE)
     row[D_NU] = rng.uniform(orbit.true_anomaly_deg[0], orbit.true_anomaly_deg[1])
     row[D_POS.start:D_RATE.stop] = rng.uniform(-1.0, 1.0, 12)  # the four noises at once
-    if task.randomize_target:
+    if task.randomize_target and task.target_distribution == "shell":
+        row[D_SHELL_DIRECTION] = rng.normal(size=3)
+        row[D_SHELL_RADIUS] = rng.uniform(0.0, 1.0)
+        row[D_SHELL_QUATERNION] = rng.normal(size=4)
+    elif task.randomize_target:
         row[D_TARGET_P] = rng.uniform(-1.0, 1.0, 3)
         row[D_TARGET_AXIS] = rng.normal(size=3)
         row[D_TARGET_ANGLE] = rng.uniform(0.0, 1.0)
@@ -347,7 +357,9 @@ def initial(rng: np.random.Generator, params: Params | EnvConfig, n: int = 1) ->
     Per env, in this order: the true anomaly (uniform in ``orbit.true_anomaly_deg``), twelve
     uniforms in [-1, 1] (position, velocity, attitude and rate noise), and -- with a randomised
     target -- three uniforms (target position), three normals (rotation axis) and one uniform
-    (rotation angle). See :func:`initial_from` for one generator per env.
+    (rotation angle); with ``task.target_distribution = "shell"`` instead three normals
+    (direction), one uniform (radius) and four normals (attitude). See :func:`initial_from`
+    for one generator per env.
     """
     return initial_from([rng] * n, params)
 
@@ -383,7 +395,17 @@ def initial_from(rngs, params: Params | EnvConfig) -> State:
     target = np.zeros((n, 7))
     target[:, :3] = task.target_position
     target[:, 3:] = task.target_quaternion
-    if task.randomize_target:
+    if task.randomize_target and task.target_distribution == "shell":
+        # uniform in the shell's volume: r^3 uniform between the radii cubed; uniform on SO(3):
+        # a normalised 4-D normal vector (Shoemake); q and -q are the same attitude
+        r_in, r_out = task.target_radius_range
+        direction = D[:, D_SHELL_DIRECTION]
+        direction = direction / np.maximum(np.linalg.norm(direction, axis=1), 1e-300)[:, None]
+        radius = np.cbrt(r_in ** 3 + D[:, D_SHELL_RADIUS] * (r_out ** 3 - r_in ** 3))
+        target[:, :3] = direction * radius[:, None]
+        quat = D[:, D_SHELL_QUATERNION]
+        target[:, 3:] = quat / np.maximum(np.linalg.norm(quat, axis=1), 1e-300)[:, None]
+    elif task.randomize_target:
         target[:, :3] += D[:, D_TARGET_P] * task.target_position_range
         axis = D[:, D_TARGET_AXIS]
         axis = axis / np.maximum(np.linalg.norm(axis, axis=1), 1e-300)[:, None]
