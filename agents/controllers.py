@@ -100,6 +100,8 @@ class _ModelBasedController:
         """``(action, state)`` as SB3 policies return it; ``observation`` gives the shape only
         (the controller reads the physical state from its env)."""
         action = self.action(self.plant()).astype(np.float32)
+        if isinstance(observation, dict):  # a goal env's Dict observation
+            observation = observation.get("observation")
         if observation is not None and np.ndim(observation) == 1:
             action = action[0]
         return action, state

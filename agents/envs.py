@@ -7,7 +7,8 @@ Three kinds (``--vec-env``):
   one- or two-core machine it is slower than ``dummy``);
 * ``batched``: ``formation_env.envs.sb3.FormationSB3VecEnv``, the SB3 VecEnv over the batched
   physics core (one numba call steps all envs); Formation envs only;
-* ``auto`` (the default): ``batched`` for Formation env ids, ``dummy`` otherwise.
+* ``auto`` (the default): ``batched`` for Formation env ids, ``dummy`` otherwise (and for
+  ``FormationGoal6DOF-v0``, whose HER buffer calls ``compute_reward`` through ``env_method``).
 
 Every training env is wrapped in :class:`EpisodeMonitor` (SB3's ``VecMonitor`` writing the
 Monitor CSV with the episode's success and final errors), then optionally ``VecNormalize``.
@@ -53,13 +54,27 @@ def is_formation(env_id: str) -> bool:
     return env_id.split(":")[-1].startswith("Formation")
 
 
+#: The goal-conditioned env (SAC + HER): its SB3 path is ``DummyVecEnv`` over ``gym.make``
+#: copies, whose ``env_method("compute_reward", ...)`` ``HerReplayBuffer`` calls.
+GOAL_ENV_ID = "FormationGoal6DOF-v0"
+
+
+def is_goal(env_id: str) -> bool:
+    """Whether ``env_id`` names FormationGoal6DOF (with or without a ``module:`` prefix)."""
+    return env_id.split(":")[-1] == GOAL_ENV_ID
+
+
 def resolve_vec_env(vec_env: str, env_id: str) -> str:
     if vec_env not in VEC_ENVS:
         raise ValueError(f"--vec-env must be one of {VEC_ENVS}, got {vec_env!r}")
     if vec_env == "auto":
-        return "batched" if is_formation(env_id) and batched_available() else "dummy"
+        return ("batched" if is_formation(env_id) and not is_goal(env_id)
+                and batched_available() else "dummy")
     if vec_env == "batched" and not is_formation(env_id):
         raise ValueError(f"--vec-env batched needs a Formation env, got {env_id!r}")
+    if vec_env == "batched" and is_goal(env_id):
+        raise ValueError(f"--vec-env batched has no goal-conditioned form; {env_id} trains on "
+                         "dummy (HER calls compute_reward through DummyVecEnv.env_method)")
     return vec_env
 
 

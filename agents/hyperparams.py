@@ -26,6 +26,9 @@ Python code are written as data here:
   keyword arguments of the env that this algorithm's recipe needs, e.g. SAC's cubic action map
   ``{actuators: {action_exponent: 3}}``; ``--env-kwargs`` on the command line (and an
   ``env_kwargs`` given with ``-params``) is merged over them section by section;
+* ``replay_buffer_class`` and ``policy_kwargs.features_extractor_class`` by name
+  (:data:`NAMED_CLASSES`: ``HerReplayBuffer``, ``FormationHerReplayBuffer``,
+  ``GoalFeaturesExtractor``), e.g. SAC + HER on ``FormationGoal6DOF-v0``;
 * ``residual`` (also an extension): ``{controller: pd, scale: 0.2}`` makes the action a
   correction to a model-based controller's command (:mod:`agents.residual`).
 
@@ -245,9 +248,39 @@ def _torch_class(name, key, module_name):
     return cls
 
 
+#: Classes a recipe may name as strings: ``replay_buffer_class`` and
+#: ``policy_kwargs.features_extractor_class`` (module, attribute).
+NAMED_CLASSES = {
+    "replay_buffer_class": {
+        "HerReplayBuffer": ("stable_baselines3", "HerReplayBuffer"),
+        "FormationHerReplayBuffer": ("agents.goal", "FormationHerReplayBuffer"),
+    },
+    "features_extractor_class": {
+        "GoalFeaturesExtractor": ("agents.goal", "GoalFeaturesExtractor"),
+    },
+}
+
+
+def named_class(key: str, name):
+    """The class a recipe names for ``key`` (:data:`NAMED_CLASSES`); a class is returned as it
+    is; an unknown name is a ``ValueError`` listing the known ones."""
+    if not isinstance(name, str):
+        return name
+    known = NAMED_CLASSES[key]
+    if name not in known:
+        raise ValueError(f"{key} must be one of {sorted(known)}, got {name!r}")
+    import importlib
+
+    module, attr = known[name]
+    return getattr(importlib.import_module(module), attr)
+
+
 def build_policy_kwargs(policy_kwargs: dict | None) -> dict:
     """Turn the YAML ``policy_kwargs`` mapping into SB3's (class names -> torch classes)."""
     out = dict(policy_kwargs or {})
+    if "features_extractor_class" in out:
+        out["features_extractor_class"] = named_class("features_extractor_class",
+                                                      out["features_extractor_class"])
     if "activation_fn" in out:
         out["activation_fn"] = _torch_class(out["activation_fn"], "activation_fn", "nn")
     if "optimizer_class" in out:
@@ -311,4 +344,6 @@ def split(hyperparams: dict[str, Any], n_actions: int | None = None):
         hp["train_freq"] = tuple(hp["train_freq"])
     if "policy_kwargs" in hp:
         hp["policy_kwargs"] = build_policy_kwargs(hp["policy_kwargs"])
+    if "replay_buffer_class" in hp:
+        hp["replay_buffer_class"] = named_class("replay_buffer_class", hp["replay_buffer_class"])
     return settings, hp

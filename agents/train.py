@@ -971,8 +971,8 @@ def _final_evaluation(model, train_env, args, norm_kwargs) -> dict:
                      args.env_kwargs, normalize=norm_kwargs, training=False,
                      residual=getattr(args, "residual", None))
     train_norm, eval_norm = find_vecnormalize(train_env), find_vecnormalize(venv)
-    if train_norm is not None and eval_norm is not None:
-        eval_norm.obs_rms = train_norm.obs_rms
+    if train_norm is not None and eval_norm is not None and hasattr(train_norm, "obs_rms"):
+        eval_norm.obs_rms = train_norm.obs_rms  # (none when norm_obs is off)
     summary, _, _ = evaluate(model, venv)
     venv.close()
     return summary

@@ -47,3 +47,32 @@ Pendulum-v1:
   learning_rate: 1.0e-3
   policy_kwargs:
     net_arch: [64, 64]
+
+# SAC + HER on the goal-conditioned env: a target drawn each episode (20-200 m shell around the
+# leader, any attitude). HER relabels stored transitions with poses reached later in the same
+# episode ("future", 4 per real one) and recomputes their reward with the env's compute_reward
+# (the env's own reward for that goal). The policy's GoalFeaturesExtractor rebuilds, in the
+# network, the goal-dependent features of Formation6DOF-v0's observation from the two goals (so
+# they are right for relabelled goals). No n-step returns (HER's buffer is its own).
+FormationGoal6DOF-v0:
+  <<: *default
+  policy: MultiInputPolicy
+  n_timesteps: 3000000
+  env_kwargs:
+    actuators: {action_exponent: 3.0}   # the cubic map, as for Formation6DOF-v0
+  n_envs: 16
+  normalize: false          # the extractor reads the goals in metres; rewards are O(1) per step
+  replay_buffer_class: FormationHerReplayBuffer  # HerReplayBuffer keeping only the reward inputs
+  replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}
+  learning_rate: 1.0e-3
+  buffer_size: 1000000
+  learning_starts: 40000    # HER samples only after one episode has ended: 16 x 2000 steps
+  batch_size: 1024
+  tau: 0.01
+  gamma: 0.98
+  train_freq: 1
+  gradient_steps: 1
+  ent_coef: auto_0.1
+  policy_kwargs:
+    net_arch: [64, 64]
+    features_extractor_class: GoalFeaturesExtractor
