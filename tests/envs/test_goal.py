@@ -1,0 +1,244 @@
+"""FormationGoal6DOF-v0: the goal API, checkers, target distribution, seeding, vector env."""
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from gymnasium.vector import AutoresetMode
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+from formation_env import core
+from formation_env.config import make_config
+from formation_env.envs.goal import GOAL_SIZE, REWARD_INPUTS_SIZE, FormationGoal6DOFEnv
+
+from .conftest import mixed_actions
+
+GOAL = "FormationGoal6DOF-v0"
+
+
+def _rollout(env, seed, actions):
+    """(achieved goals, desired goals, infos, rewards, terminated, truncated) of the steps."""
+    env.reset(seed=seed)
+    out = ([], [], [], [], [], [])
+    for a in actions:
+        obs, r, term, trunc, info = env.step(a)
+        for lst, v in zip(out, (obs["achieved_goal"], obs["desired_goal"], info, r, term, trunc)):
+            lst.append(v)
+        if term or trunc:
+            break
+    return tuple(np.array(v) for v in out)
+
+
+def test_checkers_without_warnings():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(gym.make(GOAL).unwrapped)
+        # SB3's checker calls env.compute_reward, which Gymnasium 1.x wrappers do not forward
+        sb3_check_env(gym.make(GOAL).unwrapped)
+        check_env(gym.make(GOAL, observation={"time_to_go": True}).unwrapped,
+                  skip_render_check=True)
+
+
+def test_spaces_and_the_default_task_otherwise():
+    env = gym.make(GOAL)
+    space = env.observation_space
+    assert set(space) == {"observation", "achieved_goal", "desired_goal"}
+    assert space["observation"].shape == (14,)
+    assert space["achieved_goal"].shape == space["desired_goal"].shape == (GOAL_SIZE,)
+    cfg = env.unwrapped.config
+    assert cfg.task.randomize_target and cfg.task.target_distribution == "shell"
+    base = make_config()
+    assert cfg.scenario == base.scenario and cfg.reward == base.reward
+    assert base.task.target_distribution == "box"  # Formation6DOF-v0 unchanged
+    assert env.spec.max_episode_steps == 2000
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"actuators": {"action_exponent": 3.0}},
+                                    {"reward": {"progress_weight": 0.5, "hold_bonus": 1.0,
+                                                "fuel_weight": 10.0},
+                                     "task": {"arrival_time": 20.0, "success_hold_time": 10.0}}])
+def test_compute_reward_equals_the_step_reward_for_every_batch_shape(kwargs):
+    env = gym.make(GOAL, task={"max_episode_steps": 120, **kwargs.get("task", {})},
+                   **{k: v for k, v in kwargs.items() if k != "task"})
+    actions = mixed_actions(np.random.default_rng(0), 1, 120, tumble=())[:, 0]
+    actions[60:, 5] = 1.0  # tumbles before the time limit: the terminal term too
+    ag, dg, infos, rewards, term, _ = _rollout(env, 3, actions)
+    assert term[-1] and infos[-1]["reward_terminal"] < 0.0
+    u = env.unwrapped
+    for k in range(len(rewards)):  # shape (): one info dict
+        assert u.compute_reward(ag[k], dg[k], infos[k]) == rewards[k]
+    assert np.array_equal(u.compute_reward(ag, dg, infos), rewards)  # (n,)
+    m = len(rewards) // 2 * 2
+    got = u.compute_reward(ag[:m].reshape(2, -1, 7), dg[:m].reshape(2, -1, 7),
+                           infos[:m].reshape(2, -1))  # (n, m)
+    assert got.shape == (2, m // 2) and np.array_equal(got.ravel(), rewards[:m])
+    batched = {"reward_inputs": np.stack([i["reward_inputs"] for i in infos])}
+    assert np.array_equal(u.compute_reward(ag, dg, batched), rewards)
+    assert u.compute_terminated(ag[-1], dg[-1], infos[-1])
+    assert not u.compute_terminated(ag[0], dg[0], infos[0])
+    assert not u.compute_truncated(ag, dg, infos).any()
+
+
+def test_relabelled_reward_is_the_reward_of_that_goal():
+    """compute_reward with another goal is what the core pays for that goal on the same
+    transition (the property HER relies on)."""
+    env = gym.make(GOAL, actuators={"action_exponent": 3.0})
+    u = env.unwrapped
+    env.reset(seed=7)
+    rng = np.random.default_rng(1)
+    p = u.adapter_spec.core_params
+    for _ in range(40):
+        plant, t = u.plant, u._steps
+        a = rng.uniform(-1, 1, 6)
+        obs, _, _, _, info = env.step(a)
+        goals = np.concatenate([rng.uniform(-150, 150, (5, 3)), rng.normal(size=(5, 4))], 1)
+        goals[:, 3:] /= np.linalg.norm(goals[:, 3:], axis=1, keepdims=True)
+        goals[0] = obs["achieved_goal"]  # reached: the kernels pay their most
+        got = u.compute_reward(obs["achieved_goal"], goals, info)
+        st = core.State(np.repeat(plant.state, 5, 0), goals, np.zeros(5, dtype=np.int64),
+                        np.zeros(5), np.full(5, t))
+        want = core.step(st, np.repeat(a[None], 5, 0), p.__class__(*p)).reward
+        assert np.array_equal(got, want)
+
+
+def test_truncation_and_reset_info():
+    env = gym.make(GOAL, task={"max_episode_steps": 5})
+    obs, info = env.reset(seed=0)
+    assert info["reward_inputs"].shape == (REWARD_INPUTS_SIZE,)
+    reset_reward = sum(v for k, v in info.items()
+                       if k.startswith("reward_") and k != "reward_inputs")
+    assert env.unwrapped.compute_reward(obs["achieved_goal"], obs["desired_goal"], info) == \
+        pytest.approx(reset_reward, abs=1e-12)
+    for _ in range(5):
+        obs, _, term, trunc, info = env.step(np.zeros(6))
+    assert trunc and not term
+    assert env.unwrapped.compute_truncated(obs["achieved_goal"], obs["desired_goal"], info)
+
+
+def test_targets_in_the_shell_and_uniform_attitude():
+    p = core.make_params(make_config(task={"randomize_target": True,
+                                           "target_distribution": "shell"}))
+    st = core.initial(np.random.default_rng(0), p, 4000)
+    r = np.linalg.norm(st.target[:, :3], axis=1)
+    assert r.min() >= 20.0 and r.max() <= 200.0
+    # uniform in the volume: r^3 uniform between 20^3 and 200^3
+    frac = (r ** 3 - 20.0 ** 3) / (200.0 ** 3 - 20.0 ** 3)
+    assert abs(np.mean(frac) - 0.5) < 0.02 and abs(np.mean(frac < 0.25) - 0.25) < 0.03
+    q = st.target[:, 3:]
+    assert np.allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
+    # uniform on SO(3) = uniform on S^3: E|q_i| = 4 / (3 pi) for every component
+    assert np.allclose(np.mean(np.abs(q), axis=0), 4.0 / (3.0 * np.pi), atol=0.015)
+    # through the env: the goal is the target, eta >= 0, outside the keep-out radius
+    env = gym.make(GOAL, task={"target_radius_range": [30.0, 40.0]})
+    for seed in range(20):
+        obs, _ = env.reset(seed=seed)
+        g = obs["desired_goal"]
+        assert 30.0 <= np.linalg.norm(g[:3]) <= 40.0 and g[3] >= 0.0
+        assert np.array_equal(g[:3], env.unwrapped.plant.target_p[0])
+
+
+@pytest.mark.parametrize("task, match", [
+    ({"target_radius_range": [1.0, 100.0]}, "keep_out_radius"),
+    ({"target_radius_range": [100.0, 50.0]}, "inner <= outer"),
+    ({"target_radius_range": [20.0, 990.0]}, "escape_radius"),
+    ({"target_distribution": "ring"}, "target_distribution"),
+])
+def test_bad_target_distribution(task, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make(GOAL, task=task)
+
+
+def test_same_seed_same_trajectory():
+    actions = mixed_actions(np.random.default_rng(2), 1, 200, tumble=())[:, 0]
+    a = _rollout(gym.make(GOAL), 11, actions)
+    b = _rollout(gym.make(GOAL), 11, actions)
+    c = _rollout(gym.make(GOAL), 12, actions)
+    for x, y in zip(a[:2] + a[3:], b[:2] + b[3:]):
+        assert np.array_equal(x, y)
+    assert not np.array_equal(a[1], c[1])
+
+
+def test_bad_input_same_errors_as_the_single_env():
+    goal, base = gym.make(GOAL), gym.make("Formation6DOF-v0")
+    for env in (goal, base):
+        env.reset(seed=0)
+    for bad in (np.full(6, np.nan), np.zeros(5), ["a"] * 6, np.zeros(6, dtype=complex)):
+        errors = []
+        for env in (goal, base):
+            with pytest.raises(ValueError) as err:
+                env.step(bad)
+            errors.append(str(err.value))
+        assert errors[0] == errors[1]
+    for kwargs in ({"seed": -1}, {"seed": 1.5}, {"options": {"nope": 1}}):
+        errors = []
+        for env in (goal, base):
+            with pytest.raises((TypeError, ValueError)) as err:
+                env.reset(**kwargs)
+            errors.append((type(err.value), str(err.value)))
+        assert errors[0] == errors[1]
+    u = goal.unwrapped
+    obs, info = goal.reset(seed=0)
+    with pytest.raises(ValueError, match="achieved_goal must have shape"):
+        u.compute_reward(np.zeros(6), obs["desired_goal"], info)
+    with pytest.raises(ValueError, match="reward_inputs"):
+        u.compute_reward(obs["achieved_goal"], obs["desired_goal"], {})
+    with pytest.raises(ValueError, match="broadcast"):
+        u.compute_reward(np.zeros((3, 7)), np.zeros((2, 7)), info)
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_vector_env_equals_single_envs(mode):
+    n, steps = 3, 90
+    kwargs = {"task": {"max_episode_steps": 40}}
+    venv = gym.make_vec(GOAL, n, vectorization_mode="vector_entry_point", autoreset_mode=mode,
+                        **kwargs)
+    assert type(venv.unwrapped).__name__ == "FormationGoal6DOFVectorEnv"
+    envs = [gym.make(GOAL, **kwargs) for _ in range(n)]
+    obs, info = venv.reset(seed=5)
+    singles = [e.reset(seed=5 + i) for i, e in enumerate(envs)]
+    for key in obs:
+        assert np.array_equal(obs[key], np.stack([o[key] for o, _ in singles]))
+    assert np.array_equal(info["reward_inputs"],
+                          np.stack([i["reward_inputs"] for _, i in singles]))
+    actions = mixed_actions(np.random.default_rng(4), n, steps, tumble=(1,))
+    done = np.zeros(n, dtype=bool)
+    for a in actions:
+        obs, r, term, trunc, info = venv.step(a)
+        for i, env in enumerate(envs):
+            if mode == AutoresetMode.NEXT_STEP and done[i]:
+                o, _ = env.reset()
+                ri = None
+            else:
+                o, ri, te, tr, inf = env.step(a[i])
+                assert (te, tr) == (term[i], trunc[i])
+                assert r[i] == ri
+                final = mode == AutoresetMode.SAME_STEP and (te or tr)
+                src = info["final_info"] if final else info
+                assert np.array_equal(src["reward_inputs"][i], inf["reward_inputs"])
+                if final:
+                    fo = info["final_obs"][i]
+                    assert all(np.array_equal(fo[k], o[k]) for k in o)
+                    assert venv.unwrapped.compute_reward(
+                        fo["achieved_goal"], fo["desired_goal"],
+                        {"reward_inputs": src["reward_inputs"][i]}) == ri
+                    o, _ = env.reset()
+            for key in o:
+                assert np.array_equal(obs[key][i], o[key])
+        live = info["reward_inputs"][:, 35] >= 0  # rows that are a step (not a reset)
+        got = venv.unwrapped.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
+        assert np.array_equal(got[live], r[live])
+        done = term | trunc
+
+
+def test_pickle_and_class():
+    import pickle
+
+    env = FormationGoal6DOFEnv()
+    env.reset(seed=3)
+    clone = pickle.loads(pickle.dumps(env))
+    a = np.full(6, 0.1)
+    o1, r1, *_ = env.step(a)
+    o2, r2, *_ = clone.step(a)
+    assert r1 == r2 and all(np.array_equal(o1[k], o2[k]) for k in o1)
