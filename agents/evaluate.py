@@ -297,8 +297,12 @@ def load_policy(run_dir: Path | str, venv_factory, which: str = "best", device: 
             f"file is missing in {run_dir}"
         )
     venv = venv_factory(vecnorm if hp.get("normalize") else None)
+    # SB3 builds a HerReplayBuffer on load and needs the env for it (a small one: evaluation
+    # does not train)
+    her = {"env": venv, "custom_objects": {"buffer_size": 1}} \
+        if "HerReplayBuffer" in str(hp.get("replay_buffer_class", "")) else {}
     with quiet_load():
-        model = ALGOS[args["algo"]].load(str(path), device=device)
+        model = ALGOS[args["algo"]].load(str(path), device=device, **her)
     return model, venv, path
 
 

@@ -1,0 +1,128 @@
+"""SAC + HER on FormationGoal6DOF-v0: the buffer, the goal features, the recipe, PD+ on goals."""
+
+from __future__ import annotations
+
+import subprocess
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+import yaml
+from stable_baselines3 import SAC, HerReplayBuffer
+
+import formation_env  # noqa: F401  (registers the envs)
+from agents.controllers import PDPlusController
+from agents.envs import make_venv, resolve_vec_env
+from agents.goal import FormationHerReplayBuffer, GoalFeaturesExtractor
+from agents.hyperparams import load_hyperparams, named_class, split
+from formation_env import core
+from formation_env.config import make_config
+
+from .conftest import ROOT
+
+GOAL = "FormationGoal6DOF-v0"
+SHORT = {"task": {"max_episode_steps": 50}}
+
+
+def _sac(venv, buffer_class, **buffer_kwargs):
+    return SAC("MultiInputPolicy", venv, replay_buffer_class=buffer_class,
+               replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future",
+                                     **buffer_kwargs},
+               learning_starts=120, batch_size=32, buffer_size=5000, seed=0,
+               policy_kwargs={"net_arch": [16], "features_extractor_class": GoalFeaturesExtractor})
+
+
+@pytest.mark.parametrize("buffer_class, kwargs", [(FormationHerReplayBuffer, {}),
+                                                  (HerReplayBuffer, {"copy_info_dict": True})])
+def test_her_smoke_and_relabelled_rewards(buffer_class, kwargs):
+    venv = make_venv(GOAL, 2, "auto", 0, SHORT)
+    model = _sac(venv, buffer_class, **kwargs)
+    model.learn(300)
+    buf = model.replay_buffer
+    assert buf.pos == 150 and model.num_timesteps == 300
+    # the virtual samples' rewards are compute_reward on the stored reward inputs
+    env0 = venv.envs[0].unwrapped
+    idx = np.arange(0, 140)
+    stored = buf.infos[idx, np.zeros_like(idx)]
+    ag = buf.next_observations["achieved_goal"][idx, 0]
+    dg = buf.observations["desired_goal"][idx, 0]
+    got = env0.compute_reward(ag, dg, stored).astype(np.float32)  # SB3 stores float32
+    assert np.array_equal(got, buf.rewards[idx, 0])
+
+
+def test_goal_features_are_the_default_env_features():
+    """GoalFeaturesExtractor rebuilds Formation6DOF-v0's goal-dependent observation features
+    (with guidance features) from the two goals."""
+    env = gym.make(GOAL)
+    obs, _ = env.reset(seed=4)
+    for _ in range(30):
+        obs, *_ = env.step(np.random.default_rng(0).uniform(-1, 1, 6))
+    plant = env.unwrapped.plant
+    p = core.make_params(make_config(task={"randomize_target": True,
+                                           "target_distribution": "shell"},
+                                     observation={"guidance_features": True}))
+    ref = core.observation(core.State(plant.state, np.r_[plant.target_p[0], plant.target_q[0]]
+                                      [None], np.zeros(1, dtype=np.int64), np.zeros(1)), p)[0]
+    ext = GoalFeaturesExtractor(env.observation_space)
+    with th.no_grad():
+        f = ext({k: th.as_tensor(v[None], dtype=th.float32) for k, v in obs.items()})[0].numpy()
+    assert f.shape == (14 + 32,)
+    pairs = [(slice(14, 17), slice(0, 3)),     # e_p / 100 m
+             (slice(17, 21), slice(6, 10)),    # q_e
+             (slice(21, 24), slice(15, 18)),   # tanh(e_p / 3 m)
+             (slice(24, 27), slice(21, 24)),   # tanh(phi / 0.05 rad)
+             (slice(27, 39), slice(34, 46)),   # guidance errors, coarse and fine
+             (slice(39, 46), slice(27, 34))]   # the target
+    for a, b in pairs:
+        np.testing.assert_allclose(f[a], ref[b], atol=2e-4)
+    np.testing.assert_array_equal(f[:14], obs["observation"])
+
+
+def test_recipe_and_named_classes():
+    hp = load_hyperparams("sac", GOAL)
+    settings, kwargs = split(hp, 6)
+    assert settings["policy"] == "MultiInputPolicy"
+    assert kwargs["replay_buffer_class"] is FormationHerReplayBuffer
+    assert kwargs["policy_kwargs"]["features_extractor_class"] is GoalFeaturesExtractor
+    assert hp["learning_starts"] > hp["n_envs"] * 2000  # HER samples after one episode
+    with pytest.raises(ValueError, match="replay_buffer_class must be one of"):
+        named_class("replay_buffer_class", "NoSuchBuffer")
+    assert resolve_vec_env("auto", GOAL) == "dummy"
+    with pytest.raises(ValueError, match="no goal-conditioned form"):
+        resolve_vec_env("batched", GOAL)
+
+
+def test_pd_flies_to_the_episode_goal():
+    env = gym.make(GOAL, task={"max_episode_steps": 900, "success_hold_time": 100.0})
+    ctrl = PDPlusController(env)
+    for seed in (0,):
+        obs, _ = env.reset(seed=seed)
+        while True:
+            action, _ = ctrl.predict(obs)
+            assert action.shape == (6,)
+            obs, _, term, trunc, info = env.step(action)
+            if term or trunc:
+                break
+        assert info["is_success"] and not term
+        assert np.linalg.norm(obs["achieved_goal"][:3] - obs["desired_goal"][:3]) < 0.1
+
+
+@pytest.mark.slow
+def test_train_py_trains_sac_her_from_the_recipe(tmp_path):
+    cmd = ["python", str(ROOT / "train.py"), "--algo", "sac", "--env", GOAL, "-n", "600",
+           "--seed", "0", "-f", str(tmp_path), "--eval-freq", "400", "--eval-episodes", "1",
+           "--summary-episodes", "1", "--no-progress", "--verbose", "0",
+           "--env-kwargs", "task:{max_episode_steps: 50}",
+           "-params", "n_envs:2", "learning_starts:200", "batch_size:32",
+           "policy_kwargs:{net_arch: [16], features_extractor_class: GoalFeaturesExtractor}"]
+    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-3000:]
+    (run,) = (tmp_path / "sac").iterdir()
+    summary = yaml.safe_load((run / "summary.yml").read_text())
+    assert summary["timesteps"] == 600
+    assert (run / "replay_buffer.pkl").is_file()
+    ev = subprocess.run(["python", "-m", "agents.evaluate", str(run), "-n", "2", "--no-plots",
+                         "--no-floor", "-o", str(tmp_path / "eval")],
+                        cwd=ROOT, capture_output=True, text=True)
+    assert ev.returncode == 0, ev.stderr[-3000:]
