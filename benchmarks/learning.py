@@ -26,6 +26,11 @@ Examples::
     python benchmarks/learning.py                                  # sac and ppo, seeds 0-4
     python benchmarks/learning.py --algos ppo --seeds 0 1 2 --episodes 100
     python benchmarks/learning.py --algos sac --seeds 0 --episodes 4 --train-args -n 30000
+    python benchmarks/learning.py --env FormationGoal6DOF-v0 --algos sac --seeds 0 1 2
+
+With ``--env FormationGoal6DOF-v0`` (SAC + HER, the recipe's ``FormationGoal6DOF-v0`` block) the
+held-out episodes are unseen targets too: each env seed draws its own goal, and PD+ and the
+sliding-surface controller fly to it (they read the episode's goal from the env's plant).
 """
 
 from __future__ import annotations

@@ -139,7 +139,10 @@ class Formation6DOFEnv(gym.Env):
     uniformly in [0, 360) deg (``orbit.true_anomaly_deg``) on the seed's orbit: perigee radius
     6621 km, e = 0.2, i = 10 deg, RAAN = argument of perigee = 0. With
     ``task.randomize_target`` the target is p_d + uniform +-50 m per axis and q_d times a rotation
-    of uniform angle in [0, 180] deg about a random axis.
+    of uniform angle in [0, 180] deg about a random axis (``task.target_distribution = "box"``,
+    the default); with ``"shell"`` a position uniform in the volume of the shell
+    ``task.target_radius_range`` around the leader and an attitude uniform on SO(3) (the
+    goal-conditioned ``FormationGoal6DOF-v0``'s default).
 
     ## Episode End
     Terminated (a physical outcome): collision (within ``keep_out_radius`` = 2 m of the
@@ -254,6 +257,10 @@ class Formation6DOFEnv(gym.Env):
       success tolerances, in ``reward_position_fine``; r_max grows by it) and
       ``observation.time_to_go`` (2 more features, last). The core's ``State`` has a step
       counter ``t`` (steps since the reset; None reads as 0).
+    * v0, later revision (same ID; episodes unchanged bit for bit): a second randomised-target
+      distribution, ``task.target_distribution = "shell"`` with ``task.target_radius_range``
+      (off by default: ``"box"`` is the former one), and the goal-conditioned variant
+      ``FormationGoal6DOF-v0`` (:mod:`formation_env.envs.goal`) over the same core.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
