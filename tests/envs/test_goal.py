@@ -242,3 +242,17 @@ def test_pickle_and_class():
     o1, r1, *_ = env.step(a)
     o2, r2, *_ = clone.step(a)
     assert r1 == r2 and all(np.array_equal(o1[k], o2[k]) for k in o1)
+
+
+def test_registration_in_a_fresh_interpreter():
+    import subprocess
+    import sys
+
+    code = ("import gymnasium as gym\n"
+            "env = gym.make('formation_env:FormationGoal6DOF-v0')\n"
+            "assert env.spec.max_episode_steps == 2000\n"
+            "print(env.spec.entry_point, env.spec.vector_entry_point)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["formation_env.envs.goal:FormationGoal6DOFEnv",
+                                  "formation_env.envs.goal:FormationGoal6DOFVectorEnv"]
