@@ -54,6 +54,8 @@ Pendulum-v1:
 # (the env's own reward for that goal). The policy's GoalFeaturesExtractor rebuilds, in the
 # network, the goal-dependent features of Formation6DOF-v0's observation from the two goals (so
 # they are right for relabelled goals). No n-step returns (HER's buffer is its own).
+# Measured once (README, Results, "Goal-conditioned"): seed 0, 22 minutes on a busy machine,
+# 0.22 M steps, 0 % on 100 unseen targets -- far short of the default task's budget; untuned.
 FormationGoal6DOF-v0:
   <<: *default
   policy: MultiInputPolicy
