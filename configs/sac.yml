@@ -67,7 +67,7 @@ FormationGoal6DOF-v0:
   replay_buffer_class: FormationHerReplayBuffer  # HerReplayBuffer keeping only the reward inputs
   replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}
   learning_rate: 1.0e-3
-  buffer_size: 1000000
+  buffer_size: 500000       # about 680 bytes a transition (float64 goals, reward inputs)
   learning_starts: 40000    # HER samples only after one episode has ended: 16 x 2000 steps
   batch_size: 1024
   tau: 0.01
