@@ -73,6 +73,7 @@ from agents.envs import (
     DEFAULT_ENV,
     VEC_ENVS,
     find_vecnormalize,
+    is_multi,
     make_raw_venv,
     make_venv,
     quiet_load,
@@ -110,7 +111,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-f", "--log-folder", default="logs", help="root of the run folders")
     p.add_argument("--eval-freq", type=int, default=50_000,
                    help="evaluate every this many env steps, > 0 (-1: never)")
-    p.add_argument("--eval-episodes", type=int, default=20, help="episodes per evaluation, >= 1")
+    p.add_argument("--eval-episodes", type=int, default=20,
+                   help="episodes per evaluation, >= 1 (FormationMulti6DOF-v0: formations, "
+                        "each a success when all its followers are)")
     p.add_argument("--stop-success", type=float, default=0.95,
                    help="stop once this success rate in [0, 1] was reached in --stop-patience "
                         "consecutive evaluations (0: train for the full -n budget)")
@@ -809,7 +812,8 @@ def _setup(args, hp: dict, run_dir: Path, resume: bool):
     else:
         model = _new_model(args, hp, run_dir, venv)
     model.verbose = args.verbose
-    callbacks, eval_cb, budget = _callbacks(args, hp, run_dir, resume, session, norm_kwargs)
+    callbacks, eval_cb, budget = _callbacks(args, hp, run_dir, resume, session, norm_kwargs,
+                                            venv.num_envs)
     return model, venv, callbacks, eval_cb, budget
 
 
@@ -876,9 +880,11 @@ def _load_model(args, hp: dict, run_dir: Path, venv, model_path: Path):
 
 
 def _callbacks(args, hp: dict, run_dir: Path, resume: bool, session: int,
-               norm_kwargs: dict | None):
+               norm_kwargs: dict | None, rows: int):
     """The run's callbacks (episode statistics, evaluation, checkpoints, wall-time budget),
-    the evaluation callback and the budget (None where not asked for)."""
+    the evaluation callback and the budget (None where not asked for). ``rows``: the training
+    VecEnv's envs, whose steps the frequencies count (n_envs formations x followers for
+    FormationMulti6DOF-v0)."""
     from agents.callbacks import (
         AtomicCheckpointCallback,
         EpisodeInfoCallback,
@@ -887,7 +893,7 @@ def _callbacks(args, hp: dict, run_dir: Path, resume: bool, session: int,
         save_model,
     )
 
-    n_envs = int(hp.get("n_envs", 1))
+    n_envs = rows
     callbacks = [EpisodeInfoCallback()]
     eval_cb = None
     if args.eval_freq > 0:
@@ -896,8 +902,12 @@ def _callbacks(args, hp: dict, run_dir: Path, resume: bool, session: int,
                              args.env_kwargs, normalize=norm_kwargs, training=False,
                              residual=getattr(args, "residual", None))
         stop = getattr(args, "stop_success", 0.0) or 0.0
+        # several followers: one episode per follower row, success of the whole formation
+        multi = is_multi(args.env)
         eval_cb = SuccessEvalCallback(
-            eval_env, n_eval_episodes=n_eval, eval_freq=max(args.eval_freq // n_envs, 1),
+            eval_env, n_eval_episodes=eval_env.num_envs if multi else n_eval,
+            success_key="formation_success" if multi else "is_success",
+            eval_freq=max(args.eval_freq // n_envs, 1),
             best_model_save_path=str(run_dir), log_path=str(run_dir), deterministic=True,
             stop_success=stop if stop > 0 else None,
             patience=getattr(args, "stop_patience", 2), verbose=args.verbose, warn=False,
@@ -923,8 +933,11 @@ def _stop_reason(signame, budget, eval_cb, model, args, callbacks=()) -> str:
     if signame:
         return f"interrupted ({'Ctrl-C' if signame == 'SIGINT' else signame})"
     if eval_cb is not None and eval_cb.stopped_by_success:
+        episodes = (f"{eval_cb.eval_env.num_formations} formations"
+                    if eval_cb.success_key == "formation_success"
+                    else f"{eval_cb.n_eval_episodes} episodes")
         return (f"solved: success >= {eval_cb.stop_success:.0%} in {eval_cb.patience} "
-                f"consecutive evaluations of {eval_cb.n_eval_episodes} episodes")
+                f"consecutive evaluations of {episodes}")
     if budget is not None and budget.reached:
         return f"time budget (--max-minutes {args.max_minutes:g})"
     if model.num_timesteps >= args.n_timesteps:

@@ -257,6 +257,9 @@ class Formation6DOFEnv(gym.Env):
       success tolerances, in ``reward_position_fine``; r_max grows by it) and
       ``observation.time_to_go`` (2 more features, last). The core's ``State`` has a step
       counter ``t`` (steps since the reset; None reads as 0).
+    * v0, later revision (same ID; the default dynamics and observation unchanged bit for bit):
+      optional J3 gravity, ``perturbations.j3`` (off by default; both spacecraft for the free
+      leader, the follower for the controlled one, like J2; docs/model.md).
     * v0, later revision (same ID; episodes unchanged bit for bit): a second randomised-target
       distribution, ``task.target_distribution = "shell"`` with ``task.target_radius_range``
       (off by default: ``"box"`` is the former one), and the goal-conditioned variant
