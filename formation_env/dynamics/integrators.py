@@ -155,6 +155,11 @@ def solve_across_bands(
     solver or an ``OdeSolver`` class. Returns an OdeResult-like result with ``n_segments``, the
     number of pieces between crossings. A body that crosses an edge and back within one step is
     not seen (as with solve_ivp's events).
+
+    Why one long function (about 115 lines): its three inner helpers (``record``, ``run_to``,
+    ``result``) write the same output lists and counters of one integration, and the restart
+    loop reads them; as separate functions they would pass that state around by argument,
+    hiding the one algorithm (step, detect the crossing, bridge it, restart) across them.
     """
     solver_class = getattr(scipy.integrate, method) if method in _SOLVERS else method
     t0, t1 = float(t_span[0]), float(t_span[1])
