@@ -207,7 +207,23 @@ def _reward_inputs_of(info) -> np.ndarray:
     return ri
 
 
-class FormationGoal6DOFEnv(Formation6DOFEnv):
+class _GoalMethods:
+    """The goal-env methods of Gymnasium-Robotics' convention, for any batch of goals and the
+    infos of :class:`GoalSpec` (shared by the single and the vector goal env)."""
+
+    goal_spec: GoalSpec
+
+    def compute_reward(self, achieved_goal, desired_goal, info):
+        return self.goal_spec.compute_reward(achieved_goal, desired_goal, info)
+
+    def compute_terminated(self, achieved_goal, desired_goal, info):
+        return self.goal_spec.compute_terminated(achieved_goal, desired_goal, info)
+
+    def compute_truncated(self, achieved_goal, desired_goal, info):
+        return self.goal_spec.compute_truncated(achieved_goal, desired_goal, info)
+
+
+class FormationGoal6DOFEnv(_GoalMethods, Formation6DOFEnv):
     r"""Spacecraft formation flying, full 6-DOF, goal-conditioned: fly the follower to a pose
     drawn each episode (Gymnasium-Robotics' goal-env convention, for HER).
 
@@ -316,17 +332,7 @@ class FormationGoal6DOFEnv(Formation6DOFEnv):
             self._state.x, p_before, a, t0, "nonfinite" in info["termination"])[0]
         return self._goal_obs(obs), reward, terminated, truncated, info
 
-    def compute_reward(self, achieved_goal, desired_goal, info):
-        return self.goal_spec.compute_reward(achieved_goal, desired_goal, info)
-
-    def compute_terminated(self, achieved_goal, desired_goal, info):
-        return self.goal_spec.compute_terminated(achieved_goal, desired_goal, info)
-
-    def compute_truncated(self, achieved_goal, desired_goal, info):
-        return self.goal_spec.compute_truncated(achieved_goal, desired_goal, info)
-
-
-class FormationGoal6DOFVectorEnv(Formation6DOFVectorEnv):
+class FormationGoal6DOFVectorEnv(_GoalMethods, Formation6DOFVectorEnv):
     """``num_envs`` copies of :class:`FormationGoal6DOFEnv` (whose docstring is the spec)
     stepped together over the batched core: the registered ``vector_entry_point``
     (``gym.make_vec("FormationGoal6DOF-v0", n, vectorization_mode="vector_entry_point")``).
@@ -399,12 +405,3 @@ class FormationGoal6DOFVectorEnv(Formation6DOFVectorEnv):
         else:
             self._add_inputs(info, np.ones(n, dtype=np.bool_), p_before, a, t0)
         return self._goal_obs(obs), reward, terminated, truncated, info
-
-    def compute_reward(self, achieved_goal, desired_goal, info):
-        return self.goal_spec.compute_reward(achieved_goal, desired_goal, info)
-
-    def compute_terminated(self, achieved_goal, desired_goal, info):
-        return self.goal_spec.compute_terminated(achieved_goal, desired_goal, info)
-
-    def compute_truncated(self, achieved_goal, desired_goal, info):
-        return self.goal_spec.compute_truncated(achieved_goal, desired_goal, info)
