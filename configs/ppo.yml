@@ -62,6 +62,10 @@ Formation6DOF-v0@fuel:
 # env's block with the crossing geometry. Seed 0 stopped solved at 1.5 M steps (222 s) and flew
 # 100 of 100 held-out episodes with no collision; seeds 1 and 2 reached the cap and 74 % / 37 %
 # (docs/multi.md): not yet reliable.
+# Tried since, with train.py's formation-level evaluation (20 formations every 50 k steps),
+# seeds 1 and 2, neither better: a linearly decaying learning rate (lin_3e-4; best evaluations
+# 45 % and 0 % by 1.5 M steps), and gamma 0.99 with separation_weight 5 (50 % then 0 % by 2.1 M
+# steps; 0 %: the followers held ~35 m off their targets, short of the crossing).
 FormationMulti6DOF-v0:
   <<: *default
   n_timesteps: 3000000
