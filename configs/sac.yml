@@ -41,6 +41,36 @@ Formation6DOF-v0:
   policy_kwargs:
     net_arch: [64, 64]
 
+# Several followers (formation_env.multi): one SAC policy shared by the followers, one SB3 row per
+# follower, 11 formations of 3 = 33 rows (the default block's 32 envs); the default block's
+# settings plus the crossing geometry and a 5x separation term. Measured (seeds 0-2, 3 M steps
+# each, 100 held-out crossing episodes, benchmarks/multi_pd.py --run): 48 %, 67 %, 18 % success
+# (every follower, no collision), 8 %, 6 %, 4 % collisions: not reliable (docs/multi.md). The
+# positions converge by ~1.5 M steps; the attitude (1-2 deg at 2 M) is what stays short.
+FormationMulti6DOF-v0:
+  <<: *default
+  n_timesteps: 3000000
+  env_kwargs:
+    formation: crossing
+    separation_weight: 5.0
+    actuators: {action_exponent: 3.0}
+    reward: {guidance_max_speed: 0.2}
+    observation: {guidance_features: true}
+  n_envs: 11
+  normalize: {norm_obs: true, norm_reward: true}
+  learning_rate: 1.0e-3
+  buffer_size: 500000
+  learning_starts: 20000
+  batch_size: 1024
+  tau: 0.01
+  gamma: 0.98
+  n_steps: 8
+  train_freq: 1
+  gradient_steps: 1
+  ent_coef: auto_0.1
+  policy_kwargs:
+    net_arch: [64, 64]
+
 Pendulum-v1:
   <<: *default
   n_timesteps: 20000
