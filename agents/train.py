@@ -893,7 +893,6 @@ def _callbacks(args, hp: dict, run_dir: Path, resume: bool, session: int,
         save_model,
     )
 
-    n_envs = rows
     callbacks = [EpisodeInfoCallback()]
     eval_cb = None
     if args.eval_freq > 0:
@@ -907,7 +906,7 @@ def _callbacks(args, hp: dict, run_dir: Path, resume: bool, session: int,
         eval_cb = SuccessEvalCallback(
             eval_env, n_eval_episodes=eval_env.num_envs if multi else n_eval,
             success_key="formation_success" if multi else "is_success",
-            eval_freq=max(args.eval_freq // n_envs, 1),
+            eval_freq=max(args.eval_freq // rows, 1),
             best_model_save_path=str(run_dir), log_path=str(run_dir), deterministic=True,
             stop_success=stop if stop > 0 else None,
             patience=getattr(args, "stop_patience", 2), verbose=args.verbose, warn=False,
@@ -918,7 +917,7 @@ def _callbacks(args, hp: dict, run_dir: Path, resume: bool, session: int,
         callbacks.append(eval_cb)
     if args.save_freq > 0:
         callbacks.append(AtomicCheckpointCallback(
-            max(args.save_freq // n_envs, 1), str(run_dir), name_prefix="rl_model",
+            max(args.save_freq // rows, 1), str(run_dir), name_prefix="rl_model",
             save_vecnormalize=True, verbose=0,
         ))
     budget = None

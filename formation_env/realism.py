@@ -68,6 +68,7 @@ from numba import njit
 
 from formation_env import core
 from formation_env.config import EnvConfig
+from formation_env.dynamics import frames
 from formation_env.dynamics import layout as L
 
 _DEG = math.pi / 180.0
@@ -144,13 +145,9 @@ def _nav_sigmas(nav, bias: bool) -> np.ndarray:
 
 
 def _rotations(axis, angle):
-    """(n, 3, 3) rotations by ``angle`` (n,) [rad] about ``axis`` (n, 3) (Rodrigues)."""
+    """(n, 3, 3) rotations by ``angle`` (n,) [rad] about ``axis`` (n, 3)."""
     u = axis / np.maximum(np.linalg.norm(axis, axis=1), 1e-300)[:, None]
-    k = np.zeros((len(u), 3, 3))
-    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -u[:, 2], u[:, 1], -u[:, 0]
-    k = k - k.transpose(0, 2, 1)
-    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
-    return np.eye(3) + s * k + (1.0 - c) * (k @ k)
+    return frames.quat_to_dcm(frames.rotvec_to_quat(u * angle[:, None]))
 
 
 def episode(draws, params: core.Params) -> Episode:

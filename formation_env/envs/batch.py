@@ -172,7 +172,7 @@ class FormationBatch:
         if skip is not None:
             action = core.check_action(action, self.num_envs).copy()
             action[skip] = 0.0
-        res = core.step_into(self.state, action, self.params, self._buffers)
+        res = self._advance(action, skip)
         self.state = res.state
         self.steps += 1
         return res, self.spec.truncated(self.steps)
@@ -191,8 +191,9 @@ class FormationBatch:
                            _NO_LIMIT if limit is None else limit, len(S.INFO_KEYS))
         return res, Copies(*copies)
 
-    def _advance(self, action) -> core.Step:
-        """One step of every env from the current state (the step counters untouched)."""
+    def _advance(self, action, skip: np.ndarray | None = None) -> core.Step:
+        """One step of every env from the current state (the step counters untouched; rows in
+        ``skip`` are about to be reset): the one place a subclass changes how a step is made."""
         return core.step_into(self.state, action, self.params, self._buffers)
 
     def plant(self):
@@ -228,20 +229,8 @@ class RealisticBatch(FormationBatch):
     def reset_rows(self, idx: np.ndarray) -> core.Step:
         return self.realism.reset_rows(idx, super().reset_rows(idx))
 
-    def step(self, action, skip: np.ndarray | None = None):
-        if self.state is None:
-            raise RuntimeError("call reset() before step()")
-        a = core.check_action(action, self.num_envs)
-        if skip is not None and skip.any():
-            a = a.copy()
-            a[skip] = 0.0
-        res = self.realism.step(self.state, a, skip)
-        self.state = res.state
-        self.steps += 1
-        return res, self.spec.truncated(self.steps)
-
-    def _advance(self, action) -> core.Step:
-        return self.realism.step(self.state, action, None)
+    def _advance(self, action, skip: np.ndarray | None = None) -> core.Step:
+        return self.realism.step(self.state, action, skip)
 
     def plant(self):
         """The :class:`~formation_env.envs.spec.Plant` of the n envs: the measured states and
