@@ -26,6 +26,10 @@ def parallel_env(**kwargs):
     * observation: its Formation6DOF-v0 observation row (for its own target), then 6 features
       per each of its k nearest followers, nearest first: relative position / neighbour_scale and
       relative velocity / ``observation.velocity_scale``, clipped to +-``observation.clip``;
+      with ``agent_indicator``, then the follower's index one-hot (n features: 1 at i): the
+      standard way to let one shared policy give the followers different roles (without it
+      the followers of a symmetric formation see the same situation and must agree on a
+      handedness to pass each other);
     * reward: its Formation6DOF-v0 reward (pose error, fuel, terminal term) plus the separation
       term ``-separation_weight * sum_j max(0, 1 - d_ij / separation_radius)`` (``info``
       ``reward_separation``);
@@ -53,6 +57,7 @@ def parallel_env(**kwargs):
         neighbours: k, in [0, n - 1] (default min(2, n - 1)).
         collision_radius: [m] (2); separation_radius [m] (10); separation_weight (1);
         neighbour_scale: [m] (10).
+        agent_indicator: append the one-hot follower index to the observation (False).
     """
     try:
         from formation_env.multi.parallel import FormationMultiEnv

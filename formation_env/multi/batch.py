@@ -24,13 +24,15 @@ FOLLOWER_COLLISION = "follower_collision"
 
 class Coupling(NamedTuple):
     """The coupling settings (see :func:`formation_env.multi.parallel_env`): k, and the
-    collision radius [m], separation radius [m], separation weight and neighbour scale [m]."""
+    collision radius [m], separation radius [m], separation weight, neighbour scale [m] and
+    whether the observation ends with the follower's one-hot index."""
 
     neighbours: int
     collision_radius: float
     separation_radius: float
     separation_weight: float
     neighbour_scale: float
+    agent_indicator: bool = False
 
 
 class MultiStep(NamedTuple):
@@ -38,7 +40,7 @@ class MultiStep(NamedTuple):
 
     Attributes:
         res: the core's :class:`~formation_env.core.Step` of the rows.
-        observation: (m n, obs_dim + 6 k) float32.
+        observation: (m n, obs_dim + 6 k [+ n]) float32.
         reward: (m n,) float64 (core reward + separation term + collision penalty).
         terminated, truncated: (m n,) bool; ended: (m,) bool, the formations whose episode
             ended (every row of one is terminated or truncated).
@@ -69,8 +71,14 @@ class MultiBatch:
         extra = np.full(coupling.neighbours * F.NEIGHBOUR_FEATURES, p.coef[core.K.O_CLIP],
                         dtype=np.float32)
         low, high = spec.observation_space.low, spec.observation_space.high
-        self.observation_space = spaces.Box(np.concatenate([low, -extra]),
-                                            np.concatenate([high, extra]), dtype=np.float32)
+        low, high = [low, -extra], [high, extra]
+        #: (n, n) float32, row i the one-hot index of follower i (the agent indicator), or None
+        self.indicator = np.eye(self.n, dtype=np.float32) if coupling.agent_indicator else None
+        if self.indicator is not None:
+            low.append(np.zeros(self.n, np.float32))
+            high.append(np.ones(self.n, np.float32))
+        self.observation_space = spaces.Box(np.concatenate(low), np.concatenate(high),
+                                            dtype=np.float32)
         self.state: core.State | None = None
         self.steps = np.zeros(m, dtype=np.int64)
 
@@ -107,7 +115,10 @@ class MultiBatch:
         nb = F.neighbour_features(x, d, c.neighbours, c.neighbour_scale,
                                   float(self.params.coef[core.K.O_VEL]),
                                   float(self.params.coef[core.K.O_CLIP])).reshape(m * n, -1)
-        obs = np.concatenate([res.observation, nb], 1)
+        parts = [res.observation, nb]
+        if self.indicator is not None:
+            parts.append(np.tile(self.indicator, (m, 1)))
+        obs = np.concatenate(parts, 1)
         min_sep = d.min(-1).ravel() if n > 1 else np.full(m * n, np.inf)
         hit = (d <= c.collision_radius).any(-1).ravel()
         reward = core_reward + sep
@@ -145,7 +156,7 @@ class MultiBatch:
 
 def make_batch(m: int = 1, scenario="default", formation="triangle", n_followers=None,
                neighbours=None, collision_radius=2.0, separation_radius=10.0,
-               separation_weight=1.0, neighbour_scale=10.0,
+               separation_weight=1.0, neighbour_scale=10.0, agent_indicator=False,
                max_episode_steps=TASK_LIMIT, **overrides) -> MultiBatch:
     """A :class:`MultiBatch` of m formations from :func:`formation_env.multi.parallel_env`'s
     arguments, each checked (ValueError / TypeError naming it and its allowed range)."""
@@ -167,10 +178,18 @@ def make_batch(m: int = 1, scenario="default", formation="triangle", n_followers
         int(k), _positive(collision_radius, "collision_radius", "m"),
         _positive(separation_radius, "separation_radius", "m"),
         _positive(separation_weight, "separation_weight", "", zero=True),
-        _positive(neighbour_scale, "neighbour_scale", "m"))
+        _positive(neighbour_scale, "neighbour_scale", "m"), _flag(agent_indicator,
+                                                                  "agent_indicator"))
     F.check_separated(geom.start, coupling.collision_radius, "formation start")
     F.check_separated(geom.target, coupling.collision_radius, "formation target")
     return MultiBatch(AdapterSpec(config, max_episode_steps), geom, coupling, m)
+
+
+def _flag(value, name) -> bool:
+    if not isinstance(value, bool | np.bool_):
+        raise TypeError(f"{name} must be True or False, got {type(value).__name__} "
+                        f"{core._short(value)}")
+    return bool(value)
 
 
 def _positive(value, name, unit, zero=False) -> float:

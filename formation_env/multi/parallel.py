@@ -32,7 +32,7 @@ class FormationMultiEnv(ParallelEnv):
         self.config, self.adapter_spec, self.geometry = batch.spec.config, batch.spec, batch.geom
         self.coupling = c = batch.coupling
         self.neighbours, self.collision_radius, self.separation_radius = c[:3]
-        self.separation_weight, self.neighbour_scale = c[3:]
+        self.separation_weight, self.neighbour_scale, self.agent_indicator = c[3:]
         n = batch.n
         self.possible_agents = [f"follower_{i}" for i in range(n)]
         self.agents: list[str] = []

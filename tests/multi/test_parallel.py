@@ -17,6 +17,10 @@ def test_parallel_api(formation):
     parallel_api_test(parallel_env(formation=formation), num_cycles=200)
 
 
+def test_parallel_api_with_the_agent_indicator():
+    parallel_api_test(parallel_env(formation="crossing", agent_indicator=True), num_cycles=50)
+
+
 def test_parallel_seed():
     parallel_seed_test(lambda: parallel_env(formation="crossing"), num_cycles=100)
 

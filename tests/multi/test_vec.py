@@ -102,3 +102,22 @@ def test_formation_success_needs_every_follower_and_no_collision():
         got = [info["formation_success"] for info in infos]
         assert got == np.repeat(want, 3).tolist()
         assert [info["is_success"] for info in infos] == [bool(r) for r in rows]
+
+
+def test_agent_indicator_appends_the_one_hot_follower_index():
+    plain = FormationMultiVecEnv(2, seed=3, formation="crossing")
+    marked = FormationMultiVecEnv(2, seed=3, formation="crossing", agent_indicator=True)
+    width = plain.observation_space.shape[0]
+    assert marked.observation_space.shape == (width + 3,)
+    np.testing.assert_array_equal(marked.observation_space.low[width:], 0.0)
+    np.testing.assert_array_equal(marked.observation_space.high[width:], 1.0)
+    obs = [plain.reset(), marked.reset()]
+    acts = np.random.default_rng(1).uniform(-1, 1, (5, 6, 6)).astype(np.float32)
+    for a in acts:
+        obs += [plain.step(a)[0], marked.step(a)[0]]
+    for p, m in zip(obs[::2], obs[1::2]):
+        np.testing.assert_array_equal(m[:, :width], p)  # the rest unchanged, bit for bit
+        np.testing.assert_array_equal(m[:, width:], np.tile(np.eye(3), (2, 1)))
+        assert marked.observation_space.contains(m[0])
+    with pytest.raises(TypeError, match="agent_indicator must be True or False, got int 1"):
+        FormationMultiVecEnv(1, agent_indicator=1)
