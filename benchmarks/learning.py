@@ -27,6 +27,11 @@ Examples::
     python benchmarks/learning.py --algos ppo --seeds 0 1 2 --episodes 100
     python benchmarks/learning.py --algos sac --seeds 0 --episodes 4 --train-args -n 30000
     python benchmarks/learning.py --env FormationGoal6DOF-v0 --algos sac --seeds 0 1 2
+    python benchmarks/learning.py --scenario realistic --algos ppo --seeds 0 1 2
+
+``--scenario NAME`` flies every policy on that named scenario (``configs/envs/NAME.yml``):
+the controllers' episodes, and ``train.py --env-kwargs scenario:NAME`` (which takes the
+recipe's ``<env id>@NAME`` block where the config file has one).
 
 With ``--env FormationGoal6DOF-v0`` (SAC + HER, the recipe's ``FormationGoal6DOF-v0`` block) the
 held-out episodes are unseen targets too: each env seed draws its own goal, and PD+ and the
@@ -100,8 +105,8 @@ def evaluate_run(run_dir, which, episodes, env_id):
     return summary, metrics
 
 
-def evaluate_controller(name, episodes, env_id):
-    venv = make_venv(env_id, episodes, "auto", EVAL_SEED)
+def evaluate_controller(name, episodes, env_id, env_kwargs=None):
+    venv = make_venv(env_id, episodes, "auto", EVAL_SEED, env_kwargs or {})
     summary, eps, metrics = evaluate(CONTROLLERS[name](venv), venv)
     summary.update(floor_ratios(eps, metrics, venv, EVAL_SEED, FLOOR_CACHE))
     venv.close()
@@ -239,9 +244,15 @@ def main(argv=None):
                         "episodes, e.g. seeds run by several processes) into one table")
     p.add_argument("--floor-cache", type=Path, default=None,
                    help="folder of the cached fuel floors (default: agents.optimal's)")
+    p.add_argument("--scenario", default=None,
+                   help="a named scenario (configs/envs/NAME.yml) for every policy")
     p.add_argument("--train-args", nargs=argparse.REMAINDER, default=[],
                    help="passed on to train.py (e.g. -n 30000); none: the README command")
     args = p.parse_args(argv)
+    env_kwargs = {}
+    if args.scenario is not None:
+        env_kwargs = {"scenario": args.scenario}
+        args.train_args = with_scenario(args.train_args, args.scenario)
     args.log_folder.mkdir(parents=True, exist_ok=True)
     global FLOOR_CACHE
     FLOOR_CACHE = args.floor_cache
@@ -262,7 +273,7 @@ def main(argv=None):
     pd_metrics = None
     for name in CONTROLLERS:
         try:
-            summary, metrics = evaluate_controller(name, args.episodes, args.env)
+            summary, metrics = evaluate_controller(name, args.episodes, args.env, env_kwargs)
         except ImportError as err:  # the mpc needs the opt extra
             print(f"  {name}: skipped ({err})", flush=True)
             continue
@@ -294,6 +305,16 @@ def main(argv=None):
     for b in results["baselines"].values():
         b.pop("metrics")
     return write(results, header, args.log_folder)
+
+
+def with_scenario(train_args, scenario):
+    """``train_args`` with ``scenario:NAME`` added to its ``--env-kwargs`` (one is added when
+    there is none: train.py takes the last ``--env-kwargs`` only)."""
+    args = list(train_args)
+    if "--env-kwargs" not in args:
+        return [*args, "--env-kwargs", f"scenario:{scenario}"]
+    i = args.index("--env-kwargs")
+    return [*args[:i + 1], f"scenario:{scenario}", *args[i + 1:]]
 
 
 def merge(paths, log_folder):
