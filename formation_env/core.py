@@ -1201,6 +1201,24 @@ class StepBuffers:
         self.x = (x[0], x[1])
         self.out = _outputs(self.x[0], obs_dim)[1:]  # A, obs, rec, ints, flags, dv
         self.steps = [_result(None, xb, *self.out) for xb in self.x]
+        # per output buffer: the last (state, params, compiled step, its arguments after the
+        # action) of step_into into it -- the state alternates between two Step objects, so
+        # both are reused step after step and only a reset or a new target rebuilds them
+        self.calls: list[tuple | None] = [None, None]
+
+    def call(self, state: State, params: Params, b: int) -> tuple:
+        """``(compiled step, its arguments after the action)`` of a step from ``state`` into
+        buffer ``b`` (built once per state and params object, then reused)."""
+        c = self.calls[b]
+        if c is None or c[0] is not state or c[1] is not params:
+            x0 = state.x
+            fn = (_advance_serial if x0.shape[0] < kernel.PARALLEL_MIN_ROWS
+                  or numba.config.NUMBA_NUM_THREADS < 2 else advance)
+            rest = (params.action_scale, params.action_exponent, _model_rows(params, x0),
+                    params.dt, params.substeps, state.target, state.held, state.delta_v,
+                    _steps(state), params.coef, self.x[b], *self.out)
+            c = self.calls[b] = (state, params, fn, rest)
+        return c[2], c[3]
 
     def __reduce__(self):
         return StepBuffers, self.shape
@@ -1220,9 +1238,8 @@ def step_into(state: State, action, params: Params, buffers: StepBuffers) -> Ste
     if not (type(a) is np.ndarray and a.dtype in _STEP_DTYPES and a.shape == (x0.shape[0], 6)):
         a = check_action(a, x0.shape[0])
     b = 1 if x0 is buffers.x[0] else 0
-    if advance(x0, a, params.action_scale, params.action_exponent, _model_rows(params, x0),
-               params.dt, params.substeps, state.target, state.held, state.delta_v,
-               _steps(state), params.coef, buffers.x[b], *buffers.out):
+    fn, rest = buffers.call(state, params, b)
+    if fn(x0, a, *rest):
         raise ValueError(nonfinite_action_message(a))
     res = buffers.steps[b]
     if res.state.target is not state.target:  # a new episode's targets: rebuilt once

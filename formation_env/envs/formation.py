@@ -419,12 +419,12 @@ class Formation6DOFEnv(gym.Env):
             self._record(res)
         if self.render_mode == "human":
             self.render()
-        info = self._info(res)
+        info = self.adapter_spec.info_of_row(res)
         if self._ended is None:
-            terminated = bool(res.terminated[0])
+            terminated = res.terminated.item()
             if terminated:
                 self._ended = info["termination"]
-            return res.observation[0].copy(), float(res.reward[0]), terminated, truncated, info
+            return res.observation[0].copy(), res.reward.item(), terminated, truncated, info
         # stepped past termination without reset: as Gymnasium's classic-control envs do
         if not self._warned_after_end:
             gym.logger.warn(
@@ -440,7 +440,7 @@ class Formation6DOFEnv(gym.Env):
         return res.observation[0].copy(), 0.0, True, truncated, info
 
     def _info(self, res: core.Step):
-        return self.adapter_spec.infos(res)[0]
+        return self.adapter_spec.info_of_row(res)
 
     # --- rendering -------------------------------------------------------------------------
     def _record(self, res: core.Step):

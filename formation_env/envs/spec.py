@@ -55,6 +55,13 @@ if np.array_equal(_RECORD_COLS, np.arange(_RECORD_COLS[0], _RECORD_COLS[0] + len
 #: The info values of one record row given as a list.
 _pick_record = operator.itemgetter(
     _RECORD_COLS if isinstance(_RECORD_COLS, slice) else tuple(_RECORD_COLS.tolist()))
+
+
+def _record_values(row: np.ndarray) -> list:
+    """The record info values (Python floats) of one record row, in key order."""
+    if isinstance(_RECORD_COLS, slice):
+        return row[_RECORD_COLS].tolist()
+    return list(_pick_record(row.tolist()))
 #: Every info key, in order: the reward terms (``reward_*``), ``position_error`` [m],
 #: ``velocity_error`` [m/s], ``attitude_error`` [deg], ``rate_error`` [deg/s],
 #: ``distance_to_leader`` [m], ``delta_v`` [m/s], ``is_success``, ``termination`` (the cause's
@@ -66,6 +73,7 @@ _BATCHED_KEYS = tuple(k for key in INFO_KEYS for k in (key, "_" + key))
 TERM_KEYS = _RECORD_KEYS[: core.N_TERMS]
 _REASON_NAMES = np.array([core.reason_names(c) for c in range(2 ** len(core.REASONS))],
                          dtype=object)
+_REASON_NAME = tuple(_REASON_NAMES.tolist())  # indexed by a Python int
 
 
 def generator(seed: int | None) -> tuple[np.random.Generator, int]:
@@ -212,15 +220,20 @@ class AdapterSpec:
         ``state`` and ``target`` arrays are rows of fresh copies."""
         st = res.state
         dv, ok, why = st.delta_v, res.is_success, res.reason
-        if len(dv) == 1:  # the single env's hot path
-            values = [*_pick_record(res.record[0].tolist())]
-            values += (float(dv[0]), bool(ok[0]), _REASON_NAMES[why[0]], st.x[0].copy(),
-                       st.target[0].copy())
-            return [dict(zip(INFO_KEYS, values))]
+        if len(dv) == 1:
+            return [self.info_of_row(res)]
         tails = zip(dv.tolist(), ok.tolist(), _REASON_NAMES[why].tolist(), st.x.copy(),
                     st.target.copy())
         return [dict(zip(INFO_KEYS, (*values, *tail)))
                 for values, tail in zip(res.record[:, _RECORD_COLS].tolist(), tails)]
+
+    def info_of_row(self, res: core.Step) -> dict[str, Any]:
+        """:meth:`infos` of a Step of one row (the single env's hot path): its one dict."""
+        st = res.state
+        values = _record_values(res.record[0])
+        values += (st.delta_v.item(), res.is_success.item(), _REASON_NAME[res.reason.item()],
+                   st.x[0].copy(), st.target[0].copy())
+        return dict(zip(INFO_KEYS, values))
 
     def batched_info(self, n: int, rows, res: core.Step) -> dict[str, Any]:
         """The infos of ``res`` (a Step whose rows are envs ``rows`` of n, or all n envs when
