@@ -1212,8 +1212,7 @@ class StepBuffers:
         c = self.calls[b]
         if c is None or c[0] is not state or c[1] is not params:
             x0 = state.x
-            fn = (_advance_serial if x0.shape[0] < kernel.PARALLEL_MIN_ROWS
-                  or numba.config.NUMBA_NUM_THREADS < 2 else advance)
+            fn = _advance_serial if x0.shape[0] < kernel.PARALLEL_MIN_ROWS else advance
             rest = (params.action_scale, params.action_exponent, _model_rows(params, x0),
                     params.dt, params.substeps, state.target, state.held, state.delta_v,
                     _steps(state), params.coef, self.x[b], *self.out)

@@ -177,13 +177,16 @@ class FormationBatch:
         self.steps += 1
         return res, self.spec.truncated(self.steps)
 
-    def step_copied(self, action) -> tuple[core.Step, Copies]:
-        """:meth:`step` with no row skipped, and the :class:`Copies` of its outputs made in the
-        same pass (the steps counted there): ``(Step, Copies)``; the Step is valid until the
-        next step, the Copies are the caller's."""
+    def step_copied(self, action, skip: np.ndarray | None = None) -> tuple[core.Step, Copies]:
+        """:meth:`step`, and the :class:`Copies` of its outputs made in the same pass (the steps
+        counted there): ``(Step, Copies)``; the Step is valid until the next step, the Copies
+        are the caller's."""
         if self.state is None:
             raise RuntimeError("call reset() before step()")
-        res = self._advance(action)
+        if skip is not None:
+            action = core.check_action(action, self.num_envs).copy()
+            action[skip] = 0.0
+        res = self._advance(action, skip)
         st = self.state = res.state
         limit = self.spec.max_episode_steps
         copies = _copy_out(res.observation, res.reward, res.terminated, res.is_success,

@@ -11,7 +11,7 @@ from gymnasium.vector.utils import batch_space
 
 from formation_env import core
 from formation_env.config import EnvConfig, make_config
-from formation_env.envs.batch import make_batch, take
+from formation_env.envs.batch import _RECORD_COLS, make_batch, take
 from formation_env.envs.spec import TASK_LIMIT, AdapterSpec, Plant
 
 
@@ -186,18 +186,16 @@ class Formation6DOFVectorEnv(VectorEnv):
         """A NEXT_STEP step after some envs ended: those are reset, their actions ignored."""
         b = self._batch
         skip = self._prev_done
-        res, trunc = b.step(actions, skip)
-        term = res.terminated.copy()
-        reward = res.reward.copy()
+        res, c = b.step_copied(actions, skip)
         idx = np.flatnonzero(skip)
-        res = _merge(res, idx, b.reset_rows(idx))  # fresh arrays
-        reward[idx] = 0.0
-        term[idx] = False
-        trunc[idx] = False
-        self._prev_done = done = term | trunc
+        sub = b.reset_rows(idx)
+        reason = res.reason.copy()
+        _put_rows(c, idx, sub)  # the copies are fresh: their reset rows are written in place
+        reason[idx] = sub.reason
+        self._prev_done = done = c.terminated | c.truncated
         self._any_done = bool(done.any())
-        self._obs = res.observation
-        return res.observation.copy(), reward, term, trunc, self._info(self.num_envs, None, res)
+        self._obs = c.observation.copy()
+        return c.observation, c.reward, c.terminated, c.truncated, self._info_of(c, reason)
 
     def _same_step_resets(self, res, c):
         """A SAME_STEP step in which envs ended: their last observations and infos go into
@@ -219,6 +217,22 @@ class Formation6DOFVectorEnv(VectorEnv):
 
     def render(self):
         return None
+
+
+def _put_rows(c, idx, sub):
+    """Write the start of a new episode of envs ``idx`` (``sub``, a Step of len(idx) rows) into
+    the rows ``idx`` of the fresh :class:`~formation_env.envs.batch.Copies` ``c``: its start
+    observation and info, reward 0 and ``terminated = truncated = False``."""
+    st = sub.state
+    c.observation[idx] = sub.observation
+    c.reward[idx] = 0.0
+    c.terminated[idx] = False
+    c.truncated[idx] = False
+    c.record[:, idx] = sub.record[:, _RECORD_COLS].T
+    c.delta_v[idx] = st.delta_v
+    c.is_success[idx] = sub.is_success
+    c.x[idx] = st.x
+    c.target[idx] = st.target
 
 
 def _merge(res, idx, sub):
