@@ -108,11 +108,8 @@ class FormationSB3VecEnv(VecEnv):
         term = res.terminated
         done = term | trunc
         rewards = res.reward.astype(np.float32)
-        infos = self._infos(res)
-        rlist = res.reward.tolist()
-        for i in range(self.num_envs):
-            infos[i]["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
-            self._returns[i] += rlist[i]
+        infos = self._infos(res, ("TimeLimit.truncated", (trunc & ~term).tolist()))
+        self._returns = [g + r for g, r in zip(self._returns, res.reward.tolist())]
         # a copy: the batch's buffers are overwritten by the next step, and SB3's algorithms
         # keep the previous observations (DummyVecEnv returns a copy too)
         obs = res.observation.copy()
@@ -136,10 +133,11 @@ class FormationSB3VecEnv(VecEnv):
         """The envs' physical model and state (:class:`~formation_env.envs.spec.Plant`)."""
         return self._batch.plant()
 
-    def _infos(self, res) -> list[dict[str, Any]]:
-        infos = self.adapter_spec.infos(res)
+    def _infos(self, res, extra: tuple[str, list] | None = None) -> list[dict[str, Any]]:
+        infos = self.adapter_spec.infos(res, extra)
         if not self.full_info:
-            infos = [{k: info[k] for k in _MINIMAL_KEYS} for info in infos]
+            keys = _MINIMAL_KEYS if extra is None else (*_MINIMAL_KEYS, extra[0])
+            infos = [{k: info[k] for k in keys} for info in infos]
         return infos
 
     def close(self) -> None:

@@ -215,17 +215,24 @@ class AdapterSpec:
         return core.initial(generator(core.check_seed(seed))[0], self.core_params, 1)
 
     # --- info layout -------------------------------------------------------------------------
-    def infos(self, res: core.Step) -> list[dict[str, Any]]:
+    def infos(self, res: core.Step, extra: tuple[str, list] | None = None
+              ) -> list[dict[str, Any]]:
         """One info dict (:data:`INFO_KEYS`) per env (row) of ``res``, with Python scalars; the
-        ``state`` and ``target`` arrays are rows of fresh copies."""
+        ``state`` and ``target`` arrays are rows of fresh copies. ``extra``: ``(key, values)``,
+        one more key (last), ``values[i]`` env i's."""
         st = res.state
         dv, ok, why = st.delta_v, res.is_success, res.reason
         if len(dv) == 1:
-            return [self.info_of_row(res)]
-        tails = zip(dv.tolist(), ok.tolist(), _REASON_NAMES[why].tolist(), st.x.copy(),
-                    st.target.copy())
-        return [dict(zip(INFO_KEYS, (*values, *tail)))
-                for values, tail in zip(res.record[:, _RECORD_COLS].tolist(), tails)]
+            info = self.info_of_row(res)
+            if extra is not None:
+                info[extra[0]] = extra[1][0]
+            return [info]
+        tail = (dv.tolist(), ok.tolist(), _REASON_NAMES[why].tolist(), st.x.copy(),
+                st.target.copy())
+        keys = INFO_KEYS if extra is None else (*INFO_KEYS, extra[0])
+        tails = zip(*tail) if extra is None else zip(*tail, extra[1])
+        return [dict(zip(keys, (*values, *more)))
+                for values, more in zip(res.record[:, _RECORD_COLS].tolist(), tails)]
 
     def info_of_row(self, res: core.Step) -> dict[str, Any]:
         """:meth:`infos` of a Step of one row (the single env's hot path): its one dict."""
