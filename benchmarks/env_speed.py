@@ -32,6 +32,7 @@ import platform
 import time
 
 import gymnasium as gym
+import numba
 import numpy as np
 from machine import cpu_model  # benchmarks/machine.py, beside this script
 
@@ -119,19 +120,62 @@ def kernel_runner(n, n_steps):
     return run
 
 
-def step_kernel_runner(n, n_steps):
+def _compiled_step(n):
     """The compiled step the vector env calls (``core.advance``: action map, RK4 and evaluation
-    fused) on preallocated outputs: the kernel plus the evaluation, without any Python."""
+    fused) on ``Formation6DOF-v0``'s default start states of n envs: ``(params, state,
+    arguments after the action, into fresh outputs)``."""
     from formation_env import core
     from formation_env.config import make_config
 
     p = core.make_params(make_config())
     st = core.initial(np.random.default_rng(0), p, n)
     P = np.ascontiguousarray(np.broadcast_to(p.model, (n, p.model.size)))
-    A = np.zeros((n, 6))
-    args = (st.x, A, p.action_scale, p.action_exponent, P, p.dt, p.substeps, st.target,
-            st.held, st.delta_v, core._steps(st), p.coef, np.empty_like(st.x),
+    rest = (p.action_scale, p.action_exponent, P, p.dt, p.substeps, st.target, st.held,
+            st.delta_v, core._steps(st), p.coef, np.empty_like(st.x),
             *core._outputs(st.x, p.obs_dim)[1:])
+    return p, st, rest
+
+
+def step_kernel_runner(n, actions):
+    """The compiled step alone, called back to back along a trajectory as the env steps: each
+    call starts from the state the previous one reached (two state buffers, used in turn, the
+    counters read from the outputs they are written to) under the next pre-sampled action;
+    every run starts again from the start states. No Python runs between the calls."""
+    from formation_env import core
+
+    _, st, rest = _compiled_step(n)
+    x = (rest[10], np.empty_like(st.x))
+    ints, dv = rest[14], rest[16]
+    args = [(*rest[:6], ints[1], dv, ints[2], rest[9], x[(k + 1) % 2], *rest[11:]) for k in (0, 1)]
+    calls = [(x[k % 2], a, args[k % 2]) for k, a in enumerate(actions)]
+
+    def run():
+        x[0][:] = st.x
+        ints[1:] = 0
+        dv[:] = 0.0
+        t0 = time.perf_counter()
+        for x_in, a, args in calls:
+            core.advance(x_in, a, *args)
+        return n * len(calls) / (time.perf_counter() - t0)
+
+    run()
+    return run
+
+
+def _actions(n, n_steps):
+    """``n_steps`` float32 actions (n, 6), uniform in [-1, 1] (as the vector env's action space
+    samples them)."""
+    rng = np.random.default_rng(0)
+    return [rng.uniform(-1.0, 1.0, (n, 6)).astype(np.float32) for _ in range(n_steps)]
+
+
+def fixed_step_kernel_runner(n, n_steps):
+    """The compiled step alone on the same input at every call (the start states, zero
+    action): the figure a tight loop with its inputs hot in cache gives."""
+    from formation_env import core
+
+    _, st, rest = _compiled_step(n)
+    args = (st.x, np.zeros((n, 6)), *rest)
     core.advance(*args)
 
     def run():
@@ -196,6 +240,7 @@ def main():
     repeats = 3 if args.quick else 5
     n_single = 5000 if args.quick else 20000
 
+    load0 = os.getloadavg()[0]
     print(f"machine: {machine()}")
     print()
     ours, pend = best_of([single_env_runner("Formation6DOF-v0", n_single),
@@ -221,7 +266,8 @@ def main():
                           n, steps),
             sb3_runner(n, steps),
             kernel_runner(n, steps),
-            step_kernel_runner(n, steps),
+            step_kernel_runner(n, _actions(n, steps)),
+            fixed_step_kernel_runner(n, steps),
             vector_runner(lambda k: gym.make_vec("CartPole-v1", num_envs=k,
                                                  vectorization_mode="vector_entry_point"),
                           n, steps),
@@ -229,21 +275,24 @@ def main():
                                                  vectorization_mode="sync"),
                           n, sync_steps),
         ]
-        vec, sb3, kern, step_k, cp_vec, cp_sync = best_of(runners, repeats)
+        vec, sb3, kern, step_k, fixed_k, cp_vec, cp_sync = best_of(runners, repeats)
         overhead[n] = (kern / vec - 1.0, step_k / vec - 1.0, kern / step_k - 1.0,
-                       step_k / sb3 - 1.0)
+                       step_k / sb3 - 1.0, fixed_k / vec - 1.0)
         print(f"  {n:>5} {vec:14,.0f} {sb3:12,.0f} {kern:12,.0f} {step_k:12,.0f} {cp_vec:13,.0f} "
               f"{cp_sync:14,.0f} {vec / cp_vec:6.2f}x {vec / cp_sync:7.2f}x")
     print("  (target at n = 256: Formation vec >= 2x CartPole's vector env; 'kernel only' is the "
           "bare RK4 call, the ceiling of any adapter; 'step kernel' the compiled call the vector "
-          "env makes: action map, RK4 and evaluation)")
+          "env makes: action map, RK4 and evaluation, called back to back along a trajectory)")
+    print(f"  numba {numba.__version__}: {numba.config.NUMBA_NUM_THREADS} threads, threading "
+          f"layer {numba.threading_layer()}; parallel from {kernel.PARALLEL_MIN_ROWS} rows")
     print()
     print("issue 12 ratios (same run)")
-    total, adapter, evaluation, sb3_adapter = overhead[256]
+    total, adapter, evaluation, sb3_adapter, over_fixed = overhead[256]
     pair = paired_ratios(256, 150 if args.quick else 400)
     print(f"  single env step cost / Pendulum-v1 step cost = {pend / ours:.2f}x (target <= 1.0x)")
     print(f"  at n = 256, the vector env's step over the compiled step it makes (RK4 and the "
-          f"evaluation): +{100 * adapter:.1f} % (the adapter; target <= 15 %)")
+          f"evaluation): +{100 * adapter:.1f} % (the adapter; target <= 15 %); over the "
+          f"compiled step on the same input at every call +{100 * over_fixed:.1f} %")
     print(f"  at n = 256, the vector env's step over the bare RK4 kernel: +{100 * total:.1f} % "
           f"= the compiled evaluation +{100 * evaluation:.1f} %, then the adapter "
           f"+{100 * adapter:.1f} % (compounded)")
@@ -253,6 +302,8 @@ def main():
           f"compiled step +{100 * (pair[0] - 1):.1f} % (target <= 15 %); over the bare RK4 "
           f"kernel +{100 * (pair[1] - 1):.1f} %; the compiled step over the bare kernel "
           f"+{100 * (pair[2] - 1):.1f} % (the evaluation)")
+    print(f"  load average (1 min) at the start {load0:.2f}, at the end {os.getloadavg()[0]:.2f} "
+          f"({os.cpu_count()} logical cores)")
 
 if __name__ == "__main__":
     main()
