@@ -224,6 +224,14 @@ def paired_ratios(n, n_steps):
             float(np.median(step_k / kern)))
 
 
+def _threading_layer() -> str:
+    """numba's threading layer once a parallel call started it, else why none."""
+    try:
+        return numba.threading_layer()
+    except ValueError:  # nothing ran in parallel (one thread)
+        return "none started"
+
+
 def best_of(runners, repeats):
     """Interleave the runners ``repeats`` times; the best throughput of each."""
     best = [0.0] * len(runners)
@@ -284,7 +292,7 @@ def main():
           "bare RK4 call, the ceiling of any adapter; 'step kernel' the compiled call the vector "
           "env makes: action map, RK4 and evaluation, called back to back along a trajectory)")
     print(f"  numba {numba.__version__}: {numba.config.NUMBA_NUM_THREADS} threads, threading "
-          f"layer {numba.threading_layer()}; parallel from {kernel.PARALLEL_MIN_ROWS} rows")
+          f"layer {_threading_layer()}; parallel from {kernel.PARALLEL_MIN_ROWS} rows")
     print()
     print("issue 12 ratios (same run)")
     total, adapter, evaluation, sb3_adapter, over_fixed = overhead[256]
