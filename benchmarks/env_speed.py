@@ -18,7 +18,9 @@ At n = 256 the vector env's cost is given over two references: over the compiled
 (``core.advance``, the one call the env makes: the physics and the evaluation of observation,
 reward and termination that any adapter needs), which is what the adapter adds (issue 12's
 target: <= 15 %); and over the bare RK4 kernel (the physics alone), which counts the compiled
-evaluation too.
+evaluation too. The compiled step is timed alone, called back to back along a trajectory as the
+env steps (each call from the state the previous one reached, under the next pre-sampled
+action), and also on the same input at every call (its inputs hot in cache), printed beside.
 
 Each figure is the best of several interleaved repeats, which is robust to other load on the
 machine; the ratios compare runs made moments apart.

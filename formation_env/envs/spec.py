@@ -62,6 +62,8 @@ def _record_values(row: np.ndarray) -> list:
     if isinstance(_RECORD_COLS, slice):
         return row[_RECORD_COLS].tolist()
     return list(_pick_record(row.tolist()))
+
+
 #: Every info key, in order: the reward terms (``reward_*``), ``position_error`` [m],
 #: ``velocity_error`` [m/s], ``attitude_error`` [deg], ``rate_error`` [deg/s],
 #: ``distance_to_leader`` [m], ``delta_v`` [m/s], ``is_success``, ``termination`` (the cause's
