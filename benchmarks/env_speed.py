@@ -301,17 +301,17 @@ def main():
     pair = paired_ratios(256, 150 if args.quick else 400)
     print(f"  single env step cost / Pendulum-v1 step cost = {pend / ours:.2f}x (target <= 1.0x)")
     print(f"  at n = 256, the vector env's step over the compiled step it makes (RK4 and the "
-          f"evaluation): +{100 * adapter:.1f} % (the adapter; target <= 15 %); over the "
-          f"compiled step on the same input at every call +{100 * over_fixed:.1f} %")
-    print(f"  at n = 256, the vector env's step over the bare RK4 kernel: +{100 * total:.1f} % "
-          f"= the compiled evaluation +{100 * evaluation:.1f} %, then the adapter "
-          f"+{100 * adapter:.1f} % (compounded)")
+          f"evaluation): {100 * adapter:+.1f} % (the adapter; target <= 15 %); over the "
+          f"compiled step on the same input at every call {100 * over_fixed:+.1f} %")
+    print(f"  at n = 256, the vector env's step over the bare RK4 kernel: {100 * total:+.1f} % "
+          f"= the compiled evaluation {100 * evaluation:+.1f} %, then the adapter "
+          f"{100 * adapter:+.1f} % (compounded)")
     print(f"  (the SB3 VecEnv's step over the compiled step at n = 256: "
-          f"+{100 * sb3_adapter:.1f} %, its per-env info dicts)")
+          f"{100 * sb3_adapter:+.1f} %, its per-env info dicts)")
     print(f"  paired, step by step (median of per-step ratios, n = 256): vector env over the "
-          f"compiled step +{100 * (pair[0] - 1):.1f} % (target <= 15 %); over the bare RK4 "
-          f"kernel +{100 * (pair[1] - 1):.1f} %; the compiled step over the bare kernel "
-          f"+{100 * (pair[2] - 1):.1f} % (the evaluation)")
+          f"compiled step {100 * (pair[0] - 1):+.1f} % (target <= 15 %); over the bare RK4 "
+          f"kernel {100 * (pair[1] - 1):+.1f} %; the compiled step over the bare kernel "
+          f"{100 * (pair[2] - 1):+.1f} % (the evaluation)")
     print(f"  load average (1 min) at the start {load0:.2f}, at the end {os.getloadavg()[0]:.2f} "
           f"({os.cpu_count()} logical cores)")
 
