@@ -31,6 +31,35 @@ Formation6DOF-v0:
     log_std_init: -0.5
     net_arch: {pi: [64, 64], vf: [64, 64]}
 
+# The realistic scenario (configs/envs/realistic.yml: navigation noise, bias and delay, on-off
+# thrusters with magnitude and alignment errors, torque noise, a dispersed follower;
+# `train.py --algo ppo --env-kwargs scenario:realistic` takes this block): the default block plus
+# SAC's cubic action map u = limit a^3. With the linear map the policy chased the navigation
+# noise (seed 0: 95 % on 100 held-out episodes at 2.83 m/s, 1.35x PD+'s 2.09); with the cubic
+# one small, noise-driven actions give tiny forces (seed 0: 94 % at 1.05 m/s). Measured over
+# seeds: README, Results ("The realistic scenario").
+Formation6DOF-v0@realistic:
+  <<: *default
+  n_timesteps: 2000000
+  env_kwargs:
+    actuators: {action_exponent: 3.0}
+    observation: {guidance_features: true}
+    reward: {guidance_max_speed: 0.2}
+  n_envs: 16
+  normalize: {norm_obs: true, norm_reward: true}
+  n_steps: 256
+  batch_size: 512
+  n_epochs: 10
+  gamma: 0.97
+  gae_lambda: 0.95
+  learning_rate: 3.0e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  max_grad_norm: 0.5
+  policy_kwargs:
+    log_std_init: -0.5
+    net_arch: {pi: [64, 64], vf: [64, 64]}
+
 # The fuel scenario (configs/envs/fuel.yml; `train.py --algo ppo --env-kwargs scenario:fuel`
 # takes this block instead of the one above, whose env_kwargs tune the default task). Its
 # observation and reward are the scenario's own (guidance errors and time to go observed; -100

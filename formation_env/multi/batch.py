@@ -24,8 +24,9 @@ FOLLOWER_COLLISION = "follower_collision"
 
 class Coupling(NamedTuple):
     """The coupling settings (see :func:`formation_env.multi.parallel_env`): k, and the
-    collision radius [m], separation radius [m], separation weight, neighbour scale [m] and
-    whether the observation ends with the follower's one-hot index."""
+    collision radius [m], separation radius [m], separation weight, neighbour scale [m],
+    whether the observation ends with the follower's one-hot index, and the avoidance field's
+    speed [m/s] (0: off) and radius [m]."""
 
     neighbours: int
     collision_radius: float
@@ -33,6 +34,8 @@ class Coupling(NamedTuple):
     separation_weight: float
     neighbour_scale: float
     agent_indicator: bool = False
+    avoidance_speed: float = 0.0
+    avoidance_radius: float = 20.0
 
 
 class MultiStep(NamedTuple):
@@ -40,11 +43,13 @@ class MultiStep(NamedTuple):
 
     Attributes:
         res: the core's :class:`~formation_env.core.Step` of the rows.
-        observation: (m n, obs_dim + 6 k [+ n]) float32.
-        reward: (m n,) float64 (core reward + separation term + collision penalty).
+        observation: (m n, obs_dim + 6 k [+ 3] [+ n]) float32.
+        reward: (m n,) float64 (core reward + separation term + avoidance correction +
+            collision penalty).
         terminated, truncated: (m n,) bool; ended: (m,) bool, the formations whose episode
             ended (every row of one is terminated or truncated).
         separation: (m n,) the separation term; min_separation: (m n,) [m] (inf for n = 1).
+        avoidance: (m n,) the change of the velocity term by the avoidance field (0 when off).
         hit: (m n,) bool, in a follower collision; collided: (m,) bool.
     """
 
@@ -56,6 +61,7 @@ class MultiStep(NamedTuple):
     ended: np.ndarray
     separation: np.ndarray
     min_separation: np.ndarray
+    avoidance: np.ndarray
     hit: np.ndarray
     collided: np.ndarray
 
@@ -72,6 +78,10 @@ class MultiBatch:
                         dtype=np.float32)
         low, high = spec.observation_space.low, spec.observation_space.high
         low, high = [low, -extra], [high, extra]
+        if coupling.avoidance_speed > 0.0:  # v_a / observation.velocity_scale, clipped
+            clip = np.full(3, p.coef[core.K.O_CLIP], dtype=np.float32)
+            low.append(-clip)
+            high.append(clip)
         #: (n, n) float32, row i the one-hot index of follower i (the agent indicator), or None
         self.indicator = np.eye(self.n, dtype=np.float32) if coupling.agent_indicator else None
         if self.indicator is not None:
@@ -116,12 +126,18 @@ class MultiBatch:
                                   float(self.params.coef[core.K.O_VEL]),
                                   float(self.params.coef[core.K.O_CLIP])).reshape(m * n, -1)
         parts = [res.observation, nb]
+        avoid = np.zeros(m * n)
+        reward = core_reward + sep
+        if c.avoidance_speed > 0.0:
+            avoid, va = self._avoidance(res, x, d)
+            reward = reward + avoid
+            parts.append(np.clip(va / self.params.coef[core.K.O_VEL], -self.params.coef[
+                core.K.O_CLIP], self.params.coef[core.K.O_CLIP]).astype(np.float32))
         if self.indicator is not None:
             parts.append(np.tile(self.indicator, (m, 1)))
         obs = np.concatenate(parts, 1)
         min_sep = d.min(-1).ravel() if n > 1 else np.full(m * n, np.inf)
         hit = (d <= c.collision_radius).any(-1).ravel()
-        reward = core_reward + sep
         if terminated is None:  # a step: collisions, the penalty and the episode ends
             fresh = hit & ~res.terminated
             reward[fresh] += F.terminal_penalty(reward[fresh], self.params.coef)
@@ -131,13 +147,30 @@ class MultiBatch:
             ended_rows = np.repeat(ended, n)
             truncated = np.where(ended_rows, ~terminated, np.repeat(limit, n))
             ended = ended | limit
-        return MultiStep(res, obs, reward, terminated, truncated, ended, sep, min_sep, hit,
-                         hit.reshape(m, n).any(-1))
+        return MultiStep(res, obs, reward, terminated, truncated, ended, sep, min_sep, avoid,
+                         hit, hit.reshape(m, n).any(-1))
+
+    def _avoidance(self, res, x, d):
+        """(the velocity term's change (m n,), v_a (m n, 3)): the single env's velocity term
+        ``-w_vel |v - v_c| / s_vel`` replaced by ``-w_vel |v - v_c - v_a| / s_vel`` on the rows
+        with v_a != 0 (the others keep the core's term bit for bit)."""
+        c, coef = self.coupling, self.params.coef
+        va = F.avoidance_velocity(x[..., L.P], d, c.avoidance_radius, c.avoidance_speed)
+        va = va.reshape(-1, 3)
+        on = (va != 0.0).any(-1)
+        change = np.zeros(len(va))
+        if on.any():
+            st = res.state
+            g = F.guidance_error(st.x[on], st.target[on, :3], coef) - va[on]
+            term = -coef[core.K.W_VEL] * np.sqrt((g * g).sum(-1)) / coef[core.K.S_VEL]
+            change[on] = term - res.terms[on, core.TERM_NAMES.index("velocity")]
+        return change, va
 
     def infos(self, out: MultiStep) -> list[dict]:
         """One info dict per row: the single env's keys plus ``reward_separation``,
-        ``min_separation`` [m], ``follower_collision`` and ``formation_success`` (every
-        follower of the row's formation has ``is_success`` and none collided)."""
+        ``reward_avoidance``, ``min_separation`` [m], ``follower_collision`` and
+        ``formation_success`` (every follower of the row's formation has ``is_success`` and
+        none collided)."""
         infos = self.spec.infos(out.res)
         n = self.n
         collided = np.repeat(out.collided, n).tolist()
@@ -146,6 +179,7 @@ class MultiBatch:
         for i, info in enumerate(infos):
             info["reward_separation"] = float(out.separation[i])
             info["min_separation"] = float(out.min_separation[i])
+            info["reward_avoidance"] = float(out.avoidance[i])
             info["follower_collision"] = collided[i]
             info["formation_success"] = formation_success[i]
             if out.hit[i]:
@@ -157,6 +191,7 @@ class MultiBatch:
 def make_batch(m: int = 1, scenario="default", formation="triangle", n_followers=None,
                neighbours=None, collision_radius=2.0, separation_radius=10.0,
                separation_weight=1.0, neighbour_scale=10.0, agent_indicator=False,
+               avoidance_speed=0.0, avoidance_radius=20.0,
                max_episode_steps=TASK_LIMIT, **overrides) -> MultiBatch:
     """A :class:`MultiBatch` of m formations from :func:`formation_env.multi.parallel_env`'s
     arguments, each checked (ValueError / TypeError naming it and its allowed range)."""
@@ -178,10 +213,15 @@ def make_batch(m: int = 1, scenario="default", formation="triangle", n_followers
         int(k), _positive(collision_radius, "collision_radius", "m"),
         _positive(separation_radius, "separation_radius", "m"),
         _positive(separation_weight, "separation_weight", "", zero=True),
-        _positive(neighbour_scale, "neighbour_scale", "m"), _flag(agent_indicator,
-                                                                  "agent_indicator"))
+        _positive(neighbour_scale, "neighbour_scale", "m"),
+        _flag(agent_indicator, "agent_indicator"),
+        _positive(avoidance_speed, "avoidance_speed", "m/s", zero=True),
+        _positive(avoidance_radius, "avoidance_radius", "m"))
     F.check_separated(geom.start, coupling.collision_radius, "formation start")
     F.check_separated(geom.target, coupling.collision_radius, "formation target")
+    if coupling.avoidance_speed > 0.0:  # else the field would hold them off their targets
+        F.check_separated(geom.target, coupling.avoidance_radius, "formation target",
+                          "avoidance_radius")
     return MultiBatch(AdapterSpec(config, max_episode_steps), geom, coupling, m)
 
 

@@ -13,6 +13,10 @@ and success; this module adds what couples the followers (distances in metres, L
   +-``observation.clip``);
 * the separation term of follower i's reward,
   ``-separation_weight * sum_j max(0, 1 - d_ij / separation_radius)``;
+* optionally, an avoidance field in the guidance of follower i's velocity term: the single
+  env prices ``|v - v_c|`` against its guidance command v_c (straight at the target); with
+  ``avoidance_speed`` > 0 the command becomes ``v_c + v_a``, v_a a roundabout about the LVLH
+  radial axis (:func:`avoidance_velocity`), and the command's extra part v_a is observed;
 * a collision: two followers within ``collision_radius`` (2 m). It ends the episode.
 """
 
@@ -177,13 +181,14 @@ def make_geometry(formation, n_followers=None) -> Geometry:
     return geom
 
 
-def check_separated(p: np.ndarray, radius: float, name: str):
-    """ValueError when two of the positions p (n, 3) [m] lie within ``radius`` [m]."""
+def check_separated(p: np.ndarray, radius: float, name: str, what: str = "collision radius"):
+    """ValueError when two of the positions p (n, 3) [m] lie within ``radius`` [m] (the
+    ``what``)."""
     d = pair_distances(p[None])[0]
     if (d <= radius).any():
         i, j = np.argwhere(d <= radius)[0]
         raise ValueError(f"{name}: followers {i} and {j} are {d[i, j]:.3g} m apart, within the "
-                         f"collision radius {radius:g} m")
+                         f"{what} {radius:g} m")
 
 
 # --- start states ---------------------------------------------------------------------------------
@@ -231,6 +236,35 @@ def neighbour_features(x: np.ndarray, d: np.ndarray, k: int, position_scale: flo
 def separation_term(d: np.ndarray, radius: float, weight: float) -> np.ndarray:
     """(m, n) the separation reward term: ``-weight * sum_j max(0, 1 - d_ij / radius)``."""
     return -weight * np.maximum(0.0, 1.0 - d / radius).sum(-1)
+
+
+#: The axis of the avoidance roundabout (LVLH radial).
+ROUNDABOUT_AXIS = np.array([1.0, 0.0, 0.0])
+
+
+def avoidance_velocity(p: np.ndarray, d: np.ndarray, radius: float, speed: float) -> np.ndarray:
+    """(m, n, 3) [m/s] the avoidance part of the guidance command of each follower:
+    ``v_a,i = speed * sum_j max(0, 1 - d_ij / radius) (u_ij + x_hat x u_ij)``, u_ij the unit
+    vector from follower j to i. The first part pushes apart; the second turns the same
+    magnitude by 90 deg about the radial axis x_hat, so that followers meeting head on pass
+    each other on the same side (a roundabout: a field of repulsion alone stops a symmetric
+    crossing at a standstill). p (m, n, 3) positions [m], d (m, n, n) from
+    :func:`pair_distances`."""
+    rel = p[:, :, None, :] - p[:, None, :, :]  # (m, n, n, 3): p_i - p_j
+    w = np.maximum(0.0, 1.0 - d / radius)  # 0 on the diagonal (d = inf) and beyond radius
+    u = rel / np.where(np.isfinite(d), d, 1.0)[..., None]
+    push = u + np.cross(ROUNDABOUT_AXIS, u)
+    return speed * np.einsum("mij,mijk->mik", w, push)
+
+
+def guidance_error(x: np.ndarray, target_p: np.ndarray, coef: np.ndarray) -> np.ndarray:
+    """(rows, 3) v - v_c, the single env's velocity guidance error (v_c = -sat(k_p e_p,
+    v_max)), from the states x (rows, 26) and target positions (rows, 3); as the core's."""
+    e = x[:, L.P] - target_p
+    d = np.sqrt((e * e).sum(-1))
+    gain = np.where(coef[core.K.K_P] * d > coef[core.K.V_MAX],
+                    coef[core.K.V_MAX] / np.where(d > 0, d, 1.0), coef[core.K.K_P])
+    return x[:, L.V] + gain[:, None] * e
 
 
 def terminal_penalty(r: np.ndarray, coef: np.ndarray) -> np.ndarray:

@@ -31,8 +31,8 @@ class FormationMultiEnv(ParallelEnv):
         self._batch = batch = make_batch(1, **kwargs)
         self.config, self.adapter_spec, self.geometry = batch.spec.config, batch.spec, batch.geom
         self.coupling = c = batch.coupling
-        self.neighbours, self.collision_radius, self.separation_radius = c[:3]
-        self.separation_weight, self.neighbour_scale, self.agent_indicator = c[3:]
+        for name in c._fields:  # neighbours, collision_radius, ... (the keyword arguments)
+            setattr(self, name, getattr(c, name))
         n = batch.n
         self.possible_agents = [f"follower_{i}" for i in range(n)]
         self.agents: list[str] = []

@@ -89,3 +89,58 @@ def test_check_separated():
     with pytest.raises(ValueError, match="followers 0 and 1 are 1 m apart"):
         F.check_separated(np.array([[0, 0, 0], [0, 1.0, 0]]), 2.0, "start")
     F.check_separated(np.array([[0, 0, 0], [0, 3.0, 0]]), 2.0, "start")
+
+
+def test_avoidance_velocity_against_a_loop():
+    rng = np.random.default_rng(2)
+    p = rng.normal(size=(2, 4, 3)) * 8
+    d = F.pair_distances(p)
+    va = F.avoidance_velocity(p, d, 15.0, 0.2)
+    for g in range(2):
+        for i in range(4):
+            want = np.zeros(3)
+            for j in range(4):
+                dij = np.linalg.norm(p[g, i] - p[g, j])
+                if j != i and dij < 15.0:
+                    u = (p[g, i] - p[g, j]) / dij
+                    want += 0.2 * (1 - dij / 15.0) * (u + np.cross([1.0, 0, 0], u))
+            np.testing.assert_allclose(va[g, i], want, atol=1e-15)
+
+
+def test_guidance_error_gives_the_core_velocity_term(params):
+    """The numpy guidance error, priced as the core prices it, is the core's velocity term."""
+    geom = F.crossing(3)
+    st = F.start_state(generator(0)[0], params, geom)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        res = core.step(st, rng.uniform(-1, 1, (3, 6)), params)
+        st = res.state
+        g = F.guidance_error(st.x, st.target[:, :3], params.coef)
+        c = params.coef
+        term = -c[core.K.W_VEL] * np.linalg.norm(g, axis=1) / c[core.K.S_VEL]
+        np.testing.assert_allclose(term, res.terms[:, core.TERM_NAMES.index("velocity")],
+                                   rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("n", [2, 3, 4])
+def test_the_roundabout_field_clears_the_crossing(n):
+    """Flying the guidance command v_c + v_a exactly (kinematics, 1 s steps) from noisy
+    crossing starts: every follower reaches its target and no two come within 4 m, while the
+    command without v_a brings them together (within 2 m) at the centre."""
+    geom, rng = F.crossing(n), np.random.default_rng(0)
+    k_p, v_max = 0.04, 0.2
+    for avoid, check in ((0.2, lambda dmin, err: dmin > 4.0 and err < 1e-3),
+                         (0.0, lambda dmin, err: dmin < 2.0)):
+        for _ in range(5):
+            p = geom.start + rng.normal(0, 0.3, geom.start.shape)
+            dmin = np.inf
+            for _ in range(1500):
+                e = p - geom.target
+                en = np.linalg.norm(e, axis=1, keepdims=True)
+                v = -np.minimum(k_p, v_max / np.maximum(en, 1e-12)) * e
+                d = F.pair_distances(p[None])
+                if avoid:
+                    v = v + F.avoidance_velocity(p[None], d, 20.0, avoid)[0]
+                p = p + v
+                dmin = min(dmin, d.min())
+            assert check(dmin, np.linalg.norm(p - geom.target, axis=1).max()), (avoid, dmin)

@@ -121,3 +121,33 @@ def test_agent_indicator_appends_the_one_hot_follower_index():
         assert marked.observation_space.contains(m[0])
     with pytest.raises(TypeError, match="agent_indicator must be True or False, got int 1"):
         FormationMultiVecEnv(1, agent_indicator=1)
+
+
+def test_avoidance_field_replaces_the_velocity_term_and_is_observed():
+    plain = FormationMultiVecEnv(1, seed=4, formation="crossing")
+    field = FormationMultiVecEnv(1, seed=4, formation="crossing", avoidance_speed=0.2)
+    width = plain.observation_space.shape[0]
+    assert field.observation_space.shape == (width + 3,)
+    plain.reset(), field.reset()
+    rng = np.random.default_rng(3)
+    seen_on = False
+    for _ in range(400):  # towards the centre: the followers come within 20 m of each other
+        a = rng.uniform(-0.3, 0.3, (3, 6)).astype(np.float32)
+        p = field.plant.state[:, L.P]
+        a[:, :3] = np.clip((np.array([0.0, 50.0, 0.0]) - p) * 0.05, -1, 1)
+        op, rp, done, _ = plain.step(a)
+        of, rf, _, inf = field.step(a)
+        if done.any():  # a collision: the terminal penalty is priced from the reward
+            break
+        np.testing.assert_array_equal(of[:, :width], op)
+        change = np.array([i["reward_avoidance"] for i in inf])
+        np.testing.assert_allclose(rf, rp + change, rtol=1e-6, atol=1e-6)  # float32 rewards
+        va = of[:, width:] * field.config.observation.velocity_scale
+        assert ((change != 0) == (np.abs(va) > 0).any(1)).all()
+        seen_on |= bool((change != 0).any())
+    assert seen_on
+    with pytest.raises(ValueError, match="followers 0 and 1 are 20 m apart, within the "
+                                         "avoidance_radius 25 m"):
+        FormationMultiVecEnv(1, formation={"start": [[0, -10, 0], [0, -40, 0]],
+                                           "target": [[0, 10, 0], [0, 30, 0]]},
+                             avoidance_speed=0.1, avoidance_radius=25.0)
