@@ -26,13 +26,19 @@ def parallel_env(**kwargs):
     * observation: its Formation6DOF-v0 observation row (for its own target), then 6 features
       per each of its k nearest followers, nearest first: relative position / neighbour_scale and
       relative velocity / ``observation.velocity_scale``, clipped to +-``observation.clip``;
-      with ``agent_indicator``, then the follower's index one-hot (n features: 1 at i): the
-      standard way to let one shared policy give the followers different roles (without it
-      the followers of a symmetric formation see the same situation and must agree on a
-      handedness to pass each other);
+      with ``agent_indicator``, last (after v_a, below), the follower's index one-hot (n
+      features, 1 at i): the standard way to let one shared policy give the followers
+      different roles (without it the followers of a symmetric formation see the same
+      situation and must agree on a handedness to pass each other);
     * reward: its Formation6DOF-v0 reward (pose error, fuel, terminal term) plus the separation
       term ``-separation_weight * sum_j max(0, 1 - d_ij / separation_radius)`` (``info``
-      ``reward_separation``);
+      ``reward_separation``); with ``avoidance_speed`` > 0, the velocity term prices the
+      match to ``v_c + v_a`` instead of the single env's guidance command v_c, v_a a
+      roundabout avoidance field (``speed * sum_j max(0, 1 - d_ij / avoidance_radius)
+      (u_ij + x_hat x u_ij)``, u_ij the unit vector from follower j to i, x_hat the LVLH radial
+      axis: apart, and turned to pass on the same side), ``info["reward_avoidance"]`` the
+      change of the velocity term, and ``clip(v_a / observation.velocity_scale)`` (3 features)
+      follows the neighbours' features in the observation;
     * info: the single env's keys, plus ``reward_separation``, ``min_separation`` [m],
       ``follower_collision`` (True on the step two followers came within collision_radius) and
       ``formation_success`` (the formation's success: every follower's ``is_success`` and no
@@ -58,6 +64,8 @@ def parallel_env(**kwargs):
         collision_radius: [m] (2); separation_radius [m] (10); separation_weight (1);
         neighbour_scale: [m] (10).
         agent_indicator: append the one-hot follower index to the observation (False).
+        avoidance_speed: [m/s] (0: off), avoidance_radius: [m] (20; the targets must lie
+            farther apart, else the field would hold the followers off them).
     """
     try:
         from formation_env.multi.parallel import FormationMultiEnv
