@@ -20,6 +20,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 
 from formation_env.envs.goal import REWARD_INPUTS_SIZE
 
@@ -47,9 +48,59 @@ class FormationHerReplayBuffer(HerReplayBuffer):
         super().__init__(*args, copy_info_dict=True, **kwargs)
         self.infos = _RewardInputStore(self.buffer_size, self.n_envs)
 
+    def sample(self, batch_size: int, env=None) -> DictReplayBufferSamples:
+        """``HerReplayBuffer.sample``, the same batch bit for bit (the same random draws, in
+        the same order; real transitions first, then the relabelled ones), in one pass: each
+        stored array is gathered once for the whole batch (SB3 gathers the real and the
+        virtual part apart, then concatenates the tensors), and the reward inputs are not
+        deep-copied (``compute_reward`` only reads them)."""
+        assert self.env is not None, "call set_env() first: the relabelled rewards need the env"
+        is_valid = self.ep_length > 0
+        if not np.any(is_valid):
+            raise RuntimeError("Unable to sample before the end of the first episode: choose a "
+                               "learning_starts above the episode length times n_envs")
+        # the global generator, as SB3 (seeded by the model's seed)
+        sampled = np.random.choice(np.flatnonzero(is_valid), size=batch_size, replace=True)  # noqa: NPY002
+        b, e = np.unravel_index(sampled, is_valid.shape)
+        n_virtual = int(self.her_ratio * batch_size)
+        n_real = batch_size - n_virtual
+        b, e = np.r_[b[n_virtual:], b[:n_virtual]], np.r_[e[n_virtual:], e[:n_virtual]]
+        obs = {key: v[b, e] for key, v in self.observations.items()}
+        next_obs = {key: v[b, e] for key, v in self.next_observations.items()}
+        goals = self._sample_goals(b[n_real:], e[n_real:])
+        obs["desired_goal"][n_real:] = goals
+        next_obs["desired_goal"][n_real:] = goals
+        rewards = self.rewards[b, e]
+        rewards[n_real:] = self.env.env_method(
+            "compute_reward", next_obs["achieved_goal"][n_real:], goals,
+            self.infos[b[n_real:], e[n_real:]], indices=[0])[0].astype(np.float32)
+        dones = self.dones[b, e] * (1 - self.timeouts[b, e])
+        obs, next_obs = self._normalize_obs(obs, env), self._normalize_obs(next_obs, env)
+        return DictReplayBufferSamples(
+            observations={key: self.to_torch(v) for key, v in obs.items()},
+            actions=self.to_torch(self.actions[b, e]),
+            next_observations={key: self.to_torch(v) for key, v in next_obs.items()},
+            dones=self.to_torch(dones).reshape(-1, 1),
+            rewards=self.to_torch(self._normalize_reward(rewards.reshape(-1, 1), env)),
+        )
 
-def _canonical(q: th.Tensor) -> th.Tensor:
-    return th.where(q[:, :1] < 0.0, -q, q)
+
+def _conj_product_matrix() -> th.Tensor:
+    """C (16, 4): conj(a) (x) b = (a_j b_k)_{jk} C (the Hamilton product, scalar first, as
+    one matrix product of the 16 pairwise products)."""
+    c = th.zeros(4, 4, 4)
+    # conj(a) (x) b: e0 = a.b; e = a0 b_v - b0 a_v - a_v x b_v
+    for k in range(4):
+        c[k, k, 0] = 1.0
+    for i, (j, k) in enumerate(((2, 3), (3, 1), (1, 2)), start=1):
+        c[0, i, i], c[i, 0, i] = 1.0, -1.0
+        c[j, k, i], c[k, j, i] = -1.0, 1.0
+    return c.reshape(16, 4)
+
+
+def _eta_sign(q: th.Tensor) -> th.Tensor:
+    """(n, 1): -1 where the scalar part of q is negative, else 1."""
+    return th.where(q[:, :1] < 0.0, -1.0, 1.0)
 
 
 class GoalFeaturesExtractor(BaseFeaturesExtractor):
@@ -71,48 +122,41 @@ class GoalFeaturesExtractor(BaseFeaturesExtractor):
                  guidance_max_rate: float = 0.03):
         obs_dim = observation_space["observation"].shape[0]
         super().__init__(observation_space, obs_dim + 32)
-        self.s = dict(position_scale=position_scale, velocity_scale=velocity_scale,
-                      rate_scale=rate_scale, fine_position=fine_position,
-                      fine_velocity=fine_velocity, fine_angle=fine_angle, fine_rate=fine_rate,
-                      clip=clip, k_p=guidance_position_gain, v_max=guidance_max_speed,
-                      k_q=guidance_attitude_gain, w_max=guidance_max_rate)
-
-    @staticmethod
-    def _guidance(v, g, lim, e, en):
-        gain = th.where(g * en > lim, lim / en.clamp_min(1e-12), th.full_like(en, g))
-        return v + gain * e
+        self.clip, self.position_scale = clip, position_scale
+        # per column of the (n, 6) blocks [position | attitude] and [velocity | rate]
+        three = lambda a, b: th.tensor([a] * 3 + [b] * 3, dtype=th.float32)  # noqa: E731
+        buffers = {"conj_product": _conj_product_matrix(),
+                   "gain": three(guidance_position_gain, guidance_attitude_gain),
+                   "limit": three(guidance_max_speed, guidance_max_rate),
+                   "fine_error": three(fine_position, fine_angle),
+                   "rate_scale": three(velocity_scale, rate_scale),
+                   "fine_rate": three(fine_velocity, fine_rate)}
+        for name, value in buffers.items():  # not in the state dict: fixed by the arguments
+            self.register_buffer(name, value, persistent=False)
 
     def forward(self, obs: dict[str, th.Tensor]) -> th.Tensor:
-        s = self.s
+        """The features, in few batched operations (its cost is paid at every forward pass of
+        the actor, the critics and the target critics): the position and attitude errors and
+        the guidance errors each as one (n, 6) block, the quaternion product as a matrix."""
         o, ag, dg = obs["observation"], obs["achieved_goal"], obs["desired_goal"]
-        e = ag[:, :3] - dg[:, :3]
-        d = e.norm(dim=1, keepdim=True)
-        b, a = ag[:, 3:], dg[:, 3:] * th.tensor([1.0, -1.0, -1.0, -1.0], device=ag.device)
-        a0, a1, a2, a3 = a.unbind(1)
-        b0, b1, b2, b3 = b.unbind(1)
-        q_e = th.stack([a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
-                        a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
-                        a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
-                        a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0], dim=1)
-        q_e = _canonical(q_e)
-        q_e = q_e / q_e.norm(dim=1, keepdim=True).clamp_min(1e-12)
+        c = self.clip
+        e, q_d = ag[:, :3] - dg[:, :3], dg[:, 3:]
+        q_e = (q_d[:, :, None] * ag[:, None, 3:]).flatten(1) @ self.conj_product
+        q_e = q_e / (q_e.norm(dim=1, keepdim=True).clamp_min(1e-12) * _eta_sign(q_e))
         sn = q_e[:, 1:].norm(dim=1, keepdim=True)
         theta = 2.0 * th.atan2(sn, q_e[:, :1])
-        phi = q_e[:, 1:] * (theta / sn.clamp_min(1e-12))
-        v, w = o[:, 0:3] * s["velocity_scale"], o[:, 3:6] * s["rate_scale"]
-        gv = self._guidance(v, s["k_p"], s["v_max"], e, d)
-        gw = self._guidance(w, s["k_q"], s["w_max"], phi, theta)
-        c = s["clip"]
+        error = th.cat([e, q_e[:, 1:] * (theta / sn.clamp_min(1e-12))], dim=1)  # e_p, phi
+        size = th.cat([e.norm(dim=1, keepdim=True), theta], dim=1).repeat_interleave(3, dim=1)
+        # v - v_c, w_r - w_c: the guidance command -sat(k e, limit) (the core's gain rule)
+        gain = th.minimum(self.gain, self.limit / size.clamp_min(1e-12))
+        g = o[:, :6] * self.rate_scale + gain * error
         return th.cat([
             o,
-            (e / s["position_scale"]).clamp(-c, c),
+            (e / self.position_scale).clamp(-c, c),
             q_e,
-            th.tanh(e / s["fine_position"]),
-            th.tanh(phi / s["fine_angle"]),
-            (gv / s["velocity_scale"]).clamp(-c, c),
-            (gw / s["rate_scale"]).clamp(-c, c),
-            th.tanh(gv / s["fine_velocity"]),
-            th.tanh(gw / s["fine_rate"]),
-            (dg[:, :3] / s["position_scale"]).clamp(-c, c),
-            _canonical(dg[:, 3:]),
+            th.tanh(error / self.fine_error),
+            (g / self.rate_scale).clamp(-c, c),
+            th.tanh(g / self.fine_rate),
+            (dg[:, :3] / self.position_scale).clamp(-c, c),
+            q_d * _eta_sign(q_d),
         ], dim=1)

@@ -126,3 +126,33 @@ def test_train_py_trains_sac_her_from_the_recipe(tmp_path):
                          "--no-floor", "-o", str(tmp_path / "eval")],
                         cwd=ROOT, capture_output=True, text=True)
     assert ev.returncode == 0, ev.stderr[-3000:]
+
+
+def test_formation_buffer_samples_equal_sb3_her_samples():
+    """FormationHerReplayBuffer.sample (one gather per array) draws the batch of SB3's
+    HerReplayBuffer(copy_info_dict=True) bit for bit: the same transitions, relabelled goals,
+    rewards (the env's compute_reward), dones, in the same order."""
+    venv = make_venv(GOAL, 3, "auto", 0, SHORT)
+    kw = dict(n_envs=3, n_sampled_goal=4, goal_selection_strategy="future")
+    bufs = [FormationHerReplayBuffer(2000, venv.observation_space, venv.action_space, venv, **kw),
+            HerReplayBuffer(2000, venv.observation_space, venv.action_space, venv,
+                            copy_info_dict=True, **kw)]
+    rng = np.random.default_rng(0)
+    obs = venv.reset()
+    for _ in range(130):
+        a = rng.uniform(-1, 1, (3, 6)).astype(np.float32)
+        nobs, r, d, infos = venv.step(a)
+        for buf in bufs:
+            buf.add(obs, nobs, a, r, d, infos)
+        obs = nobs
+    for seed in range(3):
+        got = []
+        for buf in bufs:
+            np.random.seed(seed)  # noqa: NPY002  (both draw from the global generator)
+            got.append(buf.sample(64))
+        mine, sb3 = got
+        for field in ("actions", "dones", "rewards"):
+            assert th.equal(getattr(mine, field), getattr(sb3, field)), field
+        for key in mine.observations:
+            assert th.equal(mine.observations[key], sb3.observations[key]), key
+            assert th.equal(mine.next_observations[key], sb3.next_observations[key]), key
