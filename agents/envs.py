@@ -5,10 +5,10 @@ Three kinds (``--vec-env``):
 * ``dummy``: SB3's ``DummyVecEnv`` over ``gym.make(env_id)`` copies (any Gymnasium env);
 * ``subproc``: SB3's ``SubprocVecEnv``, one process per env (only worth it for slow envs; on a
   one- or two-core machine it is slower than ``dummy``);
-* ``batched``: ``formation_env.envs.sb3.FormationSB3VecEnv``, the SB3 VecEnv over the batched
-  physics core (one numba call steps all envs); Formation envs only;
-* ``auto`` (the default): ``batched`` for Formation env ids, ``dummy`` otherwise (and for
-  ``FormationGoal6DOF-v0``, whose HER buffer calls ``compute_reward`` through ``env_method``).
+* ``batched``: ``formation_env.envs.sb3.FormationSB3VecEnv`` (``FormationGoalSB3VecEnv`` for
+  ``FormationGoal6DOF-v0``: its ``env_method("compute_reward", ...)`` is what HER calls), the
+  SB3 VecEnv over the batched physics core (one numba call steps all envs); Formation envs only;
+* ``auto`` (the default): ``batched`` for Formation env ids, ``dummy`` otherwise.
 
 Every training env is wrapped in :class:`EpisodeMonitor` (SB3's ``VecMonitor`` writing the
 Monitor CSV with the episode's success and final errors), then optionally ``VecNormalize``.
@@ -56,8 +56,9 @@ def is_formation(env_id: str) -> bool:
     return env_id.split(":")[-1].startswith("Formation")
 
 
-#: The goal-conditioned env (SAC + HER): its SB3 path is ``DummyVecEnv`` over ``gym.make``
-#: copies, whose ``env_method("compute_reward", ...)`` ``HerReplayBuffer`` calls.
+#: The goal-conditioned env (SAC + HER): ``HerReplayBuffer`` calls its
+#: ``env_method("compute_reward", ...)`` (the batched ``FormationGoalSB3VecEnv`` and
+#: ``DummyVecEnv`` over ``gym.make`` copies both answer it).
 GOAL_ENV_ID = "FormationGoal6DOF-v0"
 
 
@@ -70,13 +71,9 @@ def resolve_vec_env(vec_env: str, env_id: str) -> str:
     if vec_env not in VEC_ENVS:
         raise ValueError(f"--vec-env must be one of {VEC_ENVS}, got {vec_env!r}")
     if vec_env == "auto":
-        return ("batched" if is_formation(env_id) and not is_goal(env_id)
-                and batched_available() else "dummy")
+        return "batched" if is_formation(env_id) and batched_available() else "dummy"
     if vec_env == "batched" and not is_formation(env_id):
         raise ValueError(f"--vec-env batched needs a Formation env, got {env_id!r}")
-    if vec_env == "batched" and is_goal(env_id):
-        raise ValueError(f"--vec-env batched has no goal-conditioned form; {env_id} trains on "
-                         "dummy (HER calls compute_reward through DummyVecEnv.env_method)")
     return vec_env
 
 
@@ -177,9 +174,10 @@ def make_raw_venv(
     env_kwargs = time_limit_in_task(env_id, env_kwargs or {})
     kind = resolve_vec_env(vec_env, env_id)
     if kind == "batched":
-        from formation_env.envs.sb3 import FormationSB3VecEnv
+        from formation_env.envs.sb3 import FormationGoalSB3VecEnv, FormationSB3VecEnv
 
-        venv = FormationSB3VecEnv(n_envs, seed=seed, **env_kwargs)
+        cls = FormationGoalSB3VecEnv if is_goal(env_id) else FormationSB3VecEnv
+        venv = cls(n_envs, seed=seed, **env_kwargs)
     else:
         thunks = [_make_thunk(env_id, env_kwargs, worker=kind == "subproc") for _ in range(n_envs)]
         venv = SubprocVecEnv(thunks) if kind == "subproc" else DummyVecEnv(thunks)

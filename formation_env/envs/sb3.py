@@ -29,7 +29,9 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from formation_env import core
 from formation_env.config import make_config
+from formation_env.dynamics import layout as L
 from formation_env.envs.batch import make_batch
+from formation_env.envs.goal import GoalSpec, goal_config
 from formation_env.envs.spec import TASK_LIMIT, AdapterSpec, Plant
 
 _MINIMAL_KEYS = ("is_success", "termination", "position_error", "attitude_error", "delta_v")
@@ -91,8 +93,8 @@ class FormationSB3VecEnv(VecEnv):
         self._reset_seeds()
         self._reset_options()
         self._returns = [0.0] * self.num_envs
-        self.reset_infos = self._infos(res)
-        return res.observation.copy()
+        self.reset_infos = self._reset_infos(res)
+        return self._observe(res)
 
     def seed(self, seed: int | None = None):
         """Seeds of the next ``reset()`` (env i gets seed + i), as in SB3; ``seed`` must be an
@@ -104,29 +106,47 @@ class FormationSB3VecEnv(VecEnv):
 
     def step_wait(self):
         b = self._batch
+        before = self._before_step()
         res, trunc = b.step(self._actions)
         term = res.terminated
         done = term | trunc
         rewards = res.reward.astype(np.float32)
-        infos = self._infos(res, ("TimeLimit.truncated", (trunc & ~term).tolist()))
+        infos = self._step_infos(res, before, ("TimeLimit.truncated", (trunc & ~term).tolist()))
         self._returns = [g + r for g, r in zip(self._returns, res.reward.tolist())]
-        # a copy: the batch's buffers are overwritten by the next step, and SB3's algorithms
-        # keep the previous observations (DummyVecEnv returns a copy too)
-        obs = res.observation.copy()
+        # fresh arrays: the batch's buffers are overwritten by the next step, and SB3's
+        # algorithms keep the previous observations (DummyVecEnv returns a copy too)
+        obs = self._observe(res)
         if done.any():
             idx = np.flatnonzero(done)
             lengths = b.steps[idx].tolist()
             sub = b.reset_rows(idx)
             now = round(time.time() - self._t_start, 6)
-            reset_infos = self._infos(sub)
+            reset_infos = self._reset_infos(sub)
+            reset_obs = self._observe(sub)
             for k, i in enumerate(idx):
-                infos[i]["terminal_observation"] = res.observation[i].copy()
+                infos[i]["terminal_observation"] = _row(obs, i)
                 infos[i]["episode"] = {"r": round(self._returns[i], 6), "l": lengths[k],
                                        "t": now}
                 self._returns[i] = 0.0
-                obs[i] = sub.observation[k]
+                _put_row(obs, i, reset_obs, k)
                 self.reset_infos[i] = reset_infos[k]
         return obs, rewards, done, infos
+
+    # --- what a subclass changes (FormationGoalSB3VecEnv) ------------------------------------
+    def _observe(self, res: core.Step):
+        """Fresh observations of the rows of ``res``."""
+        return res.observation.copy()
+
+    def _before_step(self):
+        """What :meth:`_step_infos` needs of the state before the step."""
+        return None
+
+    def _step_infos(self, res: core.Step, before, extra) -> list[dict[str, Any]]:
+        """The step's infos (``extra``: as for :meth:`_infos`)."""
+        return self._infos(res, extra)
+
+    def _reset_infos(self, res: core.Step) -> list[dict[str, Any]]:
+        return self._infos(res)
 
     @property
     def plant(self) -> Plant:
@@ -167,3 +187,77 @@ class FormationSB3VecEnv(VecEnv):
 
     def get_images(self):
         return [None for _ in range(self.num_envs)]
+
+
+def _row(obs, i: int):
+    """A copy of row i of an observation batch (an array or a dict of arrays)."""
+    if isinstance(obs, dict):
+        return {k: v[i].copy() for k, v in obs.items()}
+    return obs[i].copy()
+
+
+def _put_row(obs, i: int, rows, k: int) -> None:
+    """Row i of the batch ``obs`` := row k of ``rows`` (arrays, or dicts of arrays)."""
+    if isinstance(obs, dict):
+        for key, v in obs.items():
+            v[i] = rows[key][k]
+    else:
+        obs[i] = rows[k]
+
+
+class FormationGoalSB3VecEnv(FormationSB3VecEnv):
+    """``num_envs`` FormationGoal6DOF-v0 envs as one SB3 ``VecEnv`` over the batched core: what
+    ``DummyVecEnv([lambda: gym.make("FormationGoal6DOF-v0", ...)] * n)`` gives (the ``Dict``
+    observations, ``info["reward_inputs"]`` in every step's and reset's info, the terminal
+    observation a dict), bit for bit, with every env in one kernel call; see
+    :class:`~formation_env.envs.goal.FormationGoal6DOFEnv` for the env and
+    :class:`FormationSB3VecEnv` for the arguments and the SB3 conventions.
+
+    ``env_method("compute_reward", achieved_goal, desired_goal, info)`` (and
+    ``compute_terminated`` / ``compute_truncated``) -- what SB3's ``HerReplayBuffer`` calls --
+    returns one result per index, the env's own (the envs share one configuration); other
+    methods are refused as in :class:`FormationSB3VecEnv`.
+    """
+
+    GOAL_METHODS = ("compute_reward", "compute_terminated", "compute_truncated")
+
+    def __init__(self, num_envs: int, seed: int | None = None,
+                 max_episode_steps: int | str | None = TASK_LIMIT, full_info: bool = True,
+                 **env_kwargs):
+        scenario = env_kwargs.pop("scenario", "default")
+        render_mode = env_kwargs.pop("render_mode", None)
+        super().__init__(num_envs, seed, max_episode_steps, full_info, render_mode=render_mode,
+                         scenario=goal_config(scenario, **env_kwargs))
+        self.goal_spec = GoalSpec(self.adapter_spec)
+        self.observation_space = self.goal_spec.observation_space
+
+    def _observe(self, res: core.Step):
+        return self.goal_spec.observation(res.observation, res.state.x, res.state.target)
+
+    def _before_step(self):
+        b = self._batch
+        if b.state is None:
+            return None
+        return b.state.x[:, L.P].copy(), b.steps.copy()
+
+    def _step_infos(self, res: core.Step, before, extra) -> list[dict[str, Any]]:
+        infos = self._infos(res, extra)
+        p_before, t0 = before
+        action = core.check_action(self._actions, self.num_envs)
+        nonfinite = np.array(["nonfinite" in (info["termination"] or "") for info in infos])
+        inputs = GoalSpec.reward_inputs(res.state.x, p_before, action, t0, nonfinite)
+        for info, row in zip(infos, inputs):
+            info["reward_inputs"] = row
+        return infos
+
+    def _reset_infos(self, res: core.Step) -> list[dict[str, Any]]:
+        infos = self._infos(res)
+        for info, row in zip(infos, GoalSpec.reset_inputs(res.state.x)):
+            info["reward_inputs"] = row
+        return infos
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs):
+        if method_name in self.GOAL_METHODS:
+            method = getattr(self.goal_spec, method_name)
+            return [method(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
+        return super().env_method(method_name, *method_args, indices=indices, **method_kwargs)

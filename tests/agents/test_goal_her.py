@@ -35,19 +35,20 @@ def _sac(venv, buffer_class, **buffer_kwargs):
 
 @pytest.mark.parametrize("buffer_class, kwargs", [(FormationHerReplayBuffer, {}),
                                                   (HerReplayBuffer, {"copy_info_dict": True})])
-def test_her_smoke_and_relabelled_rewards(buffer_class, kwargs):
-    venv = make_venv(GOAL, 2, "auto", 0, SHORT)
+@pytest.mark.parametrize("vec_env", ["batched", "dummy"])
+def test_her_smoke_and_relabelled_rewards(buffer_class, kwargs, vec_env):
+    venv = make_venv(GOAL, 2, vec_env, 0, SHORT)
     model = _sac(venv, buffer_class, **kwargs)
     model.learn(300)
     buf = model.replay_buffer
     assert buf.pos == 150 and model.num_timesteps == 300
     # the virtual samples' rewards are compute_reward on the stored reward inputs
-    env0 = venv.envs[0].unwrapped
     idx = np.arange(0, 140)
     stored = buf.infos[idx, np.zeros_like(idx)]
     ag = buf.next_observations["achieved_goal"][idx, 0]
     dg = buf.observations["desired_goal"][idx, 0]
-    got = env0.compute_reward(ag, dg, stored).astype(np.float32)  # SB3 stores float32
+    (got,) = venv.env_method("compute_reward", ag, dg, stored, indices=[0])  # what HER calls
+    got = got.astype(np.float32)  # SB3 stores float32
     assert np.array_equal(got, buf.rewards[idx, 0])
 
 
@@ -88,9 +89,8 @@ def test_recipe_and_named_classes():
     assert hp["learning_starts"] > hp["n_envs"] * 2000  # HER samples after one episode
     with pytest.raises(ValueError, match="replay_buffer_class must be one of"):
         named_class("replay_buffer_class", "NoSuchBuffer")
-    assert resolve_vec_env("auto", GOAL) == "dummy"
-    with pytest.raises(ValueError, match="no goal-conditioned form"):
-        resolve_vec_env("batched", GOAL)
+    assert resolve_vec_env("auto", GOAL) == "batched"  # FormationGoalSB3VecEnv
+    assert resolve_vec_env("dummy", GOAL) == "dummy"
 
 
 def test_pd_flies_to_the_episode_goal():
@@ -156,3 +156,15 @@ def test_formation_buffer_samples_equal_sb3_her_samples():
         for key in mine.observations:
             assert th.equal(mine.observations[key], sb3.observations[key]), key
             assert th.equal(mine.next_observations[key], sb3.next_observations[key]), key
+
+
+def test_sac_her_trains_the_same_on_the_batched_and_the_dummy_vec_env():
+    """Same seed, same training bit for bit, whichever VecEnv (the batched one's rows are the
+    single envs'; HER's relabelled rewards come from either env_method)."""
+    params = []
+    for vec_env in ("batched", "dummy", "batched"):
+        model = _sac(make_venv(GOAL, 2, vec_env, 0, SHORT), FormationHerReplayBuffer)
+        model.learn(300)
+        params.append([p.detach().clone() for p in model.policy.parameters()])
+    for other in params[1:]:
+        assert all(th.equal(a, b) for a, b in zip(params[0], other))

@@ -256,3 +256,79 @@ def test_registration_in_a_fresh_interpreter():
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["formation_env.envs.goal:FormationGoal6DOFEnv",
                                   "formation_env.envs.goal:FormationGoal6DOFVectorEnv"]
+
+
+def _goal_sb3_pair(n, seed, **kwargs):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from formation_env.envs.sb3 import FormationGoalSB3VecEnv
+
+    ours = FormationGoalSB3VecEnv(n, seed=seed, **kwargs)
+    ref = DummyVecEnv([lambda: gym.make(GOAL, **kwargs)] * n)
+    ref.seed(seed)
+    return ours, ref
+
+
+def _dicts(x):
+    """x with every mapping a plain dict (DummyVecEnv's observations are OrderedDicts)."""
+    if isinstance(x, dict):
+        return {k: _dicts(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return type(x)(_dicts(v) for v in x)
+    return x
+
+
+def _no_episode(infos):
+    """The infos without ``episode`` (the batched VecEnv adds Monitor's; DummyVecEnv has none)."""
+    return [{k: v for k, v in info.items() if k != "episode"} for info in infos]
+
+
+@pytest.mark.parametrize("full_info", [True, False])
+def test_sb3_goal_vecenv_equals_dummy_vec_env_of_single_envs(full_info):
+    """FormationGoalSB3VecEnv: row i equals DummyVecEnv's env i bit for bit -- the Dict
+    observations, rewards, dones, the reward inputs and every other info key, the terminal
+    observations (dicts), the reset infos -- over time limits and terminations."""
+    from gymnasium.utils.env_checker import data_equivalence
+
+    n = 4
+    kwargs = {"task": {"max_episode_steps": 40}, "actuators": {"action_exponent": 3.0}}
+    ours, ref = _goal_sb3_pair(n, 5, **kwargs)
+    if not full_info:
+        ours.full_info = False
+    same = lambda a, b: data_equivalence(_dicts(a), _dicts(b), exact=True)  # noqa: E731
+    assert same(ours.reset(), ref.reset())
+    keys = None if full_info else ("reward_inputs", "TimeLimit.truncated", "terminal_observation",
+                                   "is_success", "termination", "position_error",
+                                   "attitude_error", "delta_v")
+    pick = lambda infos: [{k: v for k, v in i.items() if keys is None or k in keys}  # noqa: E731
+                          for i in _no_episode(infos)]
+    assert same(pick(ours.reset_infos), pick(ref.reset_infos))
+    actions = mixed_actions(np.random.default_rng(1), n, 130)
+    ends = terminations = 0
+    for t in range(130):
+        o1, r1, d1, i1 = ours.step(actions[t])
+        o2, r2, d2, i2 = ref.step(actions[t])
+        assert same((o1, r1, d1), (o2, r2, d2)), t
+        assert same(pick(i1), pick(i2)), t
+        assert same(pick(ours.reset_infos), pick(ref.reset_infos)), t
+        ends += int(d1.sum())
+        terminations += sum(bool(d and not i["TimeLimit.truncated"]) for d, i in zip(d1, i1))
+    assert ends >= 9 and terminations >= 1  # time limits and env 1's tumbling
+
+
+def test_sb3_goal_vecenv_compute_reward_is_the_step_reward():
+    """``env_method("compute_reward", ...)`` (what HER calls) gives the env's reward; other
+    methods are refused."""
+    ours, _ = _goal_sb3_pair(3, 0, task={"max_episode_steps": 20})
+    ours.reset()
+    actions = mixed_actions(np.random.default_rng(0), 3, 25)
+    for t in range(25):
+        obs, rewards, dones, infos = ours.step(actions[t])
+        (got,) = ours.env_method("compute_reward", obs["achieved_goal"], obs["desired_goal"],
+                                 infos, indices=[0])
+        keep = ~dones  # an ended row's obs is the next episode's start
+        assert np.array_equal(got.astype(np.float32)[keep], rewards[keep])
+    assert len(ours.env_method("compute_truncated", obs["achieved_goal"], obs["desired_goal"],
+                               infos)) == 3
+    with pytest.raises(NotImplementedError, match="per-env objects"):
+        ours.env_method("render")
