@@ -51,9 +51,9 @@ class FormationHerReplayBuffer(HerReplayBuffer):
     def sample(self, batch_size: int, env=None) -> DictReplayBufferSamples:
         """``HerReplayBuffer.sample``, the same batch bit for bit (the same random draws, in
         the same order; real transitions first, then the relabelled ones), in one pass: each
-        stored array is gathered once for the whole batch (SB3 gathers the real and the
-        virtual part apart, then concatenates the tensors), and the reward inputs are not
-        deep-copied (``compute_reward`` only reads them)."""
+        stored array is gathered once for the whole batch, with one flat index (SB3 gathers
+        the real and the virtual part apart with two indices, then concatenates the tensors),
+        and the reward inputs are not deep-copied (``compute_reward`` only reads them)."""
         assert self.env is not None, "call set_env() first: the relabelled rewards need the env"
         is_valid = self.ep_length > 0
         if not np.any(is_valid):
@@ -61,28 +61,36 @@ class FormationHerReplayBuffer(HerReplayBuffer):
                                "learning_starts above the episode length times n_envs")
         # the global generator, as SB3 (seeded by the model's seed)
         sampled = np.random.choice(np.flatnonzero(is_valid), size=batch_size, replace=True)  # noqa: NPY002
-        b, e = np.unravel_index(sampled, is_valid.shape)
         n_virtual = int(self.her_ratio * batch_size)
         n_real = batch_size - n_virtual
-        b, e = np.r_[b[n_virtual:], b[:n_virtual]], np.r_[e[n_virtual:], e[:n_virtual]]
-        obs = {key: v[b, e] for key, v in self.observations.items()}
-        next_obs = {key: v[b, e] for key, v in self.next_observations.items()}
-        goals = self._sample_goals(b[n_real:], e[n_real:])
+        # flat indices (row * n_envs + env) into the arrays seen as (buffer_size * n_envs, ...):
+        # one single-axis gather each, real transitions first
+        flat = np.r_[sampled[n_virtual:], sampled[:n_virtual]]
+        obs = {key: _rows(v, flat) for key, v in self.observations.items()}
+        next_obs = {key: _rows(v, flat) for key, v in self.next_observations.items()}
+        goals = self._sample_goals(*np.divmod(flat[n_real:], self.n_envs))
         obs["desired_goal"][n_real:] = goals
         next_obs["desired_goal"][n_real:] = goals
-        rewards = self.rewards[b, e]
+        rewards = _rows(self.rewards, flat)
         rewards[n_real:] = self.env.env_method(
             "compute_reward", next_obs["achieved_goal"][n_real:], goals,
-            self.infos[b[n_real:], e[n_real:]], indices=[0])[0].astype(np.float32)
-        dones = self.dones[b, e] * (1 - self.timeouts[b, e])
+            {"reward_inputs": _rows(self.infos.data, flat[n_real:])}, indices=[0],
+        )[0].astype(np.float32)
+        dones = _rows(self.dones, flat) * (1 - _rows(self.timeouts, flat))
         obs, next_obs = self._normalize_obs(obs, env), self._normalize_obs(next_obs, env)
+        fresh = lambda v: self.to_torch(v, copy=False)  # noqa: E731  (gathered: fresh arrays)
         return DictReplayBufferSamples(
-            observations={key: self.to_torch(v) for key, v in obs.items()},
-            actions=self.to_torch(self.actions[b, e]),
-            next_observations={key: self.to_torch(v) for key, v in next_obs.items()},
-            dones=self.to_torch(dones).reshape(-1, 1),
-            rewards=self.to_torch(self._normalize_reward(rewards.reshape(-1, 1), env)),
+            observations={key: fresh(v) for key, v in obs.items()},
+            actions=fresh(_rows(self.actions, flat)),
+            next_observations={key: fresh(v) for key, v in next_obs.items()},
+            dones=fresh(dones).reshape(-1, 1),
+            rewards=fresh(self._normalize_reward(rewards.reshape(-1, 1), env)),
         )
+
+
+def _rows(v: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    """Rows ``flat`` of a (buffer_size, n_envs, ...) array seen as (buffer_size * n_envs, ...)."""
+    return v.reshape(-1, *v.shape[2:])[flat]
 
 
 def _conj_product_matrix() -> th.Tensor:
@@ -133,12 +141,33 @@ class GoalFeaturesExtractor(BaseFeaturesExtractor):
                    "fine_rate": three(fine_velocity, fine_rate)}
         for name, value in buffers.items():  # not in the state dict: fixed by the arguments
             self.register_buffer(name, value, persistent=False)
+        self._memo: list[tuple[tuple[th.Tensor, ...], th.Tensor]] = []
 
     def forward(self, obs: dict[str, th.Tensor]) -> th.Tensor:
+        """The features of ``obs``; the same inputs as one of the last two calls (equal
+        values: SB3 converts the float64 goals anew at each call) give that call's features
+        again. An SAC gradient step passes each of its two batches (observations, next
+        observations) to the actor, the critic and the target critic: 5 calls, 3 computed
+        with ``share_features_extractor`` (the actor's and the critic's extractor one module;
+        this one has no parameters), 4 without. Inputs that require a gradient are never
+        served from the memo."""
+        key = (obs["observation"], obs["achieved_goal"], obs["desired_goal"])
+        for inputs, features in self._memo:
+            if all(a.shape == b.shape and th.equal(a, b) for a, b in zip(inputs, key)):
+                return features
+        features = self._features(*key)
+        if not any(t.requires_grad for t in key):  # copies: a caller may reuse its tensors
+            self._memo = [(tuple(t.clone() for t in key), features), *self._memo[:1]]
+        return features
+
+    def _apply(self, fn, *args, **kwargs):
+        self._memo = []  # a device or dtype change
+        return super()._apply(fn, *args, **kwargs)
+
+    def _features(self, o: th.Tensor, ag: th.Tensor, dg: th.Tensor) -> th.Tensor:
         """The features, in few batched operations (its cost is paid at every forward pass of
         the actor, the critics and the target critics): the position and attitude errors and
         the guidance errors each as one (n, 6) block, the quaternion product as a matrix."""
-        o, ag, dg = obs["observation"], obs["achieved_goal"], obs["desired_goal"]
         c = self.clip
         e, q_d = ag[:, :3] - dg[:, :3], dg[:, 3:]
         q_e = (q_d[:, :, None] * ag[:, None, 3:]).flatten(1) @ self.conj_product

@@ -108,3 +108,6 @@ FormationGoal6DOF-v0:
   policy_kwargs:
     net_arch: [64, 64]
     features_extractor_class: GoalFeaturesExtractor
+    share_features_extractor: true  # one extractor module for the actor and the critic (it has
+        # no parameters): its memo serves the critic the actor's features (3 of the 5 calls of
+        # a gradient step computed, not 5)

@@ -25,12 +25,13 @@ GOAL = "FormationGoal6DOF-v0"
 SHORT = {"task": {"max_episode_steps": 50}}
 
 
-def _sac(venv, buffer_class, **buffer_kwargs):
+def _sac(venv, buffer_class, share=False, **buffer_kwargs):
     return SAC("MultiInputPolicy", venv, replay_buffer_class=buffer_class,
                replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future",
                                      **buffer_kwargs},
                learning_starts=120, batch_size=32, buffer_size=5000, seed=0,
-               policy_kwargs={"net_arch": [16], "features_extractor_class": GoalFeaturesExtractor})
+               policy_kwargs={"net_arch": [16], "features_extractor_class": GoalFeaturesExtractor,
+                              "share_features_extractor": share})
 
 
 @pytest.mark.parametrize("buffer_class, kwargs", [(FormationHerReplayBuffer, {}),
@@ -168,3 +169,37 @@ def test_sac_her_trains_the_same_on_the_batched_and_the_dummy_vec_env():
         params.append([p.detach().clone() for p in model.policy.parameters()])
     for other in params[1:]:
         assert all(th.equal(a, b) for a, b in zip(params[0], other))
+
+
+def test_shared_extractor_and_its_memo_change_no_result(monkeypatch):
+    """The recipe's share_features_extractor (one parameter-free extractor for the actor and
+    the critic) and the extractor's memo of its last two inputs give the training of separate
+    extractors computing every call, bit for bit."""
+    runs = []
+    for share, memo in ((False, False), (True, True)):
+        if not memo:
+            monkeypatch.setattr(GoalFeaturesExtractor, "forward",
+                                lambda self, obs: self._features(obs["observation"],
+                                                                 obs["achieved_goal"],
+                                                                 obs["desired_goal"]))
+        else:
+            monkeypatch.undo()
+        model = _sac(make_venv(GOAL, 2, "batched", 0, SHORT), FormationHerReplayBuffer, share)
+        model.learn(300)
+        runs.append([p.detach().clone() for p in model.policy.parameters()])
+    assert all(th.equal(a, b) for a, b in zip(*runs))
+
+
+def test_extractor_memo_serves_equal_inputs_only():
+    env = gym.make(GOAL)
+    ext = GoalFeaturesExtractor(env.observation_space)
+    env.observation_space.seed(0)
+    batch = [env.observation_space.sample() for _ in range(8)]
+    obs = {k: th.as_tensor(np.stack([b[k] for b in batch]), dtype=th.float32) for k in batch[0]}
+    first = ext(obs)
+    assert ext({k: v.clone() for k, v in obs.items()}) is first  # equal values: the memo
+    obs["desired_goal"][0, :3] = 5.0  # the caller changes its tensor in place: computed anew
+    again = ext(obs)
+    assert again is not first and not th.equal(again, first)
+    assert th.equal(again, ext._features(*(obs[k] for k in ("observation", "achieved_goal",
+                                                            "desired_goal"))))
