@@ -6,11 +6,14 @@
   (about 2 kB each) and deep-copies the sampled ones at every gradient step. The relabelled
   rewards are the same (``compute_reward`` takes the batched ``{"reward_inputs": (k, 37)}``).
   SB3's ``HerReplayBuffer`` with ``replay_buffer_kwargs: {copy_info_dict: true}`` works too.
+  Its ``sample`` draws SB3's batch bit for bit with one gather per stored array.
 * :class:`GoalFeaturesExtractor` -- the policy's input: the goal env's goal-free
   ``observation`` beside the features of ``Formation6DOF-v0``'s observation that depend on the
   goal (position error, error quaternion, fine position and attitude, the guidance errors of
   the reward), computed in the network from ``achieved_goal`` and ``desired_goal``, so that
-  they are right for a relabelled goal too; and the desired goal itself (scaled).
+  they are right for a relabelled goal too; and the desired goal itself (scaled). It keeps
+  the features of its last two inputs: SAC's actor, critic and target critic each read the
+  two batches of a gradient step.
 """
 
 from __future__ import annotations

@@ -92,13 +92,14 @@ FormationGoal6DOF-v0:
   n_timesteps: 3000000
   env_kwargs:
     actuators: {action_exponent: 3.0}   # the cubic map, as for Formation6DOF-v0
-  n_envs: 16
+  n_envs: 32                # as Formation6DOF-v0: a gradient step costs ~17 ms (CPU), an env
+                            # step ~0.005 ms (batched): twice the data for ~5 % more time
   normalize: false          # the extractor reads the goals in metres; rewards are O(1) per step
   replay_buffer_class: FormationHerReplayBuffer  # HerReplayBuffer keeping only the reward inputs
   replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}
   learning_rate: 1.0e-3
   buffer_size: 500000       # about 680 bytes a transition (float64 goals, reward inputs)
-  learning_starts: 40000    # HER samples only after one episode has ended: 16 x 2000 steps
+  learning_starts: 70000    # HER samples only after one episode has ended: 32 x 2000 steps
   batch_size: 1024
   tau: 0.01
   gamma: 0.98

@@ -5,7 +5,8 @@
 * :class:`~formation_env.envs.goal.FormationGoal6DOFEnv` and
   :class:`~formation_env.envs.goal.FormationGoal6DOFVectorEnv` --
   ``gym.make("FormationGoal6DOF-v0")``, the goal-conditioned variant, and its vector env;
-* :class:`~formation_env.envs.sb3.FormationSB3VecEnv` -- an SB3 ``VecEnv`` (import
+* :class:`~formation_env.envs.sb3.FormationSB3VecEnv` and
+  :class:`~formation_env.envs.sb3.FormationGoalSB3VecEnv` -- SB3 ``VecEnv`` s of both (import
   ``formation_env.envs.sb3``; it imports stable-baselines3).
 """
 

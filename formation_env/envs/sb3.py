@@ -17,6 +17,11 @@ Like SB3's ``Monitor``, every ending env's info carries ``"episode": {"r", "l", 
 length, seconds since construction), so SB3's ``ep_rew_mean`` logging works without a wrapper.
 Wrapping it in ``VecMonitor`` is harmless (it overwrites ``"episode"`` with the same ``r``/``l``)
 and silences ``evaluate_policy``'s "not wrapped with a Monitor" warning.
+
+:class:`FormationGoalSB3VecEnv` is the same for ``FormationGoal6DOF-v0`` (``Dict``
+observations, ``info["reward_inputs"]``, ``env_method("compute_reward", ...)`` for SB3's
+``HerReplayBuffer``): what ``DummyVecEnv([lambda: gym.make("FormationGoal6DOF-v0", ...)] * n)``
+does, bit for bit.
 """
 
 from __future__ import annotations
