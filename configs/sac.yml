@@ -86,6 +86,17 @@ Pendulum-v1:
 # they are right for relabelled goals). No n-step returns (HER's buffer is its own).
 # Measured once (README, Results, "Goal-conditioned"): seed 0, 22 minutes on a busy machine,
 # 0.22 M steps, 0 % on 100 unseen targets -- far short of the default task's budget; untuned.
+# Speed (2-core box, load 4-6 from other runs, seed 0, 130 k steps, A/B alternated): the old
+# recipe (16 DummyVecEnv envs, SB3 sampling, extractor 5x per gradient step) 1126-1185 steps per
+# CPU-second, 650-849 steps/s wall after learning_starts; the batched VecEnv, one-gather HER
+# sampling and the shared extractor's memo 1297-1324 per CPU-s (+12-17 %), 708-985 steps/s;
+# with 32 envs 3422 per CPU-s, 1830 steps/s. A gradient step: ~17 ms CPU (was ~19), of it HER
+# sampling ~2.5 ms (was ~3), the extractor 3 x ~0.45 ms (was 5x). Learning (seed 0, 32 envs,
+# nice, load ~4, 25 min): 2.57 M steps (1711 steps/s), 0 % success in all 51 evaluations (20
+# episodes each, every 50 k steps); the mean evaluation return fell from -7.2 k (50 k steps) to
+# -10..-22 k; the final model on 100 unseen targets (seed 100000): 0 %, 39 % terminated early,
+# median final error 281 m -- it flies away from the goal. Not learning at this budget: the
+# Formation6DOF-v0 recipe needed 8-step returns and reward normalisation, neither here.
 FormationGoal6DOF-v0:
   <<: *default
   policy: MultiInputPolicy
