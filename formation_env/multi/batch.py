@@ -18,6 +18,12 @@ from formation_env.dynamics import layout as L
 from formation_env.envs.spec import TASK_LIMIT, AdapterSpec
 from formation_env.multi import formation as F
 
+#: The velocity guidance errors' columns of the core observation (the target is never
+#: randomised here, so the groups after it sit OBS_TARGET earlier).
+_V_GUIDE = slice(core.O_V_GUIDE.start - core.OBS_TARGET, core.O_V_GUIDE.stop - core.OBS_TARGET)
+_V_GUIDE_FINE = slice(core.O_V_GUIDE_FINE.start - core.OBS_TARGET,
+                      core.O_V_GUIDE_FINE.stop - core.OBS_TARGET)
+
 #: The termination cause of the followers in a collision with each other.
 FOLLOWER_COLLISION = "follower_collision"
 
@@ -129,7 +135,7 @@ class MultiBatch:
         avoid = np.zeros(m * n)
         reward = core_reward + sep
         if c.avoidance_speed > 0.0:
-            avoid, va = self._avoidance(res, x, d)
+            avoid, va = self._avoidance(res, x, d, parts[0])
             reward = reward + avoid
             parts.append(np.clip(va / self.params.coef[core.K.O_VEL], -self.params.coef[
                 core.K.O_CLIP], self.params.coef[core.K.O_CLIP]).astype(np.float32))
@@ -150,10 +156,13 @@ class MultiBatch:
         return MultiStep(res, obs, reward, terminated, truncated, ended, sep, min_sep, avoid,
                          hit, hit.reshape(m, n).any(-1))
 
-    def _avoidance(self, res, x, d):
-        """(the velocity term's change (m n,), v_a (m n, 3)): the single env's velocity term
-        ``-w_vel |v - v_c| / s_vel`` replaced by ``-w_vel |v - v_c - v_a| / s_vel`` on the rows
-        with v_a != 0 (the others keep the core's term bit for bit)."""
+    def _avoidance(self, res, x, d, obs):
+        """(the velocity term's change (m n,), v_a (m n, 3)): on the rows with v_a != 0, the
+        single env's velocity term ``-w_vel |v - v_c| / s_vel`` becomes
+        ``-w_vel |v - v_c - v_a| / s_vel``, and so do the observed guidance errors in ``obs``
+        (coarse and fine, written in place; with ``observation.guidance_features``): the
+        policy observes the error the reward prices. The other rows keep the core's values
+        bit for bit."""
         c, coef = self.coupling, self.params.coef
         va = F.avoidance_velocity(x[..., L.P], d, c.avoidance_radius, c.avoidance_speed)
         va = va.reshape(-1, 3)
@@ -164,6 +173,10 @@ class MultiBatch:
             g = F.guidance_error(st.x[on], st.target[on, :3], coef) - va[on]
             term = -coef[core.K.W_VEL] * np.sqrt((g * g).sum(-1)) / coef[core.K.S_VEL]
             change[on] = term - res.terms[on, core.TERM_NAMES.index("velocity")]
+            if self.spec.config.observation.guidance_features:
+                clip = coef[core.K.O_CLIP]
+                obs[on, _V_GUIDE] = np.clip(g / coef[core.K.O_VEL], -clip, clip)
+                obs[on, _V_GUIDE_FINE] = np.tanh(g / coef[core.K.F_VEL])
         return change, va
 
     def infos(self, out: MultiStep) -> list[dict]:

@@ -124,9 +124,14 @@ def test_agent_indicator_appends_the_one_hot_follower_index():
 
 
 def test_avoidance_field_replaces_the_velocity_term_and_is_observed():
-    plain = FormationMultiVecEnv(1, seed=4, formation="crossing")
-    field = FormationMultiVecEnv(1, seed=4, formation="crossing", avoidance_speed=0.2)
+    guided = {"observation": {"guidance_features": True}}
+    plain = FormationMultiVecEnv(1, seed=4, formation="crossing", **guided)
+    field = FormationMultiVecEnv(1, seed=4, formation="crossing", avoidance_speed=0.2, **guided)
     width = plain.observation_space.shape[0]
+    from formation_env.multi.batch import _V_GUIDE, _V_GUIDE_FINE
+    guide = np.zeros(width, bool)
+    guide[_V_GUIDE] = guide[_V_GUIDE_FINE] = True
+    scale = field.config.observation.velocity_scale
     assert field.observation_space.shape == (width + 3,)
     plain.reset(), field.reset()
     rng = np.random.default_rng(3)
@@ -139,10 +144,15 @@ def test_avoidance_field_replaces_the_velocity_term_and_is_observed():
         of, rf, _, inf = field.step(a)
         if done.any():  # a collision: the terminal penalty is priced from the reward
             break
-        np.testing.assert_array_equal(of[:, :width], op)
+        np.testing.assert_array_equal(of[:, :width][:, ~guide], op[:, ~guide])
         change = np.array([i["reward_avoidance"] for i in inf])
+        va = of[:, width:] * scale
+        # the observed guidance error is the one the reward prices: v - v_c - v_a
+        np.testing.assert_allclose(of[:, _V_GUIDE] * scale, op[:, _V_GUIDE] * scale - va,
+                                   atol=1e-6)
+        off = ~(np.abs(va) > 0).any(1)
+        np.testing.assert_array_equal(of[off, :width][:, guide], op[off][:, guide])
         np.testing.assert_allclose(rf, rp + change, rtol=1e-6, atol=1e-6)  # float32 rewards
-        va = of[:, width:] * field.config.observation.velocity_scale
         assert ((change != 0) == (np.abs(va) > 0).any(1)).all()
         seen_on |= bool((change != 0).any())
     assert seen_on
