@@ -88,18 +88,25 @@ Formation6DOF-v0@fuel:
 # Several followers (formation_env.multi; pip install -e ".[multi]" for the PettingZoo env, not
 # needed here): parameter-shared PPO over one SB3 row per follower, n_envs formations of 3.
 # The crossing reconfiguration, where uncoordinated PD+ collides in every episode. The single
-# env's block with the crossing geometry. Seed 0 stopped solved at 1.5 M steps (222 s) and flew
-# 100 of 100 held-out episodes with no collision; seeds 1 and 2 reached the cap and 74 % / 37 %
-# (docs/multi.md): not yet reliable.
-# Tried since, with train.py's formation-level evaluation (20 formations every 50 k steps),
-# seeds 1 and 2, neither better: a linearly decaying learning rate (lin_3e-4; best evaluations
-# 45 % and 0 % by 1.5 M steps), and gamma 0.99 with separation_weight 5 (50 % then 0 % by 2.1 M
-# steps; 0 %: the followers held ~35 m off their targets, short of the crossing).
+# env's block with the crossing geometry, plus:
+# - a roundabout avoidance field in the reward's guidance (avoidance_speed 0.3 m/s within
+#   avoidance_radius 25 m; the velocity term prices v - v_c - v_a, and that error is observed):
+#   the reward tells each follower how to give way. Of the 13 earlier runs evaluated on the
+#   held-out episodes (PPO and SAC without the field, with an agent indicator, separation
+#   weights 1-5, a weaker field, the field observed apart from the guidance error), 2 had no
+#   collision; the others collided in 4-47 % of the episodes, passing each other at a median
+#   2-7 m (docs/multi.md);
+# - target_kl 0.02: without it the updates of late training grew to approx_kl 0.06 (clip
+#   fraction 0.34) and one seed's evaluations fell from 80 % to 0-40 %.
+# Measured (seeds 0-2, 100 held-out crossing episodes each, benchmarks/multi_pd.py --run): 100 %
+# success and no collision on every seed, stopped solved at 0.8-1.1 M steps (200-244 s).
 FormationMulti6DOF-v0:
   <<: *default
   n_timesteps: 3000000
   env_kwargs:
     formation: crossing
+    avoidance_speed: 0.3
+    avoidance_radius: 25.0
     observation: {guidance_features: true}
     reward: {guidance_max_speed: 0.2}
   n_envs: 8                 # 8 formations x 3 followers = 24 rows
@@ -113,6 +120,7 @@ FormationMulti6DOF-v0:
   clip_range: 0.2
   ent_coef: 0.0
   max_grad_norm: 0.5
+  target_kl: 0.02
   policy_kwargs:
     log_std_init: -0.5
     net_arch: {pi: [64, 64], vf: [64, 64]}

@@ -47,6 +47,8 @@ Formation6DOF-v0:
 # each, 100 held-out crossing episodes, benchmarks/multi_pd.py --run): 48 %, 67 %, 18 % success
 # (every follower, no collision), 8 %, 6 %, 4 % collisions: not reliable (docs/multi.md). The
 # positions converge by ~1.5 M steps; the attitude (1-2 deg at 2 M) is what stays short.
+# The reliable recipe is PPO's (configs/ppo.yml: the reward's avoidance field and target_kl);
+# SAC with the avoidance field has not been run.
 FormationMulti6DOF-v0:
   <<: *default
   n_timesteps: 3000000
