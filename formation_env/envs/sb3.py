@@ -249,7 +249,7 @@ class FormationGoalSB3VecEnv(FormationSB3VecEnv):
         infos = self._infos(res, extra)
         p_before, t0 = before
         action = core.check_action(self._actions, self.num_envs)
-        nonfinite = np.array(["nonfinite" in (info["termination"] or "") for info in infos])
+        nonfinite = (res.reason & core.NONFINITE) != 0  # the bit, not the info's string
         inputs = GoalSpec.reward_inputs(res.state.x, p_before, action, t0, nonfinite)
         for info, row in zip(infos, inputs):
             info["reward_inputs"] = row
