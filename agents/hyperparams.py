@@ -346,4 +346,23 @@ def split(hyperparams: dict[str, Any], n_actions: int | None = None):
         hp["policy_kwargs"] = build_policy_kwargs(hp["policy_kwargs"])
     if "replay_buffer_class" in hp:
         hp["replay_buffer_class"] = named_class("replay_buffer_class", hp["replay_buffer_class"])
+        _n_step_her(hp)
     return settings, hp
+
+
+def _n_step_her(hp: dict) -> None:
+    """``n_steps`` with ``replay_buffer_class: FormationHerReplayBuffer``: SB3 ignores the
+    algorithm's ``n_steps`` beside a custom buffer class (and has no n-step Dict buffer), so
+    it goes into the buffer's kwargs with the algorithm's ``gamma`` (the buffer discounts the
+    n rewards; a ``gamma`` given there must be the algorithm's)."""
+    from agents.goal import FormationHerReplayBuffer
+
+    if hp["replay_buffer_class"] is not FormationHerReplayBuffer or hp.get("n_steps", 1) == 1:
+        return
+    kwargs = dict(hp.get("replay_buffer_kwargs") or {})
+    n_steps, gamma = hp.pop("n_steps"), hp.get("gamma", 0.99)
+    for key, value in (("n_steps", n_steps), ("gamma", gamma)):
+        if key in kwargs and kwargs[key] != value:
+            raise ValueError(f"replay_buffer_kwargs.{key} = {kwargs[key]!r} differs from the "
+                             f"{key} = {value!r} of the recipe; give it once (n_steps, gamma)")
+    hp["replay_buffer_kwargs"] = {**kwargs, "n_steps": n_steps, "gamma": gamma}

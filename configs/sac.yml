@@ -102,14 +102,16 @@ Pendulum-v1:
 FormationGoal6DOF-v0:
   <<: *default
   policy: MultiInputPolicy
-  n_timesteps: 3000000
+  n_timesteps: 6000000
   env_kwargs:
     actuators: {action_exponent: 3.0}   # the cubic map, as for Formation6DOF-v0
+    reward: {guidance_max_speed: 0.2}   # as Formation6DOF-v0 (the extractor's kwargs below too)
   n_envs: 32                # as Formation6DOF-v0: a gradient step costs ~17 ms (CPU), an env
                             # step ~0.005 ms (batched): twice the data for ~5 % more time
-  normalize: false          # the extractor reads the goals in metres; rewards are O(1) per step
+  normalize: {norm_obs: false, norm_reward: true}  # the extractor reads the goals in metres
   replay_buffer_class: FormationHerReplayBuffer  # HerReplayBuffer keeping only the reward inputs
   replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}
+  n_steps: 8                # 8-step returns under the sample's goal (FormationHerReplayBuffer)
   learning_rate: 1.0e-3
   buffer_size: 500000       # about 680 bytes a transition (float64 goals, reward inputs)
   learning_starts: 70000    # HER samples only after one episode has ended: 32 x 2000 steps
@@ -122,6 +124,7 @@ FormationGoal6DOF-v0:
   policy_kwargs:
     net_arch: [64, 64]
     features_extractor_class: GoalFeaturesExtractor
+    features_extractor_kwargs: {guidance_max_speed: 0.2}  # the env's reward.guidance_max_speed
     share_features_extractor: true  # one extractor module for the actor and the critic (it has
         # no parameters): its memo serves the critic the actor's features (3 of the 5 calls of
         # a gradient step computed, not 5)

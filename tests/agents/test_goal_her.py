@@ -203,3 +203,77 @@ def test_extractor_memo_serves_equal_inputs_only():
     assert again is not first and not th.equal(again, first)
     assert th.equal(again, ext._features(*(obs[k] for k in ("observation", "achieved_goal",
                                                             "desired_goal"))))
+
+
+@pytest.mark.parametrize("terminate", [False, True])
+def test_n_step_returns_are_the_discounted_rewards_under_the_samples_goal(terminate):
+    """FormationHerReplayBuffer(n_steps=5): each sampled return is the discounted sum of the
+    next m = min(5, steps left in the episode) rewards -- the stored ones for a real sample,
+    compute_reward of each step's achieved pose and the sample's goal for a relabelled one --
+    the next observation is that of the m-th step, the discount gamma^m, and done the m-th
+    step's termination (not a time limit). Transitions are identified by their (unique)
+    random actions; the expected values are computed one step at a time."""
+    n, gamma = 5, 0.9
+    task = {"max_episode_steps": 23}
+    if terminate:  # a low tumbling limit: the random torques end episodes early
+        task["max_rate"] = 0.1
+    venv = make_venv(GOAL, 2, "auto", 0, {"task": task})
+    buf = FormationHerReplayBuffer(1000, venv.observation_space, venv.action_space, venv,
+                                   n_envs=2, n_sampled_goal=2, n_steps=n, gamma=gamma)
+    rng = np.random.default_rng(1)
+    obs = venv.reset()
+    for _ in range(80):
+        a = rng.uniform(-1, 1, (2, 6)).astype(np.float32)
+        obs_after, r, d, infos = venv.step(a)
+        nobs = {k: v.copy() for k, v in obs_after.items()}
+        for j in np.flatnonzero(d):  # what SB3 stores: the episode's last observation
+            for k, v in infos[j]["terminal_observation"].items():
+                nobs[k][j] = v
+        buf.add(obs, nobs, a, r, d, infos)
+        obs = obs_after
+    np.random.seed(0)  # noqa: NPY002
+    batch = buf.sample(200)
+    actions = buf.actions[:buf.pos]
+    n_real = 200 - int(buf.her_ratio * 200)
+    seen_done = seen_short = 0
+    for i in range(200):
+        rows, envs = np.nonzero(np.all(actions == batch.actions[i].numpy(), axis=-1))
+        (row,), (e,) = rows, envs
+        end = buf.ep_start[row, e] + buf.ep_length[row, e]  # no wrap: the buffer is not full
+        m = min(n, end - row)
+        goal = batch.observations["desired_goal"][i].numpy()
+        steps = range(row, row + m)
+        if i < n_real:
+            np.testing.assert_array_equal(goal, buf.observations["desired_goal"][row, e])
+            r = [buf.rewards[k, e] for k in steps]
+        else:
+            r = [np.float32(venv.env_method(
+                "compute_reward", buf.next_observations["achieved_goal"][k, e], goal,
+                buf.infos[k, e], indices=[0])[0]) for k in steps]
+        want = sum(gamma ** j * float(rj) for j, rj in enumerate(r))
+        assert batch.rewards[i, 0].item() == pytest.approx(want, rel=1e-5, abs=1e-5)
+        assert batch.discounts[i, 0].item() == pytest.approx(gamma ** m, rel=1e-6)
+        last = row + m - 1
+        np.testing.assert_array_equal(batch.next_observations["achieved_goal"][i].numpy(),
+                                      buf.next_observations["achieved_goal"][last, e])
+        np.testing.assert_array_equal(batch.next_observations["desired_goal"][i].numpy(), goal)
+        done = buf.dones[last, e] * (1 - buf.timeouts[last, e])
+        assert batch.dones[i, 0].item() == done
+        seen_done += int(done)
+        seen_short += int(m < n)
+    assert seen_short > 0 and (seen_done > 0) == terminate
+
+
+def test_n_steps_go_into_the_her_buffer_with_the_recipes_gamma():
+    hp = {"replay_buffer_class": "FormationHerReplayBuffer", "n_steps": 8, "gamma": 0.97,
+          "replay_buffer_kwargs": {"n_sampled_goal": 4}}
+    _, kwargs = split(hp, 6)
+    assert "n_steps" not in kwargs
+    assert kwargs["replay_buffer_kwargs"] == {"n_sampled_goal": 4, "n_steps": 8, "gamma": 0.97}
+    with pytest.raises(ValueError, match=r"replay_buffer_kwargs\.gamma = 0\.99 differs"):
+        split({**hp, "replay_buffer_kwargs": {"gamma": 0.99}}, 6)
+    venv = make_venv(GOAL, 1, "auto", 0, SHORT)
+    for bad in (0, 2.5, True):
+        with pytest.raises(ValueError, match="n_steps must be an integer >= 1"):
+            FormationHerReplayBuffer(100, venv.observation_space, venv.action_space, venv,
+                                     n_steps=bad)
