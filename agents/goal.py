@@ -6,7 +6,11 @@
   (about 2 kB each) and deep-copies the sampled ones at every gradient step. The relabelled
   rewards are the same (``compute_reward`` takes the batched ``{"reward_inputs": (k, 37)}``).
   SB3's ``HerReplayBuffer`` with ``replay_buffer_kwargs: {copy_info_dict: true}`` works too.
-  Its ``sample`` draws SB3's batch bit for bit with one gather per stored array.
+  Its ``sample`` draws SB3's batch bit for bit with one gather per stored array. With
+  ``n_steps > 1`` (SB3 has no n-step Dict or HER buffer) it returns n-step returns, as SB3's
+  ``NStepReplayBuffer`` does for flat observations: each relabelled transition's n rewards are
+  ``compute_reward`` under its one relabelled goal, and ``discounts`` carries gamma^m for the
+  bootstrap. The recipe's ``n_steps: 8`` goes there (``agents.hyperparams.split``).
 * :class:`GoalFeaturesExtractor` -- the policy's input: the goal env's goal-free
   ``observation`` beside the features of ``Formation6DOF-v0``'s observation that depend on the
   goal (position error, error quaternion, fine position and attitude, the guidance errors of

@@ -30,7 +30,9 @@ Python code are written as data here:
   (:data:`NAMED_CLASSES`: ``HerReplayBuffer``, ``FormationHerReplayBuffer``,
   ``GoalFeaturesExtractor``), e.g. SAC + HER on ``FormationGoal6DOF-v0``;
 * ``residual`` (also an extension): ``{controller: pd, scale: 0.2}`` makes the action a
-  correction to a model-based controller's command (:mod:`agents.residual`).
+  correction to a model-based controller's command (:mod:`agents.residual`);
+* ``eval_episodes`` (also an extension): episodes per training evaluation, which the stopping
+  rule reads, where ``--eval-episodes`` is not given (default 20).
 
 A block keyed ``<env id>@<scenario>`` (an extension too; the zoo ignores it) is the recipe of
 that named scenario: ``train.py --env-kwargs scenario:fuel`` takes the
@@ -50,7 +52,7 @@ import yaml
 
 #: Keys of the zoo's schema that are not constructor arguments of the algorithm.
 ZOO_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "noise_type", "noise_std",
-            "env_kwargs", "residual")
+            "env_kwargs", "residual", "eval_episodes")
 
 #: Keys the zoo knows that this trainer does not implement (a clear error instead of silence).
 UNSUPPORTED_ZOO_KEYS = ("frame_stack", "env_wrapper", "vec_env_wrapper", "callback")
@@ -330,6 +332,7 @@ def split(hyperparams: dict[str, Any], n_actions: int | None = None):
         raise ValueError(f"normalize must be true, false or a mapping, got {norm!r}")
     hp.pop("env_kwargs", None)  # the env's, applied where the env is made (train.prepare)
     hp.pop("residual", None)  # likewise (agents.residual)
+    hp.pop("eval_episodes", None)  # train.py's training evaluations (--eval-episodes)
     noise_type, noise_std = hp.pop("noise_type", None), hp.pop("noise_std", None)
     if noise_type is not None:
         if n_actions is None:

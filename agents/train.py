@@ -111,9 +111,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-f", "--log-folder", default="logs", help="root of the run folders")
     p.add_argument("--eval-freq", type=int, default=50_000,
                    help="evaluate every this many env steps, > 0 (-1: never)")
-    p.add_argument("--eval-episodes", type=int, default=20,
-                   help="episodes per evaluation, >= 1 (FormationMulti6DOF-v0: formations, "
-                        "each a success when all its followers are)")
+    p.add_argument("--eval-episodes", type=int, default=-1,
+                   help="episodes per evaluation, >= 1 (-1: the recipe's eval_episodes, else "
+                        "20; FormationMulti6DOF-v0: formations, each a success when all its "
+                        "followers are)")
     p.add_argument("--stop-success", type=float, default=0.95,
                    help="stop once this success rate in [0, 1] was reached in --stop-patience "
                         "consecutive evaluations (0: train for the full -n budget)")
@@ -226,6 +227,9 @@ def _real(lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False, optional=Fals
 
 
 SEED_MAX = 2**31 - 1
+#: Episodes per training evaluation where neither ``--eval-episodes`` nor the recipe's
+#: ``eval_episodes`` says.
+DEFAULT_EVAL_EPISODES = 20
 
 
 class RunError(ValueError):
@@ -240,7 +244,8 @@ CLI_RANGES = (
      f"an integer in [0, {SEED_MAX}], or -1 (random)"),
     ("eval_freq", "--eval-freq", _int_in(1, minus_one=True), "a positive integer, or -1 (never)"),
     ("save_freq", "--save-freq", _int_in(1, minus_one=True), "a positive integer, or -1 (never)"),
-    ("eval_episodes", "--eval-episodes", _int_in(1), "an integer >= 1"),
+    ("eval_episodes", "--eval-episodes", _int_in(1, minus_one=True),
+     "an integer >= 1, or -1 (the recipe's)"),
     ("summary_episodes", "--summary-episodes", _int_in(0), "an integer >= 0"),
     ("stop_success", "--stop-success", _real(0.0, 1.0), "a number in [0, 1] (0: never stop early)"),
     ("stop_patience", "--stop-patience", _int_in(1), "an integer >= 1"),
@@ -295,6 +300,7 @@ _COUNT = (_int_in(1), "an integer >= 1")
 HP_RANGES: dict[str, tuple[Any, str]] = {
     "n_timesteps": (_real(1.0), "a number of steps >= 1"),
     "n_envs": _COUNT,
+    "eval_episodes": _COUNT,
     "batch_size": _COUNT,
     "buffer_size": _COUNT,
     "n_steps": _COUNT,
@@ -570,6 +576,8 @@ def prepare(args: argparse.Namespace, sampled: dict[str, Any] | None = None) -> 
     args.vec_env = resolve_vec_env(args.vec_env, args.env)
     args.n_timesteps = int(float(hp.get("n_timesteps", 100_000)))
     args.n_envs = int(hp.get("n_envs", 1))
+    if args.eval_episodes < 0:
+        args.eval_episodes = int(hp.get("eval_episodes", DEFAULT_EVAL_EPISODES))
     n_actions = _probe_env(args.env, args.vec_env, args.env_kwargs,
                            "--env-kwargs (over the recipe's env_kwargs)")
     try:
@@ -597,6 +605,8 @@ def _prepare_resume(args: argparse.Namespace) -> dict[str, Any]:
         hp["n_timesteps"] = args.n_timesteps
     run_args = argparse.Namespace(**{**vars(args), **saved})
     run_args.resume = str(run_dir)
+    if run_args.eval_episodes < 0:  # an args.yml written before the field was resolved
+        run_args.eval_episodes = int(hp.get("eval_episodes", DEFAULT_EVAL_EPISODES))
     source = f"{run_dir / 'config.yml'}"
     validate(hp, run_args.algo, ALGOS[run_args.algo], source)
     check_hyperparams(hp, source)

@@ -124,3 +124,30 @@ FormationMulti6DOF-v0:
   policy_kwargs:
     log_std_init: -0.5
     net_arch: {pi: [64, 64], vf: [64, 64]}
+
+# The goal-conditioned env without HER (PPO is on-policy: no relabelling): a target drawn each
+# episode, the default block's update with the goal features computed in the network
+# (agents.goal.GoalFeaturesExtractor, as SAC + HER's recipe in sac.yml) and the returns
+# normalised (not the observation: the extractor reads the goals in metres).
+FormationGoal6DOF-v0:
+  <<: *default
+  policy: MultiInputPolicy
+  n_timesteps: 10000000     # the cap
+  env_kwargs:
+    reward: {guidance_max_speed: 0.2}
+  n_envs: 16
+  normalize: {norm_obs: false, norm_reward: true}
+  n_steps: 256
+  batch_size: 512
+  n_epochs: 10
+  gamma: 0.97
+  gae_lambda: 0.95
+  learning_rate: 3.0e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  max_grad_norm: 0.5
+  policy_kwargs:
+    log_std_init: -0.5
+    net_arch: {pi: [64, 64], vf: [64, 64]}
+    features_extractor_class: GoalFeaturesExtractor
+    features_extractor_kwargs: {guidance_max_speed: 0.2}  # the env's reward.guidance_max_speed

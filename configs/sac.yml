@@ -110,9 +110,10 @@ FormationGoal6DOF-v0:
                             # step ~0.005 ms (batched): twice the data for ~5 % more time
   normalize: {norm_obs: false, norm_reward: true}  # the extractor reads the goals in metres
   replay_buffer_class: FormationHerReplayBuffer  # HerReplayBuffer keeping only the reward inputs
-  replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}
+  replay_buffer_kwargs: {n_sampled_goal: 1, goal_selection_strategy: future}
   n_steps: 8                # 8-step returns under the sample's goal (FormationHerReplayBuffer)
   learning_rate: 1.0e-3
+  eval_episodes: 50         # train.py's evaluations (the stopping rule): 50 targets, not 20
   buffer_size: 500000       # about 680 bytes a transition (float64 goals, reward inputs)
   learning_starts: 70000    # HER samples only after one episode has ended: 32 x 2000 steps
   batch_size: 1024

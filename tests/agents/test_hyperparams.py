@@ -111,3 +111,18 @@ def test_train_takes_the_fuel_recipe_for_the_fuel_scenario():
     assert plan["args"].env_kwargs == {"scenario": "fuel"}  # not the default task's overrides
     assert plan["hp"]["gamma"] == shipped["gamma"] != load_hyperparams("ppo", ENV)["gamma"]
     validate(shipped, "ppo", ALGOS["ppo"], "configs/ppo.yml")
+
+
+@pytest.mark.parametrize(("flags", "want"), [([], 50), (["--eval-episodes", "7"], 7),
+                                             (["-params", "eval_episodes:9"], 9)])
+def test_the_recipes_eval_episodes_unless_the_command_line_says(flags, want):
+    """The goal env's recipe evaluates 50 episodes (random targets), the default one 20 (no
+    eval_episodes); --eval-episodes and -params override."""
+    from agents.train import DEFAULT_EVAL_EPISODES, build_parser, prepare
+
+    argv = ["--algo", "sac", "--seed", "0", "-f", "/nonexistent-not-written"]
+    plan = prepare(build_parser().parse_args([*argv, "--env", "FormationGoal6DOF-v0", *flags]))
+    assert plan["args"].eval_episodes == want
+    assert load_hyperparams("sac", "FormationGoal6DOF-v0")["eval_episodes"] == 50
+    assert prepare(build_parser().parse_args(argv)).get("args").eval_episodes == \
+        DEFAULT_EVAL_EPISODES == 20
