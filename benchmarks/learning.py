@@ -3,10 +3,11 @@
 
 For each algorithm and seed it runs the README's command, ``train.py --algo A --seed S`` with
 the shipped ``configs/<algo>.yml`` (its step cap and the default stopping rule: success >= 95 %
-in two consecutive 20-episode evaluations), one torch thread per run. Then it evaluates the
-run's best model (by evaluated success, then return) and its final model on ``--episodes``
-held-out episodes (env seeds 100000+, disjoint from every seed training or its evaluations
-use), the same episodes as the PD+ and sliding-surface controllers.
+in two consecutive evaluations of 20 episodes, or the recipe's ``eval_episodes``), one torch
+thread per run. Then it evaluates the run's best model (by evaluated success, then return)
+and its final model on ``--episodes`` held-out episodes (env seeds 100000+, disjoint from
+every seed training or its evaluations use), the same episodes as the PD+ and
+sliding-surface controllers.
 
 Printed, and written to ``<log-folder>/results.{csv,md,yml}``: per seed the success rate, the
 medians of the final position and attitude errors, delta-v and its ratio to PD+'s on the same
@@ -203,12 +204,14 @@ def plot_curves(results, path):
     algos = list(dict.fromkeys(r["algo"] for r in results["runs"]))
     fig, axes = plt.subplots(len(algos), 2, figsize=(11, 3.4 * len(algos)), squeeze=False)
     for row, algo in zip(axes, algos):
+        sizes = set()  # episodes per evaluation (the recipe's eval_episodes, else 20)
         for r in (r for r in results["runs"] if r["algo"] == algo):
             npz = Path(r["run_dir"]) / "evaluations.npz"
             data = np.load(npz) if npz.is_file() else {}
             if "successes" not in data:
                 continue
             succ = np.mean(data["successes"], axis=1)
+            sizes.add(data["successes"].shape[1])
             steps = data["timesteps"]
             wall = data["wall_time"] if "wall_time" in data.files else np.full(len(steps), np.nan)
             row[0].plot(wall / 60.0, succ, marker=".", label=f"seed {r['seed']}")
@@ -218,7 +221,9 @@ def plot_curves(results, path):
             ax.set_xlabel(xlabel)
             ax.set_ylabel("evaluation success rate")
             ax.set_ylim(-0.03, 1.03)
-            ax.set_title(f"{algo.upper()}: success of the 20-episode evaluations during training")
+            size = "/".join(str(n) for n in sorted(sizes)) or "training"
+            ax.set_title(f"{algo.upper()}: success of the {size}-episode evaluations during "
+                         "training")
             ax.grid(alpha=0.3)
         row[1].legend(fontsize=8, loc="lower right")
     fig.tight_layout()

@@ -82,27 +82,24 @@ Pendulum-v1:
 
 # SAC + HER on the goal-conditioned env: a target drawn each episode (20-200 m shell around the
 # leader, any attitude). HER relabels stored transitions with poses reached later in the same
-# episode ("future", 4 per real one) and recomputes their reward with the env's compute_reward
+# episode ("future", 1 per real one) and recomputes their reward with the env's compute_reward
 # (the env's own reward for that goal). The policy's GoalFeaturesExtractor rebuilds, in the
 # network, the goal-dependent features of Formation6DOF-v0's observation from the two goals (so
-# they are right for relabelled goals). No n-step returns (HER's buffer is its own).
-# Measured once (README, Results, "Goal-conditioned"): seed 0, 22 minutes on a busy machine,
-# 0.22 M steps, 0 % on 100 unseen targets -- far short of the default task's budget; untuned.
-# Speed (2-core box, load 4-6 from other runs, seed 0, 130 k steps, A/B alternated): the old
-# recipe (16 DummyVecEnv envs, SB3 sampling, extractor 5x per gradient step) 1126-1185 steps per
-# CPU-second, 650-849 steps/s wall after learning_starts; the batched VecEnv, one-gather HER
-# sampling and the shared extractor's memo 1297-1324 per CPU-s (+12-17 %), 708-985 steps/s;
-# with 32 envs 3422 per CPU-s, 1830 steps/s. A gradient step: ~17 ms CPU (was ~19), of it HER
-# sampling ~2.5 ms (was ~3), the extractor 3 x ~0.45 ms (was 5x). Learning (seed 0, 32 envs,
-# nice, load ~4, 25 min): 2.57 M steps (1711 steps/s), 0 % success in all 51 evaluations (20
-# episodes each, every 50 k steps); the mean evaluation return fell from -7.2 k (50 k steps) to
-# -10..-22 k; the final model on 100 unseen targets (seed 100000): 0 %, 39 % terminated early,
-# median final error 281 m -- it flies away from the goal. Not learning at this budget: the
-# Formation6DOF-v0 recipe needed 8-step returns and reward normalisation, neither here.
+# they are right for relabelled goals). Otherwise the Formation6DOF-v0 recipe: 8-step returns
+# (FormationHerReplayBuffer's, under each sample's goal), normalised rewards, the 0.2 m/s field.
+# Measured (README, Results, "Goal-conditioned"; benchmarks/learning.py --env
+# FormationGoal6DOF-v0 --algos sac --seeds 0 1 2, 100 unseen targets, busy 2-core machine):
+# 100 %, 100 %, 100 % (best = final models), stopped solved at 0.80 / 0.80 / 1.35 M steps,
+# 11 / 11 / 18 min; delta-v 0.71x PD+'s. Before (no n-step returns, raw rewards, the 0.3 m/s
+# field, 4 goals per transition): 0 % after 2.57 M steps, the policy flew away from its goals.
+# With 4 goals per transition and the rest as now: 86 / 99 / 100 % (seed 0 stopped at 0.6 M
+# steps on two 20-episode evaluations at 95 %; its failures held the attitude 0.9-1.9 deg off):
+# hence 1 goal (seed 0: 100 %, same steps, 25 % faster per step) and 50 evaluation episodes.
 FormationGoal6DOF-v0:
   <<: *default
   policy: MultiInputPolicy
-  n_timesteps: 6000000
+  n_timesteps: 4000000      # the cap: under an hour on one core (~1,200-1,700 steps/s); the
+                            # benchmark's seeds stopped solved at 0.8-1.35 M steps
   env_kwargs:
     actuators: {action_exponent: 3.0}   # the cubic map, as for Formation6DOF-v0
     reward: {guidance_max_speed: 0.2}   # as Formation6DOF-v0 (the extractor's kwargs below too)
