@@ -83,7 +83,7 @@ class FormationHerReplayBuffer(HerReplayBuffer):
         # flat indices (row * n_envs + env) into the arrays seen as (buffer_size * n_envs, ...):
         # one single-axis gather each, real transitions first
         flat = np.r_[sampled[n_virtual:], sampled[:n_virtual]]
-        if self.n_steps > 1:
+        if getattr(self, "n_steps", 1) > 1:  # (a buffer pickled before n_steps: one-step)
             return self._n_step_sample(flat, n_real, env)
         obs = {key: _rows(v, flat) for key, v in self.observations.items()}
         next_obs = {key: _rows(v, flat) for key, v in self.next_observations.items()}

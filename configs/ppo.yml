@@ -128,7 +128,10 @@ FormationMulti6DOF-v0:
 # The goal-conditioned env without HER (PPO is on-policy: no relabelling): a target drawn each
 # episode, the default block's update with the goal features computed in the network
 # (agents.goal.GoalFeaturesExtractor, as SAC + HER's recipe in sac.yml) and the returns
-# normalised (not the observation: the extractor reads the goals in metres).
+# normalised (not the observation: the extractor reads the goals in metres). Measured
+# (benchmarks/learning.py --env FormationGoal6DOF-v0 --algos ppo --seeds 0 1 2, 100 unseen
+# targets): 100 / 97 / 100 %, stopped solved at 0.95 / 0.6 / 0.7 M steps (under 3 min each),
+# delta-v 0.75-0.80x PD+'s (README, Results, "Goal-conditioned").
 FormationGoal6DOF-v0:
   <<: *default
   policy: MultiInputPolicy
@@ -136,6 +139,7 @@ FormationGoal6DOF-v0:
   env_kwargs:
     reward: {guidance_max_speed: 0.2}
   n_envs: 16
+  eval_episodes: 50         # train.py's evaluations (the stopping rule), as in sac.yml's block
   normalize: {norm_obs: false, norm_reward: true}
   n_steps: 256
   batch_size: 512
