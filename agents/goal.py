@@ -22,6 +22,8 @@
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 import torch as th
 from gymnasium import spaces
@@ -151,6 +153,42 @@ class FormationHerReplayBuffer(HerReplayBuffer):
             rewards=fresh(returns.astype(np.float32)).reshape(-1, 1),
             discounts=fresh((self.gamma ** m).astype(np.float32)).reshape(-1, 1),
         )
+
+
+#: ``GoalFeaturesExtractor`` keyword -> the env config field it must equal (the features it
+#: computes are the env's only with the env's scales and guidance field).
+EXTRACTOR_FIELDS = {
+    **{name: ("observation", name) for name in (
+        "position_scale", "velocity_scale", "rate_scale", "fine_position", "fine_velocity",
+        "fine_angle", "fine_rate", "clip")},
+    **{name: ("reward", name) for name in (
+        "guidance_position_gain", "guidance_max_speed", "guidance_attitude_gain",
+        "guidance_max_rate")},
+}
+
+
+def check_extractor_kwargs(policy_kwargs: dict | None, config) -> None:
+    """``ValueError`` where ``policy_kwargs`` uses :class:`GoalFeaturesExtractor` with a scale
+    or guidance parameter (its ``features_extractor_kwargs``, or the default where not given)
+    that differs from the env config's field (:data:`EXTRACTOR_FIELDS`): the features would
+    not be the env's. Other extractors pass."""
+    policy_kwargs = policy_kwargs or {}
+    if policy_kwargs.get("features_extractor_class") is not GoalFeaturesExtractor:
+        return
+    given = dict(policy_kwargs.get("features_extractor_kwargs") or {})
+    defaults = {k: v.default for k, v in
+                inspect.signature(GoalFeaturesExtractor.__init__).parameters.items()}
+    wrong = []
+    for name, (section, field) in EXTRACTOR_FIELDS.items():
+        value = given.get(name, defaults[name])
+        env_value = getattr(getattr(config, section), field)
+        if not np.isclose(value, env_value, rtol=1e-12, atol=0.0):
+            wrong.append(f"policy_kwargs.features_extractor_kwargs.{name} = {value:g} "
+                         f"{'(the default) ' if name not in given else ''}but the env's "
+                         f"{section}.{field} = {env_value:g}")
+    if wrong:
+        raise ValueError("GoalFeaturesExtractor must compute the env's features: "
+                         + "; ".join(wrong) + " (give the same value to both)")
 
 
 def _rows(v: np.ndarray, flat: np.ndarray) -> np.ndarray:

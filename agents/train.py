@@ -73,6 +73,7 @@ from agents.envs import (
     DEFAULT_ENV,
     VEC_ENVS,
     find_vecnormalize,
+    is_goal,
     is_multi,
     make_raw_venv,
     make_venv,
@@ -581,11 +582,25 @@ def prepare(args: argparse.Namespace, sampled: dict[str, Any] | None = None) -> 
     n_actions = _probe_env(args.env, args.vec_env, args.env_kwargs,
                            "--env-kwargs (over the recipe's env_kwargs)")
     try:
-        split(hp, n_actions)  # builds schedules, torch classes, action noise
+        _, kwargs = split(hp, n_actions)  # builds schedules, torch classes, action noise
+        if is_goal(args.env):
+            _check_goal_extractor(kwargs, args.env_kwargs)
     except (ValueError, TypeError, AttributeError) as err:
         raise ValueError(f"{source}: {err}") from None
     run_dir = next_run_dir(args.log_folder, args.algo, args.env)
     return {"args": args, "hp": hp, "run_dir": run_dir, "resume": False}
+
+
+def _check_goal_extractor(kwargs: dict, env_kwargs: dict | None) -> None:
+    """The goal env's GoalFeaturesExtractor must use the env's scales and guidance field
+    (``agents.goal.check_extractor_kwargs``; ``ValueError`` naming both fields)."""
+    from agents.goal import check_extractor_kwargs
+    from formation_env.envs.goal import goal_config
+
+    env_kwargs = {k: v for k, v in (env_kwargs or {}).items()
+                  if k not in ("render_mode", "max_episode_steps")}  # not config fields
+    config = goal_config(env_kwargs.pop("scenario", "default"), **env_kwargs)
+    check_extractor_kwargs(kwargs.get("policy_kwargs"), config)
 
 
 def _prepare_resume(args: argparse.Namespace) -> dict[str, Any]:

@@ -116,7 +116,8 @@ def test_train_py_trains_sac_her_from_the_recipe(tmp_path):
            "--summary-episodes", "1", "--no-progress", "--verbose", "0",
            "--env-kwargs", "task:{max_episode_steps: 50}",
            "-params", "n_envs:2", "learning_starts:200", "batch_size:32",
-           "policy_kwargs:{net_arch: [16], features_extractor_class: GoalFeaturesExtractor}"]
+           "policy_kwargs:{net_arch: [16], features_extractor_class: GoalFeaturesExtractor, "
+           "features_extractor_kwargs: {guidance_max_speed: 0.2}}"]  # the recipe's env's
     out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-3000:]
     (run,) = (tmp_path / "sac").iterdir()
@@ -277,3 +278,28 @@ def test_n_steps_go_into_the_her_buffer_with_the_recipes_gamma():
         with pytest.raises(ValueError, match="n_steps must be an integer >= 1"):
             FormationHerReplayBuffer(100, venv.observation_space, venv.action_space, venv,
                                      n_steps=bad)
+
+
+def test_train_refuses_an_extractor_that_is_not_the_envs():
+    """The goal recipe's GoalFeaturesExtractor must compute the env's features: a guidance
+    field or scale changed on one side only is a one-line error naming both fields."""
+    from agents.train import build_parser, prepare
+
+    argv = ["--algo", "sac", "--env", GOAL, "--seed", "0", "-f", "/nonexistent-not-written"]
+    assert prepare(build_parser().parse_args(argv))["args"].env == GOAL  # the recipe agrees
+    for extra, message in [
+        (["--env-kwargs", "reward:{guidance_max_speed: 0.3}"],
+         "features_extractor_kwargs.guidance_max_speed = 0.2 but the env's "
+         "reward.guidance_max_speed = 0.3"),
+        (["--env-kwargs", "observation:{fine_position: 2.0}"],
+         "features_extractor_kwargs.fine_position = 3 (the default) but the env's "
+         "observation.fine_position = 2"),
+    ]:
+        with pytest.raises(ValueError, match="GoalFeaturesExtractor must compute") as err:
+            prepare(build_parser().parse_args([*argv, *extra]))
+        assert message in str(err.value)
+    # both sides changed together: accepted
+    prepare(build_parser().parse_args([
+        *argv, "--env-kwargs", "reward:{guidance_max_speed: 0.3}", "-params",
+        "policy_kwargs:{net_arch: [64, 64], features_extractor_class: GoalFeaturesExtractor, "
+        "features_extractor_kwargs: {guidance_max_speed: 0.3}}"]))
