@@ -72,7 +72,7 @@ class FormationHerReplayBuffer(HerReplayBuffer):
         and the reward inputs are not deep-copied (``compute_reward`` only reads them).
 
         With ``n_steps > 1``: n-step returns, as SB3's ``NStepReplayBuffer``, within the
-        episode and under the sample's goal (see :meth:`_n_step_sample`)."""
+        episode and under the sample's goal (see :meth:`_gather`)."""
         assert self.env is not None, "call set_env() first: the relabelled rewards need the env"
         is_valid = self.ep_length > 0
         if not np.any(is_valid):
@@ -85,59 +85,38 @@ class FormationHerReplayBuffer(HerReplayBuffer):
         # flat indices (row * n_envs + env) into the arrays seen as (buffer_size * n_envs, ...):
         # one single-axis gather each, real transitions first
         flat = np.r_[sampled[n_virtual:], sampled[:n_virtual]]
-        if getattr(self, "n_steps", 1) > 1:  # (a buffer pickled before n_steps: one-step)
-            return self._n_step_sample(flat, n_real, env)
-        obs = {key: _rows(v, flat) for key, v in self.observations.items()}
-        next_obs = {key: _rows(v, flat) for key, v in self.next_observations.items()}
-        goals = self._sample_goals(*np.divmod(flat[n_real:], self.n_envs))
-        obs["desired_goal"][n_real:] = goals
-        next_obs["desired_goal"][n_real:] = goals
-        rewards = _rows(self.rewards, flat)
-        rewards[n_real:] = self.env.env_method(
-            "compute_reward", next_obs["achieved_goal"][n_real:], goals,
-            {"reward_inputs": _rows(self.infos.data, flat[n_real:])}, indices=[0],
-        )[0].astype(np.float32)
-        dones = _rows(self.dones, flat) * (1 - _rows(self.timeouts, flat))
-        obs, next_obs = self._normalize_obs(obs, env), self._normalize_obs(next_obs, env)
-        fresh = lambda v: self.to_torch(v, copy=False)  # noqa: E731  (gathered: fresh arrays)
-        return DictReplayBufferSamples(
-            observations={key: fresh(v) for key, v in obs.items()},
-            actions=fresh(_rows(self.actions, flat)),
-            next_observations={key: fresh(v) for key, v in next_obs.items()},
-            dones=fresh(dones).reshape(-1, 1),
-            rewards=fresh(self._normalize_reward(rewards.reshape(-1, 1), env)),
-        )
+        return self._gather(flat, n_real, env)
 
-
-    def _n_step_sample(self, flat: np.ndarray, n_real: int, env) -> DictReplayBufferSamples:
+    def _gather(self, flat: np.ndarray, n_real: int, env) -> DictReplayBufferSamples:
         """The batch of transitions ``flat`` (real ones first, the relabelled ones from
         ``n_real`` on) with n-step returns: for a transition at step k of its episode, the
         discounted sum of the rewards of steps k .. k + m - 1, m = min(n_steps, steps left in
         the episode), the next observation of step k + m - 1, its done flag and the discount
-        gamma^m of the bootstrap (SAC reads ``discounts``). A relabelled transition keeps its
-        goal over the m steps: their rewards are ``compute_reward`` of each step's achieved
-        pose and that goal (the stored rewards for the real ones). Only ended episodes are
-        sampled (``HerReplayBuffer``'s rule), so the m steps never leave the episode."""
-        n, size = self.n_steps, self.buffer_size
+        gamma^m of the bootstrap (SAC reads ``discounts``; None with one-step returns, as
+        SB3's). A relabelled transition keeps its goal over the m steps: their rewards are
+        ``compute_reward`` of each step's achieved pose and that goal (the stored rewards for
+        the real ones). Only ended episodes are sampled (``HerReplayBuffer``'s rule), so the m
+        steps never leave the episode. With ``n_steps = 1`` this is SB3's batch."""
+        n = getattr(self, "n_steps", 1)  # (a buffer pickled before n_steps: one-step)
         rows, envs = np.divmod(flat, self.n_envs)
-        offset = (rows - self.ep_start[rows, envs]) % size
+        offset = (rows - self.ep_start[rows, envs]) % self.buffer_size
         m = np.minimum(n, self.ep_length[rows, envs] - offset)  # >= 1
-        seq = ((rows[:, None] + np.arange(n)) % size) * self.n_envs + envs[:, None]  # (B, n)
-        mask = np.arange(n) < m[:, None]
+        seq = ((rows[:, None] + np.arange(n)) % self.buffer_size) * self.n_envs + envs[:, None]
+        mask = np.arange(n) < m[:, None]  # (B, n): the steps of each return
         last = seq[np.arange(len(flat)), m - 1]
-        n_virtual = len(flat) - n_real
         goals = self._sample_goals(rows[n_real:], envs[n_real:])
         rewards = _rows(self.rewards, seq.ravel()).reshape(seq.shape)
-        v_seq, v_mask = seq[n_real:], mask[n_real:]
-        steps = v_seq[v_mask]  # the relabelled transitions' steps, with their goals
-        step_goals = np.broadcast_to(goals[:, None, :], (n_virtual, n, goals.shape[1]))[v_mask]
+        steps = seq[n_real:][mask[n_real:]]  # the relabelled transitions' steps ...
+        step_goals = np.repeat(goals, m[n_real:], axis=0)  # ... each with its goal
         virtual = rewards[n_real:]
-        virtual[v_mask] = self.env.env_method(
+        virtual[mask[n_real:]] = self.env.env_method(
             "compute_reward", _rows(self.next_observations["achieved_goal"], steps), step_goals,
             {"reward_inputs": _rows(self.infos.data, steps)}, indices=[0],
         )[0].astype(np.float32)
         rewards = self._normalize_reward(rewards, env)
-        returns = np.sum(np.where(mask, rewards * self.gamma ** np.arange(n), 0.0), axis=1)
+        if n > 1:
+            rewards = np.sum(np.where(mask, rewards * self.gamma ** np.arange(n), 0.0), axis=1,
+                             keepdims=True).astype(np.float32)
         obs = {key: _rows(v, flat) for key, v in self.observations.items()}
         next_obs = {key: _rows(v, last) for key, v in self.next_observations.items()}
         obs["desired_goal"][n_real:] = goals
@@ -145,13 +124,14 @@ class FormationHerReplayBuffer(HerReplayBuffer):
         dones = _rows(self.dones, last) * (1 - _rows(self.timeouts, last))
         obs, next_obs = self._normalize_obs(obs, env), self._normalize_obs(next_obs, env)
         fresh = lambda v: self.to_torch(v, copy=False)  # noqa: E731  (gathered: fresh arrays)
+        discounts = (self.gamma ** m).astype(np.float32).reshape(-1, 1) if n > 1 else None
         return DictReplayBufferSamples(
             observations={key: fresh(v) for key, v in obs.items()},
             actions=fresh(_rows(self.actions, flat)),
             next_observations={key: fresh(v) for key, v in next_obs.items()},
-            dones=fresh(dones.astype(np.float32)).reshape(-1, 1),
-            rewards=fresh(returns.astype(np.float32)).reshape(-1, 1),
-            discounts=fresh((self.gamma ** m).astype(np.float32)).reshape(-1, 1),
+            dones=fresh(dones).reshape(-1, 1),
+            rewards=fresh(rewards),
+            discounts=None if discounts is None else fresh(discounts),
         )
 
 
