@@ -581,10 +581,28 @@ def load_config(scenario: str | os.PathLike | Mapping | EnvConfig = "default") -
             raise ValueError(f"scenario file {text!r} does not exist")
         raise ValueError(f"unknown scenario {text!r}; available: {available_scenarios()} "
                          f"(files in {SCENARIO_DIR}) or a path to a .yml file")
+    text = path.read_bytes()
+    key = (os.path.abspath(path), text)
+    config = _FILE_CACHE.get(key)
+    if config is None:
+        config = _parse_scenario_file(path, text)
+        if len(_FILE_CACHE) >= 64:
+            _FILE_CACHE.clear()
+        _FILE_CACHE[key] = config
+    return config
+
+
+#: Parsed scenario files, keyed by (absolute path, the file's bytes): ``gym.make`` would
+#: otherwise spend ~95 % of its time parsing the same YAML again (EnvConfig is frozen, so one
+#: instance serves every env made from the file; an edited file is parsed anew).
+_FILE_CACHE: dict[tuple[str, bytes], EnvConfig] = {}
+
+
+def _parse_scenario_file(path: Path, text: bytes) -> EnvConfig:
     import yaml
 
-    with open(path) as fh:
-        data = yaml.safe_load(fh) or {}
+    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml when the wheel has it
+    data = yaml.load(text, Loader=loader) or {}
     if not isinstance(data, Mapping):
         raise ValueError(f"scenario file {path} must hold a mapping, got {type(data).__name__}")
     data = dict(data)

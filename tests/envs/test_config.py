@@ -121,6 +121,18 @@ def test_yaml_file_errors_name_the_file(tmp_path):
     assert load_config(str(path)).scenario.actuators.max_force == 1.0
 
 
+def test_scenario_files_are_parsed_once_and_reread_when_edited(tmp_path):
+    """gym.make reuses the parsed file (a frozen EnvConfig); an edit, even of the same size
+    within the same clock tick, is seen at the next load."""
+    path = tmp_path / "s.yml"
+    path.write_text("scenario:\n  actuators:\n    max_force: 1.0\n")
+    first = load_config(str(path))
+    assert load_config(str(path)) is first
+    path.write_text("scenario:\n  actuators:\n    max_force: 2.0\n")
+    assert load_config(str(path)).scenario.actuators.max_force == 2.0
+    assert load_config("default") is load_config("default")
+
+
 def test_dataclasses_are_frozen_and_typed():
     cfg = ScenarioConfig()
     with pytest.raises(dataclasses.FrozenInstanceError):
