@@ -288,23 +288,23 @@ def _smooth_density(h):
     return 7.248e-11 * np.exp(-(np.asarray(h, dtype=float) - 250e3) / 45.546e3)
 
 
-@pytest.mark.parametrize(
-    ("leader_mode", "density", "max_step", "tol"),
-    [("free", _smooth_density, np.inf, 1e-6), ("controlled", _smooth_density, np.inf, 1e-6),
-     ("free", None, 5.0, 1e-4)],
-)
-def test_offset_formulation_matches_plain_absolute_propagation(leader_mode, density, max_step,
-                                                               tol):
+@pytest.mark.parametrize(("leader_mode", "density"),
+                         [("free", _smooth_density), ("controlled", _smooth_density),
+                          ("free", None), ("controlled", None)])
+def test_offset_formulation_matches_plain_absolute_propagation(leader_mode, density):
     """The [r_l, v_l, dr, dv] state against the textbook [r_l, v_l, r_f, v_f] one.
 
-    The plain form loses ~rtol |r| ~ 1e-6 m to differencing two absolute states. With the
-    library's banded density it also steps blindly over the density jumps at the band edges: with
-    free step sizes that costs it ~1e-3 m over 2000 s here (measured), so it is run with
-    max_step = 5 s for that case, and only a 1e-4 m agreement is asked. With a smooth density the
-    two formulations agree to ~2e-8 m.
+    The plain form loses up to ~rtol |r| ~ 1e-6 m per step to differencing two absolute states.
+    With the library's banded density both forms restart at every band-edge crossing of the
+    spacecraft whose density matters, each body's density within a segment being its band's
+    exponential (:func:`truth.solve_in_bands`); the smooth density gets the same restarts,
+    harmlessly. Stepping blindly over the density jumps instead (with max_step = 5 s) cost the
+    plain form 1.4e-4 m on AMD EPYC (and less on Intel: it depends on where the steps fall).
+    Measured (AMD EPYC), max |dp| / |dv| over 2000 s, smooth and banded density:
+    free 2.7e-8 / 1.8e-8 m, 2.3e-11 / 2.6e-11 m/s; controlled 1.5e-7 / 2.3e-7 m,
+    1.5e-10 / 2.3e-10 m/s. Asked: 5e-6 m and 5e-9 m/s (>= 20x), far below the effects on p of
+    J2 (1 m free, 2e4 m controlled) and of drag (8e-2 m free, 32 m controlled).
     """
-    from scipy.integrate import solve_ivp
-
     lrv = T.kepler_to_rv(A_SCEN, ECC, math.radians(10.0), 0.3, 0.5, 0.0)
     model = {"leader_mode": leader_mode, "j2": True, "drag": True, "m_l": M_SC,
              "density": density}
@@ -313,22 +313,31 @@ def test_offset_formulation_matches_plain_absolute_propagation(leader_mode, dens
     t = np.linspace(0.0, 2000.0, 101)
     out = T.propagate_truth(leader_rv0=lrv, follower_rv0=frv, t_eval=t, force=force,
                             **_common(**model))
+    assert out["n_segments"] > 10  # the perigee pass crosses density bands
+
+    banded = T._BandedDensity(T._library_density if density is None else density)
+    assert banded.enabled
+    free = leader_mode == "free"
+    band = [banded.band_of(np.linalg.norm(rv[:3]) - R_EARTH) for rv in (lrv, frv)]
 
     def rhs(_t, y):
         r_l, v_l, r_f, v_f = y[:3], y[3:6], y[6:9], y[9:]
-        pert_l = T.accel_j2(r_l) + T.accel_drag(r_l, v_l, 2.2 / M_SC, density)
-        pert_f = T.accel_j2(r_f) + T.accel_drag(r_f, v_f, 2.2 / M_SC, density)
-        a_l = -MU_EARTH * r_l / np.linalg.norm(r_l) ** 3 + (pert_l if leader_mode == "free" else 0)
-        a_f = (-MU_EARTH * r_f / np.linalg.norm(r_f) ** 3 + pert_f
+        a_l = -MU_EARTH * r_l / np.linalg.norm(r_l) ** 3
+        if free:
+            a_l = a_l + T.accel_j2(r_l) + T.accel_drag(
+                r_l, v_l, 2.2 / M_SC, lambda h: banded.rho(band[0], float(h[0])))
+        a_f = (-MU_EARTH * r_f / np.linalg.norm(r_f) ** 3 + T.accel_j2(r_f)
+               + T.accel_drag(r_f, v_f, 2.2 / M_SC, lambda h: banded.rho(band[1], float(h[0])))
                + T.lvlh_basis(r_l, v_l) @ force / M_SC)
         return np.concatenate([v_l, a_l, v_f, a_f])
 
-    sol = solve_ivp(rhs, (0.0, 2000.0), np.concatenate([lrv, frv]), method="DOP853", t_eval=t,
-                    rtol=1e-13, atol=1e-9, max_step=max_step)
-    y = sol.y.T
+    positions = [(lambda y: y[0:3]) if free else None, lambda y: y[6:9]]
+    y, _, n_seg = T.solve_in_bands(rhs, t, np.concatenate([lrv, frv]), banded, band, positions,
+                                   rtol=1e-13, atol=1e-9)
+    assert n_seg == out["n_segments"]  # the same crossings, one segment each
     rel = T.relative_from_inertial(y[:, :6], y[:, 6:], **model)
-    assert np.max(np.linalg.norm(rel["p"] - out["p"], axis=1)) < tol
-    assert np.max(np.linalg.norm(rel["v"] - out["v"], axis=1)) < tol * 1e-3
+    assert np.max(np.linalg.norm(rel["p"] - out["p"], axis=1)) < 5e-6
+    assert np.max(np.linalg.norm(rel["v"] - out["v"], axis=1)) < 5e-9
     assert np.ptp(out["p"], axis=0).max() > 300.0
 
 

@@ -136,6 +136,7 @@ __all__ = [
     "quat_to_dcm",
     "relative_from_inertial",
     "skew",
+    "solve_in_bands",
 ]
 
 #: Third zonal harmonic, unnormalised: -C30 of EGM-96 (-sqrt(7) * 9.57254e-7), the truth's own copy.
@@ -601,6 +602,64 @@ class _BandedDensity:
         return self._fit(k, h)
 
 
+def solve_in_bands(rhs, t_eval, y0, banded, band, positions, **solve_kw):
+    """``solve_ivp(rhs, ..., method="DOP853")`` restarted at every density-band crossing.
+
+    ``band`` is a list with the current band index of each body (see :class:`_BandedDensity`);
+    ``rhs`` reads it (through ``banded.rho(band[k], h)``) and this function updates it in place
+    at each crossing. ``positions[k]`` maps the state y to body k's ECI position (3,) [m], or is
+    None for a body whose density is not watched. Each segment ends with a terminal event at the
+    lower or upper edge of a watched body's current band (altitude ``|r| - R_E``); the next one
+    starts there with that body moved to the neighbouring band. ``solve_kw`` (rtol, atol, ...)
+    go to :func:`scipy.integrate.solve_ivp`; the initial state is at ``t_eval[0]``.
+
+    Returns ``(Y, nfev, n_segments)``: the states (len(t_eval), n_state) at t_eval, the number
+    of right-hand-side evaluations and of integration segments.
+    """
+
+    def band_events():
+        """Terminal events at the edges of the current bands; list of (event, body, step)."""
+        out = []
+        for who, pos in enumerate(positions):
+            if pos is None:
+                continue
+            for step, edge in ((-1, banded.lows[band[who]]), (+1, banded.highs[band[who]])):
+                if not np.isfinite(edge):
+                    continue
+
+                def event(_t, y, pos=pos, edge=edge):
+                    return _norm(pos(y)) - R_EARTH - edge
+
+                event.terminal = True
+                event.direction = float(step)
+                out.append((event, who, step))
+        return out
+
+    t_eval = np.asarray(t_eval, dtype=float)
+    t_cur, y_cur = float(t_eval[0]), np.asarray(y0, dtype=float)
+    chunks, n_done, nfev, n_seg = [], 0, 0, 0
+    while n_done < len(t_eval):
+        evs = band_events()
+        sol = solve_ivp(rhs, (t_cur, t_eval[-1]), y_cur, method="DOP853", t_eval=t_eval[n_done:],
+                        events=[e for e, _, _ in evs] or None, **solve_kw)
+        if sol.status < 0:
+            raise RuntimeError(f"truth propagation failed: {sol.message}")
+        nfev += sol.nfev
+        n_seg += 1
+        t_seg = np.asarray(sol.t, dtype=float)  # may be an empty list if no t_eval in segment
+        chunks.append(np.asarray(sol.y, dtype=float).reshape(y_cur.size, t_seg.size))
+        n_done += t_seg.size
+        if sol.status == 0:
+            break
+        fired = [(te[0], i) for i, te in enumerate(sol.t_events) if te.size]
+        t_ev, i = min(fired)
+        t_cur, y_cur = float(t_ev), sol.y_events[i][0]
+        band[evs[i][1]] += evs[i][2]
+        if n_seg > 100_000:
+            raise RuntimeError("truth propagation: too many density-band crossings")
+    return np.concatenate(chunks, axis=1).T, nfev, n_seg
+
+
 # --------------------------------------------------------------------------------------------
 # propagation
 # --------------------------------------------------------------------------------------------
@@ -771,25 +830,6 @@ def propagate_truth(
             parts += [qdot(q_l, w_l), J_l_inv @ (tau_l - _cross(w_l, J_l @ w_l))]
         return np.concatenate(parts)
 
-    def band_events():
-        """Terminal events at the edges of the current bands; list of (event, body, step)."""
-        out = []
-        for who in (0, 1):
-            if not split[who]:
-                continue
-            for step, edge in ((-1, banded.lows[band[who]]), (+1, banded.highs[band[who]])):
-                if not np.isfinite(edge):
-                    continue
-
-                def event(_t, y, who=who, edge=edge):
-                    r = y[0:3] if who == 0 else y[0:3] + y[6:9]
-                    return math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]) - R_EARTH - edge
-
-                event.terminal = True
-                event.direction = float(step)
-                out.append((event, who, step))
-        return out
-
     y0 = [lrv0[:3], lrv0[3:], frv0[:3] - lrv0[:3], frv0[3:] - lrv0[3:],
           np.asarray(follower_q0, dtype=float), np.asarray(follower_w0, dtype=float)]
     if rigid_leader:
@@ -803,28 +843,15 @@ def propagate_truth(
         atol = _default_atol(y0, rtol, rigid_leader)
 
     # integrate segment by segment, restarting at each density-band crossing
-    t_cur, y_cur = float(t_eval[0]), y0
-    chunks, n_done, nfev, n_seg = [], 0, 0, 0
-    while n_done < len(t_eval):
-        evs = band_events()
-        sol = solve_ivp(rhs, (t_cur, t_eval[-1]), y_cur, method="DOP853", t_eval=t_eval[n_done:],
-                        rtol=rtol_vec, atol=atol, events=[e for e, _, _ in evs] or None)
-        if sol.status < 0:
-            raise RuntimeError(f"truth propagation failed: {sol.message}")
-        nfev += sol.nfev
-        n_seg += 1
-        t_seg = np.asarray(sol.t, dtype=float)  # may be an empty list if no t_eval in segment
-        chunks.append(np.asarray(sol.y, dtype=float).reshape(y0.size, t_seg.size))
-        n_done += t_seg.size
-        if sol.status == 0:
-            break
-        fired = [(te[0], i) for i, te in enumerate(sol.t_events) if te.size]
-        t_ev, i = min(fired)
-        t_cur, y_cur = float(t_ev), sol.y_events[i][0]
-        band[evs[i][1]] += evs[i][2]
-        if n_seg > 100_000:
-            raise RuntimeError("truth propagation: too many density-band crossings")
-    Y = np.concatenate(chunks, axis=1).T
+    def leader_pos(y):
+        return y[0:3]
+
+    def follower_pos(y):
+        return y[0:3] + y[6:9]
+
+    positions = [leader_pos if split[0] else None, follower_pos if split[1] else None]
+    Y, nfev, n_seg = solve_in_bands(rhs, t_eval, y0, banded, band, positions, rtol=rtol_vec,
+                                    atol=atol)
     r_l, v_l, dr, dv = Y[:, 0:3], Y[:, 3:6], Y[:, 6:9], Y[:, 9:12]
     q_if, w_f = Y[:, 12:16], Y[:, 16:19]
 
