@@ -20,10 +20,12 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from formation_env.dynamics import compile_cache
 from formation_env.dynamics import layout as L
 from formation_env.dynamics.atmosphere import H0, RHO0, SCALE
 
 _CACHE = True
+compile_cache.install()  # a notice while numba compiles; a damaged cache file is rebuilt
 
 # The parallel batch must survive fork (gymnasium's AsyncVectorEnv, multiprocessing) and run
 # beside torch's threads: GNU OpenMP, numba's pick when TBB is absent, kills a forked child
