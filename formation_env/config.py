@@ -475,9 +475,15 @@ class EnvConfig(Section):
     description: str = schema.text("", doc="free text")
 
     def _check(self):
-        """A fixed arrival must leave the success hold time before the time limit."""
+        """The success hold must fit in the time limit, after a fixed arrival if there is one."""
         task = self.task
         limit = task.max_episode_steps * self.scenario.dt
+        if task.success_hold_time >= limit:
+            raise FieldError(
+                "task.success_hold_time",
+                f"must be shorter than the time limit task.max_episode_steps * scenario.dt = "
+                f"{limit:g} s (in (0, {limit:g}) s; success needs the pose held that long "
+                f"before the episode ends), got {task.success_hold_time!r}")
         if task.arrival_time > 0.0 and task.arrival_time + task.success_hold_time > limit:
             raise FieldError(
                 "task.arrival_time",

@@ -70,6 +70,12 @@ def test_gym_make_kwargs_reach_the_env():
         ({"orbit": {"true_anomaly_deg": [10.0, 0.0]}}, "scenario.orbit.true_anomaly_deg"),
         ({"follower": {"mass": 0.0}}, "scenario.follower.mass"),
         ({"leader": {"inertia": [1.0, -1.0, 1.0]}}, "scenario.leader.inertia[1]"),
+        ({"follower": {"inertia": [1.0, 1.0, 5.0]}}, "scenario.follower.inertia is not a rigid"),
+        ({"follower": {"inertia": [[1, 0, 0], [0, 1, 0], [0, 0, 2.01]]}},
+         "scenario.follower.inertia is not a rigid"),
+        ({"task": {"success_hold_time": 5000.0}}, "task.success_hold_time"),
+        ({"task": {"success_hold_time": 100.0, "max_episode_steps": 100}},
+         "task.success_hold_time"),
         ({"leader_mode": "perfect"}, "scenario.leader_mode"),
         ({"substeps": 0}, "scenario.substeps"),
         ({"substeps": 1.5}, "scenario.substeps"),
@@ -88,6 +94,11 @@ def test_gym_make_kwargs_reach_the_env():
 def test_bad_values_name_the_field(kwargs, field):
     with pytest.raises(ValueError, match=field.replace("[", r"\[").replace("]", r"\]")):
         gym.make("Formation6DOF-v0", **kwargs)
+
+
+def test_a_flat_plate_inertia_and_a_hold_just_inside_the_limit_are_accepted():
+    assert make_config(follower={"inertia": [1.0, 1.0, 2.0]}).scenario.follower.inertia[2] == 2.0
+    assert make_config(task={"success_hold_time": 1999.0}).task.success_hold_time == 1999.0
 
 
 def test_errors_state_the_allowed_range():
