@@ -4,7 +4,8 @@
 is ``python -m agents.evaluate`` (:func:`agents.evaluate.main`); both run from any folder, with
 the recipes and named scenarios read from the installed package. The ``main`` functions return
 their summary dict, which the console-script wrapper would pass to ``sys.exit`` (printing it and
-exiting with status 1); these wrappers return 0 instead.
+exiting with status 1); these wrappers return 0 instead. Each passes its own name as the
+``prog`` of ``--help`` and the usage line.
 """
 
 from __future__ import annotations
@@ -23,5 +24,5 @@ def evaluate(argv: list[str] | None = None) -> int:
     (``formation-evaluate --help``)."""
     from agents.evaluate import main
 
-    main(argv)
+    main(argv, prog="formation-evaluate")
     return 0

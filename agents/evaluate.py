@@ -21,16 +21,24 @@ floor (``delta_v_floor_ratio``; ``--no-floor`` skips it). Figures (PNG, in ``<ou
 ``--prefix P`` puts ``P`` before each file name (``-o docs/figures --prefix sac_`` makes the
 README's figures).
 
-Examples::
+Examples (``formation-evaluate`` is the same command, installed with the package)::
 
     python -m agents.evaluate logs/sac/Formation6DOF-v0_1 --episodes 20
     python -m agents.evaluate pd --episodes 50 --no-plots
+
+Only load run folders you trust: loading a run unpickles the files in it (the SB3 model zips,
+``vecnormalize.pkl``), and a pickle can run any code.
+
+Bad flag values end in a one-line ``SystemExit("error: ...")`` naming the flag and what it
+allows (:func:`check_args`), before any env is built or anything is written. ``--help``
+imports neither torch nor SB3 from this module (they are imported after the flags are parsed).
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,7 +47,23 @@ from typing import Any
 import numpy as np
 import yaml
 
-from agents.envs import DEFAULT_ENV, VEC_ENVS, make_venv, quiet_load, time_limit_in_task
+# copies of agents.envs' (a test checks they agree), so that building the parser imports no SB3
+DEFAULT_ENV = "Formation6DOF-v0"
+VEC_ENVS = ("auto", "dummy", "subproc", "batched")
+#: the largest ``--episodes`` (one env per episode, all in one vector env) and ``--frames``
+MAX_EPISODES = 100_000
+MAX_FRAMES = 10_000
+#: the ``--load`` names besides a checkpoint step
+LOAD_NAMES = ("best", "final", "last")
+#: the hint where the ``opt`` extra (cvxpy, clarabel) is missing
+OPT_HINT = 'pip install "formation-env[opt]" (in a source checkout: pip install -e ".[opt]")'
+
+
+def make_venv(*args, **kwargs):
+    """:func:`agents.envs.make_venv` (imported on first use: it imports SB3)."""
+    from agents.envs import make_venv
+
+    return make_venv(*args, **kwargs)
 
 
 def _scalar(info, key):
@@ -307,6 +331,8 @@ def load_policy(run_dir: Path | str, venv_factory, which: str = "best", device: 
     # does not train)
     her = {"env": venv, "custom_objects": {"buffer_size": 1}} \
         if "HerReplayBuffer" in str(hp.get("replay_buffer_class", "")) else {}
+    from agents.envs import quiet_load
+
     with quiet_load():
         model = ALGOS[args["algo"]].load(str(path), device=device, **her)
     return model, venv, path
@@ -457,6 +483,8 @@ def render_frames(policy_factory, env_id, env_kwargs, seed, n_frames, out: Path,
     """
     import gymnasium as gym
 
+    from agents.envs import time_limit_in_task
+
     plt = _plt()
     env = gym.make(env_id, render_mode="rgb_array",
                    **time_limit_in_task(env_id, env_kwargs or {}))
@@ -518,7 +546,10 @@ def floor_ratios(episodes: list[Episode], metrics: list[dict], venv, seed: int,
         optimal._require_cvxpy()
         if source is None:
             raise TypeError(f"{type(venv.unwrapped).__name__} is not a Formation env")
-    except (ImportError, TypeError) as err:
+    except ImportError:
+        print(f"  no fuel floor: it needs the opt extra (cvxpy, clarabel): {OPT_HINT}")
+        return out
+    except TypeError as err:
         print(f"  no fuel floor: {err}")
         return out
     config = source.spec.config
@@ -557,8 +588,8 @@ def floor_ratios(episodes: list[Episode], metrics: list[dict], venv, seed: int,
 
 
 # --- report -----------------------------------------------------------------------------------
-def format_summary(name: str, s: dict) -> str:
-    """A few lines of the main figures."""
+def format_summary(name: str, s: dict, tail: float = 300.0) -> str:
+    """A few lines of the main figures (``tail``: the window of the tail averages [s])."""
 
     def f(key, fmt="{:.3g}"):
         v = s.get(key, math.nan)
@@ -572,7 +603,7 @@ def format_summary(name: str, s: dict) -> str:
             f"(median {f('final_position_error_median')}), attitude "
             f"{f('final_attitude_error')} deg (median {f('final_attitude_error_median')})",
             f"  mean error    position {f('mean_position_error')} m, attitude "
-            f"{f('mean_attitude_error')} deg; last 300 s: {f('tail_position_error')} m, "
+            f"{f('mean_attitude_error')} deg; last {tail:g} s: {f('tail_position_error')} m, "
             f"{f('tail_attitude_error')} deg",
             f"  settling time {f('settling_time', '{:.0f}')} s (pose held within "
             f"{f('tolerance_position')} m / {f('tolerance_attitude')} deg to the end: "
@@ -597,46 +628,162 @@ def _clean(d):
     return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in d.items()}
 
 
-def build_parser() -> argparse.ArgumentParser:
+#: the program name in ``--help`` and the errors (``formation-evaluate`` passes its own)
+PROG = "python -m agents.evaluate"
+
+_EPILOG = """\
+examples:
+  {prog} logs/sac/Formation6DOF-v0_1 --episodes 20
+  {prog} pd --episodes 50 --no-plots
+
+Only load run folders you trust: loading a run unpickles the files in it (the SB3 model
+zips, vecnormalize.pkl), and a pickle can run any code.
+"""
+
+
+def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
+    """The flags of ``main``; ``prog``: the command named in the usage line (default
+    ``python -m agents.evaluate``). Building it imports neither torch nor SB3."""
+    prog = prog or PROG
     p = argparse.ArgumentParser(
-        prog="python -m agents.evaluate",
+        prog=prog,
         description=__doc__.split("\n")[0],
+        epilog=_EPILOG.format(prog=prog),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("target",
-                   help="a run folder of train.py, or a controller name (pd, smc, mpc)")
-    p.add_argument("--env", default=None, help=f"env id (default: the run's, or {DEFAULT_ENV})")
+                   help="a run folder written by formation-train (python train.py), or a "
+                        "controller name: pd, smc, mpc (mpc needs the opt extra)")
+    p.add_argument("--env", default=None,
+                   help=f"env id (default: the run's, or {DEFAULT_ENV} for a controller)")
     p.add_argument(
         "--env-kwargs",
         nargs="*",
         default=None,
         metavar="KEY:VALUE",
-        help="env keyword arguments (YAML values), merged over the run's section by section",
+        help="env keyword arguments (YAML values), merged over the run's section by section "
+             "(default: none, the run's)",
     )
-    p.add_argument("-n", "--episodes", type=int, default=20, help="episodes (default 20)")
-    p.add_argument("--seed", type=int, default=1000, help="seed of the first episode")
-    p.add_argument("--vec-env", choices=VEC_ENVS, default="auto")
-    p.add_argument("--load", default="best", help="best (default), final, or a checkpoint step")
-    p.add_argument("--stochastic", action="store_true", help="sample the policy's actions")
-    p.add_argument("--tail", type=float, default=300.0, help="window of the tail averages [s]")
+    p.add_argument("-n", "--episodes", type=int, default=20,
+                   help=f"episodes, in [1, {MAX_EPISODES}], one env each (default: "
+                        "%(default)s)")
+    p.add_argument("--seed", type=int, default=1000,
+                   help="seed of the first episode, >= 0; episode i has seed + i "
+                        "(default: %(default)s)")
+    p.add_argument("--vec-env", choices=VEC_ENVS, default="auto",
+                   help="VecEnv kind: auto (batched for Formation envs, else dummy), dummy, "
+                        "subproc or batched (default: %(default)s)")
+    p.add_argument("--load", default="best",
+                   help="the run's model: best, final (or last), or a checkpoint step "
+                        "(default: %(default)s)")
+    p.add_argument("--stochastic", action="store_true",
+                   help="sample the policy's actions (default: off, deterministic actions)")
+    p.add_argument("--tail", type=float, default=300.0,
+                   help="window of the tail averages [s], > 0 (default: %(default)g)")
     p.add_argument(
         "-o",
         "--out",
         type=Path,
         default=None,
-        help="output folder (default: <run>/eval or logs/eval/<controller>)",
+        help="output folder (default: <run>/eval, or logs/eval/<controller>)",
     )
     p.add_argument("--prefix", default="",
-                   help="prefix of the written file names (e.g. sac_ for docs/figures)")
-    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
-    p.add_argument("--frames", type=int, default=0, help="save K rgb_array render frames")
-    p.add_argument("--device", default="cpu")
+                   help="prefix of the written file names, without / (e.g. sac_ for "
+                        "docs/figures; default: none)")
+    p.add_argument("--no-plots", action="store_true",
+                   help="skip the PNG figures (default: off, the figures are written)")
+    p.add_argument("--frames", type=int, default=0,
+                   help=f"save K rgb_array render frames of one episode, K in [0, {MAX_FRAMES}] "
+                        "(default: %(default)s, none)")
+    p.add_argument("--device", default="cpu",
+                   help="torch device of a run's model: cpu, cuda, cuda:N, mps or auto "
+                        "(default: %(default)s)")
     p.add_argument("--no-floor", action="store_true",
-                   help="skip the fuel floor and the delta-v / floor ratio (agents.optimal)")
+                   help="skip the fuel floor and the delta-v / floor ratio (agents.optimal; "
+                        "default: off, computed where the opt extra is installed)")
     p.add_argument("--floor-cache", type=Path, default=None,
                    help="folder of the cached fuel floors (default: $FORMATION_FLOOR_CACHE or "
                    "~/.cache/formation_env/floors)")
     return p
+
+
+def _fail(message: str):
+    """End the command with a one-line error (Python prints it to stderr, exit status 1)."""
+    raise SystemExit(f"error: {message}")
+
+
+def _is_folder_or_absent(path: Path) -> bool:
+    return not path.exists() or path.is_dir()
+
+
+def check_args(args: argparse.Namespace) -> None:
+    """Every flag value in its range, else a one-line ``SystemExit`` naming the flag and what
+    it allows. Checks only what needs no env (those come when the env is built)."""
+    if not 1 <= args.episodes <= MAX_EPISODES:
+        _fail(f"-n/--episodes must be an integer in [1, {MAX_EPISODES}], got {args.episodes}")
+    if args.seed < 0:
+        _fail(f"--seed must be an integer >= 0, got {args.seed}")
+    if not (math.isfinite(args.tail) and args.tail > 0):
+        _fail(f"--tail must be a number of seconds > 0, got {args.tail:g}")
+    if not 0 <= args.frames <= MAX_FRAMES:
+        _fail(f"--frames must be an integer in [0, {MAX_FRAMES}], got {args.frames}")
+    load = str(args.load).strip()
+    if load not in LOAD_NAMES and not (load.isdigit() and load.isascii()):
+        _fail(f"--load must be {', '.join(LOAD_NAMES)} or a checkpoint step (an integer >= 0), "
+              f"got {args.load!r}")
+    if any(c in args.prefix for c in "/\\\0"):
+        _fail(f"--prefix must be a file-name prefix (no /, \\ or NUL), got {args.prefix!r}")
+    if args.out is not None and not _is_folder_or_absent(args.out):
+        _fail(f"-o/--out must be a folder, {str(args.out)!r} is a file")
+    if args.floor_cache is not None and not _is_folder_or_absent(args.floor_cache):
+        _fail(f"--floor-cache must be a folder, {str(args.floor_cache)!r} is a file")
+    _check_device(args.device)
+
+
+def _check_device(device: str) -> None:
+    """``--device``: auto or a torch device (torch is imported only for uncommon names)."""
+    if device in ("auto", "cpu", "cuda", "mps") or re.fullmatch(r"cuda:\d+", device):
+        return
+    import torch
+
+    try:
+        torch.device(device)
+    except (RuntimeError, TypeError, ValueError):
+        _fail(f"--device must be cpu, cuda, cuda:N, mps, auto or another torch device, "
+              f"got {device!r}")
+
+
+def _check_env_id(env_id: str, flag: str = "--env") -> None:
+    """A registered Gymnasium id (its package imported first), else a one-line error."""
+    import importlib
+
+    import gymnasium as gym
+
+    from agents.envs import import_env_package, is_multi
+
+    if is_multi(env_id):  # not a Gymnasium env (agents.multi builds its VecEnv)
+        return
+    module, _, name = env_id.rpartition(":")
+    try:
+        import_env_package(env_id)
+        if module:
+            importlib.import_module(module)
+        gym.spec(name)
+    except (gym.error.Error, ImportError) as err:
+        _fail(f"{flag} {env_id!r} is not a registered Gymnasium env: "
+              f"{' '.join(str(err).split())}")
+
+
+def _env_error(err: BaseException, env_id: str, cli_kwargs: dict) -> str:
+    """The one-line message of a failure to build the env."""
+    text = " ".join(str(err).split()) or type(err).__name__
+    if cli_kwargs:
+        return f"--env-kwargs (env {env_id}): {text}"
+    return f"cannot make env {env_id}: {text}"
+
+
+#: what building the env raises for bad ids, kwargs or --vec-env (FieldError is a ValueError)
+_ENV_ERRORS = (ValueError, TypeError, KeyError)
 
 
 @dataclass
@@ -656,11 +803,32 @@ class _Target:
 
 def _controller_target(args, cli_kwargs) -> _Target:
     from agents import CONTROLLERS
+    from agents.envs import is_formation
 
     env_id = args.env or DEFAULT_ENV
-    venv = make_venv(env_id, args.episodes, args.vec_env, args.seed, cli_kwargs)
+    _check_env_id(env_id)
+    if not is_formation(env_id):
+        _fail(f"--env {env_id!r}: the controllers ({', '.join(CONTROLLERS)}) need a Formation "
+              "env")
     make = CONTROLLERS[args.target]
-    return _Target(args.target, make(venv), venv, args.out or Path("logs") / "eval" / args.target,
+    if args.target == "mpc":
+        try:
+            make = make.load() if hasattr(make, "load") else make
+            from agents import optimal
+
+            optimal._require_cvxpy()
+        except ImportError:
+            _fail(f"the mpc controller needs the opt extra (cvxpy, clarabel): {OPT_HINT}")
+    try:
+        venv = make_venv(env_id, args.episodes, args.vec_env, args.seed, cli_kwargs)
+    except _ENV_ERRORS as err:
+        _fail(_env_error(err, env_id, cli_kwargs))
+    try:
+        policy = make(venv)
+    except _ENV_ERRORS as err:
+        venv.close()
+        _fail(f"{args.target} on {env_id}: {' '.join(str(err).split())}")
+    return _Target(args.target, policy, venv, args.out or Path("logs") / "eval" / args.target,
                    env_id, cli_kwargs, make)
 
 
@@ -671,27 +839,32 @@ def _run_target(args, cli_kwargs) -> _Target:
 
     run_dir = Path(args.target)
     if not (run_dir / "args.yml").is_file():
-        raise SystemExit(
-            f"{args.target!r} is neither a controller ({', '.join(CONTROLLERS)}) nor a run "
-            "folder (no args.yml)"
-        )
+        _fail(f"{args.target!r} is neither a controller ({', '.join(CONTROLLERS)}) nor a run "
+              "folder (no args.yml)")
     try:
         run_args, _ = read_run(run_dir)
     except ValueError as err:
-        raise SystemExit(f"error: {err}") from None
+        _fail(str(err))
     env_id = args.env or run_args["env"]
-    env_kwargs = merge_env_kwargs(run_args.get("env_kwargs"), cli_kwargs)
+    _check_env_id(env_id, "--env" if args.env else f"{run_dir / 'args.yml'}: env")
+    try:
+        env_kwargs = merge_env_kwargs(run_args.get("env_kwargs"), cli_kwargs)
+    except _ENV_ERRORS as err:
+        _fail(_env_error(err, env_id, cli_kwargs))
     residual = run_args.get("residual")
 
     def factory(vecnorm_path):
-        return make_venv(env_id, args.episodes, args.vec_env, args.seed, env_kwargs,
-                         normalize={} if vecnorm_path else None, normalize_path=vecnorm_path,
-                         training=False, residual=residual)
+        try:
+            return make_venv(env_id, args.episodes, args.vec_env, args.seed, env_kwargs,
+                             normalize={} if vecnorm_path else None,
+                             normalize_path=vecnorm_path, training=False, residual=residual)
+        except _ENV_ERRORS as err:
+            _fail(_env_error(err, env_id, cli_kwargs))
 
     try:
         model, venv, path = load_policy(run_dir, factory, args.load, args.device)
     except (ValueError, FileNotFoundError) as err:
-        raise SystemExit(f"error: {err}") from None
+        _fail(str(err))
     vecnorm = getattr(venv, "obs_rms", None) and venv
 
     def policy_factory(env):
@@ -727,15 +900,27 @@ def _write_figures(args, target: _Target, summary, episodes, metrics) -> list[Pa
     return written
 
 
-def main(argv=None) -> dict:
+def main(argv=None, prog: str | None = None) -> dict:
+    """Evaluate the command line's target (``argv``: the flags, default ``sys.argv[1:]``;
+    ``prog``: the command named in ``--help`` and the usage line); return the summary dict.
+    Bad flags end in a one-line ``SystemExit("error: ...")`` (see :func:`check_args`)."""
+    args = build_parser(prog).parse_args(argv)
+    check_args(args)
     from agents import CONTROLLERS
     from agents.hyperparams import parse_key_values
 
-    args = build_parser().parse_args(argv)
-    cli_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
+    try:
+        cli_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
+    except ValueError as err:
+        _fail(" ".join(str(err).split()))
     make_target = _controller_target if args.target in CONTROLLERS else _run_target
     target = make_target(args, cli_kwargs)
-    target.out.mkdir(parents=True, exist_ok=True)
+    try:
+        target.out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        target.venv.close()
+        _fail(f"-o/--out: cannot create the folder {str(target.out)!r}: "
+              f"{err.strerror or type(err).__name__}")
     summary, episodes, metrics = evaluate(
         target.policy, target.venv, deterministic=not args.stochastic, tail=args.tail
     )
@@ -744,7 +929,7 @@ def main(argv=None) -> dict:
     target.venv.close()
     summary["target"] = str(args.target)
     summary["env"] = target.env_id
-    print(format_summary(target.name, summary))
+    print(format_summary(target.name, summary, args.tail))
     path = target.out / f"{args.prefix}evaluation.yml"
     with open(path, "w") as f:
         yaml.safe_dump(
