@@ -15,13 +15,17 @@ ALL_MODES = list(
 
 
 def full_params(leader_mode="free", leader_attitude="rigid", force_frame="lvlh", **pert):
-    """Every perturbation on, a non-diagonal follower inertia and centre-of-pressure offsets."""
+    """Every perturbation on, a non-diagonal follower inertia and centre-of-pressure offsets.
+
+    The follower's inertia has principal moments ~0.0601, 0.0499 and 0.012 kg m^2 (a physical
+    body: each at most the sum of the others, as params.py requires; its zz moment was 0.003,
+    which broke that)."""
     flags = dict(j2=True, drag=True, gravity_gradient=True, drag_torque=True)
     flags.update(pert)
     return ModelParams(
         leader=Spacecraft(drag_area=2.0, cp_offset=(0.0, 0.01, -0.02), name="leader"),
         follower=Spacecraft(
-            inertia=((0.06, 0.001, 0.0), (0.001, 0.05, 0.0), (0.0, 0.0, 0.003)),
+            inertia=((0.06, 0.001, 0.0), (0.001, 0.05, 0.0), (0.0, 0.0, 0.012)),
             cp_offset=(0.01, -0.02, 0.03),
             name="follower",
         ),
