@@ -102,9 +102,10 @@ def simulate(
             ``params.force_frame``.
         torque: follower torque [N m], (3,) or (m - 1, 3), follower body axes.
         method: ``"rk4"`` (fixed step, ``substeps`` RK4 steps per interval) or ``"adaptive"``
-            (scipy DOP853 at relative tolerance ``rtol``, restarted at each interval where the
-            input changes, and with drag at each density-band crossing of either spacecraft:
-            :func:`~formation_env.dynamics.integrators.solve_adaptive`).
+            (scipy DOP853 at relative tolerance ``rtol`` on the translational states and
+            ``rtol * ATTITUDE_TOL_FACTOR`` (0.01) on the attitude states, restarted at each
+            interval where the input changes, and with drag at each density-band crossing of
+            either spacecraft: :func:`~formation_env.dynamics.integrators.solve_adaptive`).
     Returns:
         a :class:`Trajectory`.
     """

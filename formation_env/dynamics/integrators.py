@@ -40,6 +40,18 @@ EDGE_MARGIN = 1e-6
 
 _SOLVERS = ("RK23", "RK45", "DOP853", "Radau", "BDF", "LSODA")
 
+#: Scale of the attitude states' tolerances (rtol and the default atol of the quaternions and
+#: rates) relative to the translational ones in :func:`solve_adaptive`. A quaternion's local
+#: errors add up, step after step, into the attitude angle, and a spinning body makes many
+#: small-angle steps' worth of them: with the translational tolerances on the attitude too
+#: (factor 1), DOP853 at rtol 1e-11 was 4.2e-9 rad off the independent truth after 2000 s for a
+#: follower spinning at 0.05 rad/s on the seed's orbit (drag on); at 0.01, 3.3e-11 rad, for
+#: 1.6x the derivative evaluations (0.1: 4.0e-10 rad, 1.25x). The fixed-step RK4 at 1 s: 9.6e-7.
+ATTITUDE_TOL_FACTOR = 0.01
+#: scipy's smallest accepted rtol is 100 eps (2.2e-14); stay just above it.
+RTOL_FLOOR = 2.3e-14
+_ATTITUDE_BLOCKS = (L.Q_L, L.W_L, L.Q_R, L.W_R)
+
 
 def as_batch(x, u, prm):
     """Validate shapes and return C-contiguous float64 arrays (n, 26), (n, 6), (n, P)."""
@@ -107,6 +119,25 @@ def density_bodies(prm):
     return bool(leader), True
 
 
+def adaptive_tolerances(rtol=1e-11, atol=None):
+    """The per-component ``(rtol, atol)`` arrays (26,) :func:`solve_adaptive` integrates with.
+
+    A float ``rtol`` applies to the translational states and ``rtol * ATTITUDE_TOL_FACTOR``
+    (floored at ``RTOL_FLOOR``) to the attitude states; an array is returned as it is. ``atol``
+    None gives the default scales (see :func:`solve_adaptive`); anything else is returned as
+    given.
+    """
+    if np.ndim(rtol) == 0:
+        rtol_vec = np.full(L.STATE_SIZE, float(rtol))
+        for block in _ATTITUDE_BLOCKS:
+            rtol_vec[block] = max(float(rtol) * ATTITUDE_TOL_FACTOR, RTOL_FLOOR)
+        rtol = rtol_vec
+    if atol is None:
+        atol = np.full(L.STATE_SIZE, 1e-12 * ATTITUDE_TOL_FACTOR)
+        atol[L.R_L], atol[L.V_L], atol[L.P], atol[L.V] = 1e-6, 1e-9, 1e-9, 1e-12
+    return rtol, atol
+
+
 def solve_adaptive(
     x0, u, prm, t_span, t_eval=None, rtol=1e-11, atol=None, method="DOP853", band_edges=True
 ):
@@ -114,17 +145,18 @@ def solve_adaptive(
 
     Returns a scipy OdeResult-like result (``.t``, ``.y`` of shape (26, len(t)), ``.nfev``,
     ``.status``, ``.message``, ``.success``, and ``.n_segments``: the number of pieces between
-    density-band crossings). ``atol`` defaults to a per-component scale: 1e-6 m on the leader's
-    ECI position, 1e-9 m/s on its velocity, 1e-12 on quaternions and rates, 1e-9 m and
-    1e-12 m/s on the relative state. ``method`` names a scipy solver (``"DOP853"``, ``"RK45"``,
-    ...). With drag on and ``band_edges`` true (the default) the integration restarts at every
-    density-band crossing of either spacecraft (see the module docstring); otherwise it is one
-    plain :func:`scipy.integrate.solve_ivp` run.
+    density-band crossings). ``rtol`` (a float) is the relative tolerance of the translational
+    states; the attitude states (quaternions and rates of both bodies) get ``rtol *
+    ATTITUDE_TOL_FACTOR``, floored at scipy's 100 eps (an array rtol of shape (26,) is used as
+    given). ``atol`` defaults to a per-component scale: 1e-6 m on the leader's ECI position,
+    1e-9 m/s on its velocity, 1e-9 m and 1e-12 m/s on the relative state, and
+    ``1e-12 * ATTITUDE_TOL_FACTOR`` on quaternions and rates. ``method`` names a scipy solver
+    (``"DOP853"``, ``"RK45"``, ...). With drag on and ``band_edges`` true (the default) the
+    integration restarts at every density-band crossing of either spacecraft (see the module
+    docstring); otherwise it is one plain :func:`scipy.integrate.solve_ivp` run.
     """
     x0, u, prm = as_batch(x0, u, prm)
-    if atol is None:
-        atol = np.full(L.STATE_SIZE, 1e-12)
-        atol[L.R_L], atol[L.V_L], atol[L.P], atol[L.V] = 1e-6, 1e-9, 1e-9, 1e-12
+    rtol, atol = adaptive_tolerances(rtol, atol)
     buf = np.empty_like(x0)
 
     def f(_t, y):
