@@ -41,6 +41,7 @@ from formation_env.dynamics.params import (
     ModelParams,
     Perturbations,
     Spacecraft,
+    check_rigid_body,
     force_frame_field,
     leader_attitude_field,
     leader_mode_field,
@@ -235,6 +236,8 @@ class ScenarioConfig(Section):
     substeps: int = schema.integer(2, 1, 100, doc="RK4 substeps per control step")
 
     def _check(self):
+        for which in ("leader", "follower"):
+            check_rigid_body(f"{which}.inertia", getattr(self, which).inertia_matrix)
         if self.actuators.pulse_width > self.dt:
             raise FieldError("actuators.pulse_width",
                              f"must not exceed the control step dt = {self.dt:g} s "
@@ -310,7 +313,9 @@ class TaskConfig(Section):
     success_velocity: float = _positive(0.01, 100.0, "m/s", "success tolerance")
     success_attitude_deg: float = _positive(1.0, 180.0, "deg", "success tolerance")
     success_rate_deg: float = _positive(0.1, 1e4, "deg/s", "success tolerance")
-    success_hold_time: float = _noise(300.0, 1e6, "s", "the tolerances must hold this long")
+    success_hold_time: float = _noise(
+        300.0, 1e6, "s", "the tolerances must hold this long (one not shorter than the time "
+                         "limit makes every episode a failure: allowed, for short test episodes)")
     max_episode_steps: int = schema.integer(
         2000, 1, 10**9, unit="steps",
         doc="time limit: the episode is truncated after this many steps of dt (every adapter "
@@ -475,15 +480,9 @@ class EnvConfig(Section):
     description: str = schema.text("", doc="free text")
 
     def _check(self):
-        """The success hold must fit in the time limit, after a fixed arrival if there is one."""
+        """A fixed arrival must leave the success hold time before the time limit."""
         task = self.task
         limit = task.max_episode_steps * self.scenario.dt
-        if task.success_hold_time >= limit:
-            raise FieldError(
-                "task.success_hold_time",
-                f"must be shorter than the time limit task.max_episode_steps * scenario.dt = "
-                f"{limit:g} s (in (0, {limit:g}) s; success needs the pose held that long "
-                f"before the episode ends), got {task.success_hold_time!r}")
         if task.arrival_time > 0.0 and task.arrival_time + task.success_hold_time > limit:
             raise FieldError(
                 "task.arrival_time",

@@ -30,8 +30,7 @@ _INERTIA_ELEMENT = schema.Number(0.0, 1e6, lo_open=True, unit="kg m^2")
 
 @dataclass(frozen=True)
 class InertiaCheck:
-    """3 positive diagonal values or a 3x3 symmetric positive-definite matrix [kg m^2] whose
-    principal moments obey the triangle inequality (as every rigid body's do)."""
+    """3 positive diagonal values or a 3x3 symmetric positive-definite matrix [kg m^2]."""
 
     unit: str = "kg m^2"
     element: schema.Number = _INERTIA_ELEMENT
@@ -53,27 +52,26 @@ class InertiaCheck:
                 raise FieldError(name, f"must be positive definite, got diagonal {J.tolist()} "
                                        f"({{where}}{name}[{k}] must be in "
                                        f"{self.element.allowed()})")
-            out = tuple(self.element(f"{name}[{k}]", float(v)) for k, v in enumerate(J))
-            _check_triangle(name, J, J)
-            return out
+            return tuple(self.element(f"{name}[{k}]", float(v)) for k, v in enumerate(J))
         if not np.allclose(J, J.T, rtol=0.0, atol=1e-12 * np.abs(J).max()):
             raise FieldError(name, f"must be symmetric, got {J.tolist()}")
-        principal = np.linalg.eigvalsh(J)
-        if principal.min() <= 0.0:
+        if np.linalg.eigvalsh(J).min() <= 0.0:
             raise FieldError(name, f"must be positive definite, got {J.tolist()}")
-        _check_triangle(name, principal, J)
         return tuple(tuple(float(v) for v in row) for row in J)
 
 
-def _check_triangle(name, principal, value) -> None:
-    """A rigid body's principal moments obey J_i <= J_j + J_k (equality: a flat plate)."""
+def check_rigid_body(name: str, J) -> None:
+    """FieldError unless the principal moments of J (3, 3) [kg m^2] obey J_i <= J_j + J_k, as
+    every rigid body's do (equality: a flat plate). The env's scenarios are held to it; the
+    physics core itself integrates any symmetric positive-definite J."""
+    principal = np.linalg.eigvalsh(np.asarray(J, dtype=float))
     big = float(np.max(principal))
     rest = float(np.sum(principal)) - big
     if big > rest * (1.0 + 1e-9):
         raise FieldError(name, f"is not a rigid body's inertia: its largest principal moment "
                                f"{big:.6g} kg m^2 exceeds the sum of the other two {rest:.6g} "
                                f"kg m^2 (each must be <= the sum of the others), got "
-                               f"{np.asarray(value).tolist()}")
+                               f"{np.asarray(J).tolist()}")
 
 
 @schema.section

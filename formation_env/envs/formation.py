@@ -296,6 +296,10 @@ class Formation6DOFEnv(gym.Env):
       distribution, ``task.target_distribution = "shell"`` with ``task.target_radius_range``
       (off by default: ``"box"`` is the former one), and the goal-conditioned variant
       ``FormationGoal6DOF-v0`` (:mod:`formation_env.envs.goal`) over the same core.
+    * v0, later revision (same ID; episodes unchanged bit for bit): a ``step()`` after
+      ``truncated = True`` without ``reset()`` warns once, as one after ``terminated = True``
+      does (the physics goes on and ``truncated`` stays True); a scenario whose leader or
+      follower inertia breaks the triangle inequality (no rigid body's does) is refused.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
@@ -415,6 +419,8 @@ class Formation6DOFEnv(gym.Env):
         self._state = res.state
         self._steps += 1
         truncated = self._steps >= self._limit
+        if self._steps > self._limit and not self._warned_after_end:
+            self._warn_after_end("truncated")
         if self._history is not None:
             self._record(res)
         if self.render_mode == "human":
@@ -427,12 +433,7 @@ class Formation6DOFEnv(gym.Env):
             return res.observation[0].copy(), res.reward.item(), terminated, truncated, info
         # stepped past termination without reset: as Gymnasium's classic-control envs do
         if not self._warned_after_end:
-            gym.logger.warn(
-                "You are calling 'step()' even though this environment has already returned "
-                "terminated = True. You should always call 'reset()' once you receive "
-                "'terminated = True' -- any further steps are undefined behavior."
-            )
-            self._warned_after_end = True
+            self._warn_after_end("terminated")
         for key in TERM_KEYS:
             info[key] = 0.0
         info["is_success"] = False
@@ -441,6 +442,15 @@ class Formation6DOFEnv(gym.Env):
 
     def _info(self, res: core.Step):
         return self.adapter_spec.info_of_row(res)
+
+    def _warn_after_end(self, flag: str) -> None:
+        """Warn once per episode of a step past its end (Gymnasium's classic-control text)."""
+        gym.logger.warn(
+            f"You are calling 'step()' even though this environment has already returned "
+            f"{flag} = True. You should always call 'reset()' once you receive "
+            f"'{flag} = True' -- any further steps are undefined behavior."
+        )
+        self._warned_after_end = True
 
     # --- rendering -------------------------------------------------------------------------
     def _record(self, res: core.Step):

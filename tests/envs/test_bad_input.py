@@ -468,3 +468,23 @@ def test_time_limit_argument_names_the_task_default():
     with pytest.raises(ValueError, match=r"task.max_episode_steps must be an integer in "
                                          r"\[1, 1000000000\], got 0"):
         Formation6DOFEnv(task={"max_episode_steps": 0})
+
+
+def test_steps_after_truncation_warn_once_and_go_on():
+    env = Formation6DOFEnv(task={"max_episode_steps": 3, "success_hold_time": 1.0})
+    env.reset(seed=0)
+    zero = np.zeros(6, dtype=np.float32)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the truncating step itself does not warn
+        outs = [env.step(zero) for _ in range(3)]
+    assert [o[3] for o in outs] == [False, False, True]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        after = [env.step(zero) for _ in range(3)]
+    messages = [str(w.message) for w in caught]
+    assert len(messages) == 1 and "already returned truncated = True" in messages[0]
+    assert all(o[3] for o in after)
+    env.reset(seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert not env.step(zero)[3]

@@ -13,6 +13,7 @@ from formation_env.config import (
     load_config,
     make_config,
 )
+from formation_env.dynamics.params import Spacecraft
 from formation_env.envs import Formation6DOFEnv
 
 
@@ -73,9 +74,6 @@ def test_gym_make_kwargs_reach_the_env():
         ({"follower": {"inertia": [1.0, 1.0, 5.0]}}, "scenario.follower.inertia is not a rigid"),
         ({"follower": {"inertia": [[1, 0, 0], [0, 1, 0], [0, 0, 2.01]]}},
          "scenario.follower.inertia is not a rigid"),
-        ({"task": {"success_hold_time": 5000.0}}, "task.success_hold_time"),
-        ({"task": {"success_hold_time": 100.0, "max_episode_steps": 100}},
-         "task.success_hold_time"),
         ({"leader_mode": "perfect"}, "scenario.leader_mode"),
         ({"substeps": 0}, "scenario.substeps"),
         ({"substeps": 1.5}, "scenario.substeps"),
@@ -96,9 +94,10 @@ def test_bad_values_name_the_field(kwargs, field):
         gym.make("Formation6DOF-v0", **kwargs)
 
 
-def test_a_flat_plate_inertia_and_a_hold_just_inside_the_limit_are_accepted():
+def test_a_flat_plate_inertia_is_accepted_and_the_core_takes_any_spd_inertia():
     assert make_config(follower={"inertia": [1.0, 1.0, 2.0]}).scenario.follower.inertia[2] == 2.0
-    assert make_config(task={"success_hold_time": 1999.0}).task.success_hold_time == 1999.0
+    # the physics core integrates any symmetric positive-definite inertia (the env refuses it)
+    assert Spacecraft(inertia=(1.0, 1.0, 5.0)).inertia == (1.0, 1.0, 5.0)
 
 
 def test_errors_state_the_allowed_range():
