@@ -12,6 +12,7 @@ from gymnasium.envs.registration import EnvSpec
 
 from formation_env import core, realism
 from formation_env.config import EnvConfig, make_config
+from formation_env.dynamics import layout as L
 from formation_env.envs.spec import TERM_KEYS, AdapterSpec, Plant
 
 #: Action dtypes that need no conversion beyond a float64 copy (the common, fast case).
@@ -299,7 +300,9 @@ class Formation6DOFEnv(gym.Env):
     * v0, later revision (same ID; episodes unchanged bit for bit): a ``step()`` after
       ``truncated = True`` without ``reset()`` warns once, as one after ``terminated = True``
       does (the physics goes on and ``truncated`` stays True); a scenario whose leader or
-      follower inertia breaks the triangle inequality (no rigid body's does) is refused.
+      follower inertia breaks the triangle inequality (no rigid body's does) is refused, and so
+      is a ``reset(options={"state": x})`` inside the keep-out sphere (it was a collision at
+      the first step).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
@@ -387,6 +390,7 @@ class Formation6DOFEnv(gym.Env):
         x0 = options.get("state")
         if x0 is not None:
             x0 = core.check_state(x0, self._p, "options['state']", single=True)
+            self._check_outside_keep_out(x0)
         super().reset(seed=seed)
         st = core.initial(self.np_random, self._p, 1)
         if x0 is not None:
@@ -442,6 +446,16 @@ class Formation6DOFEnv(gym.Env):
 
     def _info(self, res: core.Step):
         return self.adapter_spec.info_of_row(res)
+
+    def _check_outside_keep_out(self, x0: np.ndarray) -> None:
+        """A start inside the keep-out sphere would be a collision at the first step."""
+        keep_out = self.config.task.keep_out_radius
+        distance = float(np.linalg.norm(x0[0, L.P]))
+        if distance < keep_out:
+            raise ValueError(
+                f"options['state'][{L.P.start}:{L.P.stop}] (relative position p) must put the "
+                f"follower outside the keep-out sphere (|p| >= task.keep_out_radius = "
+                f"{keep_out:g} m), got |p| = {distance:.6g} m")
 
     def _warn_after_end(self, flag: str) -> None:
         """Warn once per episode of a step past its end (Gymnasium's classic-control text)."""

@@ -488,3 +488,14 @@ def test_steps_after_truncation_warn_once_and_go_on():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert not env.step(zero)[3]
+
+
+def test_reset_state_inside_the_keep_out_sphere_is_refused():
+    env = Formation6DOFEnv()
+    x = env.reset(seed=0)[1]["state"].copy()
+    x[L.P] = [0.5, 0.0, 0.0]
+    with pytest.raises(ValueError, match=r"options\['state'\]\[13:16\] \(relative position p\) "
+                                         r"must put the follower outside the keep-out sphere"):
+        env.reset(options={"state": x})
+    x[L.P] = [0.0, 2.0, 0.0]  # on the sphere: allowed (a collision is |p| < the radius)
+    env.reset(options={"state": x})
