@@ -16,6 +16,16 @@ axis limits are quantised ("nice" spans, a centre on a grid, whole decades), so 
 is redrawn only about ten times per episode. A frame is a pure function of the history it is
 given: the same history gives the same pixels, whatever was drawn before.
 ``benchmarks/render_speed.py`` measures it (a few ms per frame).
+
+Memory: a plain list history holds every step's full state (about 660 bytes a step: 332 MiB
+over a 500 k-step episode). :class:`RenderHistory` is the bounded history the env records into:
+the follower's position and the two errors of at most ``max_points`` steps (default
+:data:`MAX_HISTORY_POINTS`, 10 000: about 0.5 MB) and only the newest step's state and target,
+which is all a frame shows. Up to ``max_points`` steps it keeps every step, so that the frames
+of such episodes (the default 2000-step one) are the same as a full list's; a longer episode is
+decimated evenly (every ``stride``-th step, the stride doubling whenever the buffer is full, and
+the newest step), so the path and the error curves of a frame are drawn from between
+``max_points / 2`` and ``max_points + 1`` points spread over the whole episode.
 """
 
 from __future__ import annotations
@@ -246,6 +256,89 @@ def _build_axes(fig):
     return ax3, ax_p, ax_a
 
 
+#: the most steps of an episode a :class:`RenderHistory` keeps (then it is decimated)
+MAX_HISTORY_POINTS = 10_000
+
+
+class RenderHistory:
+    """The render history of one episode, bounded in memory (see the module docstring).
+
+    ``append((state (26,), target (7,), position error [m], attitude error [deg]))`` records a
+    step, as on a list; ``len()`` is the number of steps recorded. It keeps the position
+    (``state[layout.P]``) and the errors of every ``stride``-th step (all steps while there
+    are at most ``max_points``; the stride doubles whenever ``max_points`` points are kept) and
+    the newest step's full record (:attr:`last`). :meth:`arrays` gives what a frame draws.
+
+    Args:
+        max_points: the most strided points kept, an even int >= 4 (default
+            :data:`MAX_HISTORY_POINTS`): memory about 48 bytes a point.
+    """
+
+    def __init__(self, max_points: int = MAX_HISTORY_POINTS):
+        if isinstance(max_points, bool) or not isinstance(max_points, int | np.integer) \
+                or max_points < 4 or max_points % 2:
+            raise ValueError(f"max_points must be an even int >= 4, got {max_points!r}")
+        self.max_points = int(max_points)
+        self.stride = 1
+        self._n = 0  # steps recorded
+        self._m = 0  # strided points kept
+        cap = min(256, self.max_points)
+        self._k = np.empty(cap, np.int64)  # their step numbers
+        self._P = np.empty((cap, 3))
+        self._E = np.empty((cap, 2))
+        self.last = None  # the newest record (state, target, position error, attitude error)
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __repr__(self):
+        return (f"RenderHistory({self._n} steps, {self._m} points kept, stride {self.stride}, "
+                f"max_points={self.max_points})")
+
+    def append(self, record) -> None:
+        k = self._n
+        self._n = k + 1
+        self.last = record  # the env's record holds copies
+        if k % self.stride:
+            return
+        if self._m == self.max_points:  # full: every other point (steps on twice the stride)
+            keep = slice(0, self._m, 2)
+            m = len(range(self._m)[keep])
+            self._k[:m], self._P[:m], self._E[:m] = self._k[keep], self._P[keep], self._E[keep]
+            self._m, self.stride = m, 2 * self.stride
+            if k % self.stride:
+                return
+        if self._m == len(self._k):
+            cap = min(2 * len(self._k), self.max_points)
+            for name in ("_k", "_P", "_E"):
+                old = getattr(self, name)
+                grown = np.empty((cap, *old.shape[1:]), old.dtype)
+                grown[: self._m] = old[: self._m]
+                setattr(self, name, grown)
+        self._k[self._m], self._P[self._m], self._E[self._m] = k, *self._point(record)
+        self._m += 1
+
+    @staticmethod
+    def _point(record):
+        x, _, pe, ae = record
+        return np.asarray(x, dtype=float)[L.P], (float(pe), float(ae))
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(step numbers (m,), positions (m, 3) [m], errors (m, 2)) of the points kept, in step
+        order, the newest step last (views while it is one of them)."""
+        m = self._m
+        if m and self._k[m - 1] == self._n - 1:
+            return self._k[:m], self._P[:m], self._E[:m]
+        p, e = self._point(self.last)
+        return (np.append(self._k[:m], self._n - 1), np.vstack([self._P[:m], p]),
+                np.vstack([self._E[:m], e]))
+
+    @property
+    def nbytes(self) -> int:
+        """The bytes of the arrays held (the bound: about 48 x ``max_points``)."""
+        return self._k.nbytes + self._P.nbytes + self._E.nbytes
+
+
 class FormationRenderer:
     """Draws episode histories into fixed-size RGB frames; ``human=True`` also shows each frame
     in a pyplot window.
@@ -472,19 +565,26 @@ class FormationRenderer:
 
     def draw(self, history, dt: float) -> np.ndarray:
         """Render ``history`` -- a list of (state (26,), target (7,), position error [m],
-        attitude error [deg]) -- and return the frame, (height, width, 3) uint8."""
+        attitude error [deg]), or a :class:`RenderHistory` of them -- and return the frame,
+        (height, width, 3) uint8."""
         fig = self._figure()
         task = self.config.task
         mode = self.config.scenario.leader_attitude
-        P, E = self._arrays(history)
+        if isinstance(history, RenderHistory):
+            steps, P, E = history.arrays() if len(history) else (None, np.empty((0, 3)),
+                                                                  np.empty((0, 2)))
+            last = history.last
+        else:
+            P, E = self._arrays(history)
+            steps, last = None, history[-1] if len(history) else None
         n = len(P)
         if n:
-            x = np.asarray(history[-1][0], dtype=float)
-            tgt = np.asarray(history[-1][1], dtype=float)
+            x = np.asarray(last[0], dtype=float)
+            tgt = np.asarray(last[1], dtype=float)
         else:  # before reset: the configured target, no follower
             x = None
             tgt = np.concatenate([task.target_position, task.target_quaternion]).astype(float)
-        t_last = (n - 1) * dt if n else 0.0
+        t_last = ((n - 1) if steps is None else int(steps[-1])) * dt if n else 0.0
         key = self._limits(P, E, tgt, t_last, dt)
         self._background(key)
         canvas = fig.canvas
@@ -507,7 +607,7 @@ class FormationRenderer:
             self._path.set_data(path[:, 0], path[:, 1])
             self._start.set_data(path[:1, 0], path[:1, 1])
             self._current.set_data(path[-1:, 0], path[-1:, 1])
-            t = np.arange(n) * dt
+            t = (np.arange(n) if steps is None else steps) * dt
             self._err_p.set_data(t, np.maximum(E[:, 0], _MIN_ERROR))
             self._err_a.set_data(t, np.maximum(E[:, 1], _MIN_ERROR))
             for artist in self._moving:

@@ -12,7 +12,9 @@ from formation_env.config import make_config
 from formation_env.dynamics import layout as L
 from formation_env.dynamics.frames import quat_to_dcm
 from formation_env.render import (
+    MAX_HISTORY_POINTS,
     FormationRenderer,
+    RenderHistory,
     body_axes_in_lvlh,
     clean_title,
     desired_axes_in_lvlh,
@@ -22,14 +24,23 @@ from formation_env.render import (
 SHAPE = (480, 960, 3)
 
 
+def _record(env, info):
+    """One render-history record of the env's current step: (state, target, errors)."""
+    u = env.unwrapped
+    return (u.state, np.r_[u.target_p, u.target_q], info["position_error"],
+            info["attitude_error"])
+
+
 def _history(make, n, seed=0, **kwargs):
-    """The env's render history after ``n`` steps of seeded random actions."""
+    """The env and its render history (a list) after ``n`` steps of seeded random actions."""
     env = make(render_mode="rgb_array", **kwargs)
-    env.reset(seed=seed)
+    _, info = env.reset(seed=seed)
+    hist = [_record(env, info)]
     rng = np.random.default_rng(seed)
     for _ in range(n):
-        env.step(rng.uniform(-1, 1, 6).astype(np.float32))
-    return env, list(env.unwrapped._history)
+        info = env.step(rng.uniform(-1, 1, 6).astype(np.float32))[-1]
+        hist.append(_record(env, info))
+    return env, hist
 
 
 def test_frame_shape_and_dtype_fixed_over_an_episode(make):
@@ -225,3 +236,101 @@ def test_cached_background_is_a_full_redraw(make, steps):
     canvas.draw()  # every static artist, none of the moving (animated) ones
     assert np.array_equal(cached, _rgb_copy(np.asarray(canvas.buffer_rgba())))
     r.close()
+
+
+# --- the bounded history ------------------------------------------------------------------------
+def _fake_records(n, seed=0):
+    """n records of a random walk: (state, target, position error, attitude error); one state
+    array, updated in place (cheap: a RenderHistory copies the position it keeps)."""
+    walk = np.cumsum(np.random.default_rng(seed).normal(0, 1, (n, 3)), axis=0)
+    x = np.zeros(26)
+    x[L.Q_R] = [1.0, 0.0, 0.0, 0.0]
+    tgt = np.array([100.0, 70.0, 50.0, 1.0, 0.0, 0.0, 0.0])
+    for k in range(n):
+        x[L.P] = walk[k]
+        yield x, tgt, 100.0 / (1 + k), 50.0 / (1 + k)
+
+
+def test_render_history_matches_the_list_frames(make):
+    """Up to max_points steps a RenderHistory keeps every step: the same frames as the list."""
+    env, hist = _history(make, 130, seed=3)
+    r = FormationRenderer(env.unwrapped.config)
+    bounded = RenderHistory()
+    assert np.array_equal(r.draw(bounded, 1.0), r.draw([], 1.0))
+    for k, rec in enumerate(hist):
+        bounded.append(rec)
+        if k in (0, 1, 64, 129, 130):
+            assert np.array_equal(r.draw(bounded, 1.0), r.draw(hist[: k + 1], 1.0)), k
+    assert len(bounded) == 131 and bounded.stride == 1
+    r.close()
+
+
+def test_render_history_of_the_env_matches_the_list(make):
+    """The env recording into a RenderHistory (as formation.py does with one) renders the
+    same frames as from the full list."""
+    _, hist = _history(make, 40, seed=5)
+    env2 = make(render_mode="rgb_array")
+    env2.reset(seed=5)
+    u = env2.unwrapped
+    u._history = RenderHistory()
+    u._history.append(hist[0])
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        env2.step(rng.uniform(-1, 1, 6).astype(np.float32))
+    assert len(u._history) == 41
+    np.testing.assert_array_equal(u._history.last[0], hist[-1][0])
+    assert np.array_equal(env2.render(), FormationRenderer(u.config).draw(hist, 1.0))
+
+
+def test_render_history_stays_bounded_over_a_long_episode():
+    """500 k steps (a plain list: 332 MiB): at most max_points + 1 points, the first and the
+    newest step among them, evenly strided, arrays of a fixed size."""
+    h = RenderHistory(max_points=64)
+    sizes = set()
+    for k, rec in enumerate(_fake_records(500_000)):
+        h.append(rec)
+        if k % 50_000 == 0:
+            sizes.add(h.nbytes)
+    steps, P, E = h.arrays()
+    assert len(h) == 500_000
+    assert 32 <= len(steps) <= 65 and len(P) == len(E) == len(steps)
+    assert steps[0] == 0 and steps[-1] == 499_999
+    assert np.all(np.diff(steps[:-1]) == h.stride) and h.stride == 8192  # 64 x 8192 > 500 k
+    assert len(sizes) <= 2 and max(sizes) < 64 * 48 + 100  # fixed once grown
+    np.testing.assert_array_equal(P[-1], h.last[0][L.P])
+    assert E[-1, 0] == pytest.approx(100.0 / 500_000)
+
+
+def test_default_bound_keeps_a_2000_step_episode_whole_and_bounds_a_long_one():
+    h = RenderHistory()
+    positions = []
+    for rec in _fake_records(2001):
+        h.append(rec)
+        positions.append(rec[0][L.P].copy())
+    steps, P, _ = h.arrays()
+    assert h.stride == 1 and len(steps) == 2001
+    np.testing.assert_array_equal(P, positions)
+    for rec in _fake_records(3 * MAX_HISTORY_POINTS, seed=1):
+        h.append(rec)
+    assert len(h.arrays()[0]) <= MAX_HISTORY_POINTS + 1
+    assert h.nbytes < 48 * MAX_HISTORY_POINTS + 100  # about 0.5 MB
+
+
+def test_decimated_history_frame(make):
+    """A frame of a decimated history: the time axis spans the whole episode."""
+    env, hist = _history(make, 300, seed=1)
+    h = RenderHistory(max_points=16)
+    for rec in hist:
+        h.append(rec)
+    assert h.stride > 1
+    r = FormationRenderer(env.unwrapped.config)
+    frame = r.draw(h, 1.0)
+    assert frame.shape == SHAPE and frame.std() > 0
+    assert r._err_p.get_xdata()[-1] == 300.0
+    r.close()
+
+
+@pytest.mark.parametrize("bad", [0, 3, 5, -2, 2.0, True, "8"])
+def test_render_history_bound_must_be_an_even_int(bad):
+    with pytest.raises(ValueError, match="max_points must be an even int >= 4"):
+        RenderHistory(max_points=bad)
