@@ -32,8 +32,9 @@ except ModuleNotFoundError:  # Python 3.10
 
 REPO = Path(__file__).resolve().parents[1]
 PYPROJECT = tomllib.loads((REPO / "pyproject.toml").read_text())
-#: What the build needs from the work tree (pyproject.toml names README.md as the readme).
-PROJECT_FILES = ("pyproject.toml", "README.md", "formation_env", "agents", "configs")
+#: What the build needs from the work tree (pyproject.toml names README.md as the readme and
+#: LICENSE as the license file).
+PROJECT_FILES = ("pyproject.toml", "README.md", "LICENSE", "formation_env", "agents", "configs")
 SCENARIOS = sorted(p.name for p in (REPO / "configs" / "envs").glob("*.yml"))
 RECIPES = sorted(p.name for p in (REPO / "configs").glob("*.yml"))
 SEARCH_SPACES = sorted(p.name for p in (REPO / "configs" / "search").glob("*.yml"))
@@ -201,3 +202,20 @@ print(gym.make("Formation6DOF-v0", scenario="seed").unwrapped.config.name)
          cwd=work, env=env)
     summary = yaml.safe_load((run / "eval" / "evaluation.yml").read_text())["summary"]
     assert summary["env"] == "Formation6DOF-v0"
+
+
+def test_wheel_says_who_it_is(wheel):
+    """``pip show`` (pip >= 25.1 reads License-Expression) names the license; the wheel
+    carries the license text, classifiers and keywords."""
+    with zipfile.ZipFile(wheel) as zf:
+        names = zf.namelist()
+        (meta_name,) = [n for n in names if n.endswith(".dist-info/METADATA")]
+        meta = zf.read(meta_name).decode()
+        licenses = [n for n in names if n.endswith("/LICENSE") and ".dist-info/" in n]
+        assert licenses and "MIT License" in zf.read(licenses[0]).decode()
+    lines = meta.splitlines()
+    assert "License-Expression: MIT" in lines
+    assert "License-File: LICENSE" in lines
+    classifiers = [line.split(": ", 1)[1] for line in lines if line.startswith("Classifier: ")]
+    assert "Topic :: Scientific/Engineering :: Physics" in classifiers
+    assert any(line.startswith("Keywords: ") and "gymnasium" in line for line in lines)
