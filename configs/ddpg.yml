@@ -9,8 +9,10 @@ Formation6DOF-v0:
   <<: *default
   # the recipe of configs/sac.yml (data, not updates, the cubic action map); not tuned or
   # measured for ddpg itself
-  env_kwargs:
+  env_kwargs:                           # configs/sac.yml's env settings, all three
     actuators: {action_exponent: 3.0}
+    reward: {guidance_max_speed: 0.2}
+    observation: {guidance_features: true}
   n_timesteps: 1500000
   n_envs: 32
   normalize: {norm_obs: true, norm_reward: true}
