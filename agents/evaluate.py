@@ -39,6 +39,7 @@ from __future__ import annotations
 import argparse
 import math
 import re
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -903,7 +904,8 @@ def _write_figures(args, target: _Target, summary, episodes, metrics) -> list[Pa
 def main(argv=None, prog: str | None = None) -> dict:
     """Evaluate the command line's target (``argv``: the flags, default ``sys.argv[1:]``;
     ``prog``: the command named in ``--help`` and the usage line); return the summary dict.
-    Bad flags end in a one-line ``SystemExit("error: ...")`` (see :func:`check_args`)."""
+    Bad flags end in a one-line ``SystemExit("error: ...")`` (see :func:`check_args`), Ctrl-C
+    during the episodes in ``SystemExit(130)`` with nothing written."""
     args = build_parser(prog).parse_args(argv)
     check_args(args)
     from agents import CONTROLLERS
@@ -921,12 +923,18 @@ def main(argv=None, prog: str | None = None) -> dict:
         target.venv.close()
         _fail(f"-o/--out: cannot create the folder {str(target.out)!r}: "
               f"{err.strerror or type(err).__name__}")
-    summary, episodes, metrics = evaluate(
-        target.policy, target.venv, deterministic=not args.stochastic, tail=args.tail
-    )
-    if not args.no_floor:
-        summary.update(floor_ratios(episodes, metrics, target.venv, args.seed, args.floor_cache))
-    target.venv.close()
+    try:
+        summary, episodes, metrics = evaluate(
+            target.policy, target.venv, deterministic=not args.stochastic, tail=args.tail
+        )
+        if not args.no_floor:
+            summary.update(floor_ratios(episodes, metrics, target.venv, args.seed,
+                                        args.floor_cache))
+    except KeyboardInterrupt:  # Ctrl-C: no traceback, like train.py
+        print("\naborted: nothing written", file=sys.stderr, flush=True)
+        raise SystemExit(130) from None
+    finally:
+        target.venv.close()
     summary["target"] = str(args.target)
     summary["env"] = target.env_id
     print(format_summary(target.name, summary, args.tail))

@@ -199,3 +199,16 @@ def test_command_line_error_is_one_line_on_stderr():
     assert out.returncode == 1
     assert out.stderr.strip().splitlines() == ["error: --tail must be a number of seconds > 0, "
                                                "got -5"]
+
+
+def test_ctrl_c_during_the_episodes_writes_nothing(tmp_path, monkeypatch, capsys):
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(ev, "run_episodes", interrupted)
+    with pytest.raises(SystemExit) as exc:
+        main(["pd", "-n", "1", "--no-floor", "-o", str(tmp_path / "e"), "--env-kwargs",
+              "max_episode_steps:3"])
+    assert exc.value.code == 130
+    assert "aborted: nothing written" in capsys.readouterr().err
+    assert not list((tmp_path / "e").glob("*"))
