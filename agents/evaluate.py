@@ -648,7 +648,9 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     prog = prog or PROG
     p = argparse.ArgumentParser(
         prog=prog,
-        description=__doc__.split("\n")[0],
+        description="Evaluate a run folder of formation-train or a model-based controller on\n"
+                    "N episodes: success rate, errors, settling time, delta-v and the fuel\n"
+                    "floor, written to <out>/evaluation.yml with PNG figures.",
         epilog=_EPILOG.format(prog=prog),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -665,7 +667,7 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
         help="env keyword arguments (YAML values), merged over the run's section by section "
              "(default: none, the run's)",
     )
-    p.add_argument("-n", "--episodes", type=int, default=20,
+    p.add_argument("-n", "--episodes", type=int, default=20, metavar="N",
                    help=f"episodes, in [1, {MAX_EPISODES}], one env each (default: "
                         "%(default)s)")
     p.add_argument("--seed", type=int, default=1000,
@@ -679,7 +681,7 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                         "(default: %(default)s)")
     p.add_argument("--stochastic", action="store_true",
                    help="sample the policy's actions (default: off, deterministic actions)")
-    p.add_argument("--tail", type=float, default=300.0,
+    p.add_argument("--tail", type=float, default=300.0, metavar="SECONDS",
                    help="window of the tail averages [s], > 0 (default: %(default)g)")
     p.add_argument(
         "-o",
@@ -693,7 +695,7 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                         "docs/figures; default: none)")
     p.add_argument("--no-plots", action="store_true",
                    help="skip the PNG figures (default: off, the figures are written)")
-    p.add_argument("--frames", type=int, default=0,
+    p.add_argument("--frames", type=int, default=0, metavar="K",
                    help=f"save K rgb_array render frames of one episode, K in [0, {MAX_FRAMES}] "
                         "(default: %(default)s, none)")
     p.add_argument("--device", default="cpu",

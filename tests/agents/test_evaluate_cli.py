@@ -212,3 +212,8 @@ def test_ctrl_c_during_the_episodes_writes_nothing(tmp_path, monkeypatch, capsys
     assert exc.value.code == 130
     assert "aborted: nothing written" in capsys.readouterr().err
     assert not list((tmp_path / "e").glob("*"))
+
+
+def test_help_description_names_no_other_command():
+    text = build_parser("formation-evaluate").format_help()
+    assert "python -m" not in text and "``" not in text
