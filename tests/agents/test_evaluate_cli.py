@@ -217,3 +217,20 @@ def test_ctrl_c_during_the_episodes_writes_nothing(tmp_path, monkeypatch, capsys
 def test_help_description_names_no_other_command():
     text = build_parser("formation-evaluate").format_help()
     assert "python -m" not in text and "``" not in text
+
+
+def test_missing_opt_extra_hints_the_wheel_install(tmp_path, monkeypatch, capsys):
+    from agents import optimal
+
+    def missing():
+        raise ImportError("no cvxpy")
+
+    monkeypatch.setattr(optimal, "_require_cvxpy", missing)
+    text = _one_line_error(capsys, ["mpc", "-n", "1", "-o", str(tmp_path / "m")])
+    assert "mpc controller needs the opt extra" in text
+    assert 'pip install "formation-env[opt]"' in text
+    main(["pd", "-n", "1", "--no-plots", "-o", str(tmp_path / "p"), "--env-kwargs",
+          "max_episode_steps:3"])
+    out = capsys.readouterr().out
+    assert 'no fuel floor: it needs the opt extra (cvxpy, clarabel): pip install ' \
+           '"formation-env[opt]"' in out
