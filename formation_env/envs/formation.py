@@ -302,7 +302,8 @@ class Formation6DOFEnv(gym.Env):
       does (the physics goes on and ``truncated`` stays True); a scenario whose leader or
       follower inertia breaks the triangle inequality (no rigid body's does) is refused, and so
       is a ``reset(options={"state": x})`` inside the keep-out sphere (it was a collision at
-      the first step).
+      the first step). The render history is bounded (``render.RenderHistory``: every step up
+      to 10 000, then evenly decimated), where a 500 k-step episode grew it by 332 MiB.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
@@ -332,7 +333,7 @@ class Formation6DOFEnv(gym.Env):
         self._buffers = core.StepBuffers(1, self._p1.obs_dim)  # step outputs, reused (copied out)
         # navigation, actuator and dispersion models (None: perfect, the default path)
         self._realism = realism.Realism(self._p1, 1) if realism.enabled(self.config) else None
-        self._history: list | None = None
+        self._history = None  # a render.RenderHistory while rendering
         self._renderer = None
         self._ended: str | None = None  # the termination cause once terminated, until reset
         self._warned_after_end = False
@@ -405,7 +406,9 @@ class Formation6DOFEnv(gym.Env):
         self._ended = None
         self._warned_after_end = False
         if self.render_mode is not None:
-            self._history = []
+            from formation_env.render import RenderHistory
+
+            self._history = RenderHistory()  # bounded: a long episode stays small
             self._record(res)
         return res.observation[0], self._info(res)
 
