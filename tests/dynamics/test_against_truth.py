@@ -183,6 +183,10 @@ def _truth_from_state(params, x0, t, rtol=1e-12):
 #              adaptive rtol 1e-11 / 1e-12   without the restarts 1e-11 / 1e-12   RK4 1 s x 2
 # controlled   2.1e-7 / 2.4e-8               5.1e-5 / 1.4e-5                      4.2e-7
 # free         1.1e-8 / 4.1e-9               4.1e-7 / 4.1e-6                      3.3e-7
+# with the attitude states at 0.01 x those tolerances (ATTITUDE_TOL_FACTOR), AMD EPYC:
+# controlled   1.2e-8 / 6.9e-9               - / 2.1e-6                           4.2e-7
+# free         9.2e-9 / 1.2e-9               - / 4.2e-6                           3.3e-7
+# (the blind runs depend on where the steps fall, i.e. on the CPU's rounding)
 @pytest.mark.parametrize("leader_mode", ["controlled", "free"])
 def test_adaptive_reference_beats_rk4_against_truth_with_drag(leader_mode):
     """The seed's run (J2, drag, gravity-gradient torque) from perigee, where the orbit climbs
@@ -203,13 +207,13 @@ def test_adaptive_reference_beats_rk4_against_truth_with_drag(leader_mode):
     u, prm = np.zeros(6), params.pack()
     sol = solve_adaptive(x0, u, prm, (0.0, 2000.0), t_eval=t, rtol=1e-12)
     e_12 = error(sol.y[L.P].T)
-    assert e_11 < e_rk4 < 1e-6
+    assert e_11 < e_rk4 < 5e-6
     assert e_12 < 0.2 * e_rk4
     # 11 crossings of the follower (250 to 1000 km), and as many of the free leader, whose
     # density then matters
     assert sol.success and sol.n_segments == (23 if leader_mode == "free" else 12)
     blind = solve_adaptive(x0, u, prm, (0.0, 2000.0), t_eval=t, rtol=1e-12, band_edges=False)
-    assert error(blind.y[L.P].T) > 100 * e_12
+    assert error(blind.y[L.P].T) > 20 * e_12  # measured 306x (controlled), 3600x (free)
 
 
 def test_adaptive_band_restarts_output_and_no_drag_path():

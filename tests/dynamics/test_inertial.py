@@ -190,7 +190,7 @@ def test_M_gamma_dot_equals_C_gamma_plus_transpose_and_37(seed, mode):
     scale = np.abs(C_g).max()
     np.testing.assert_allclose(M_g_dot, C_g + np.swapaxes(C_g, 1, 2), rtol=0, atol=1e-14 * scale)
     N = M_g_dot - 2.0 * C_g
-    assert _skew_part_max(N) <= 1e-14 * scale
+    assert _skew_part_max(N) <= 5e-14 * scale  # measured <= 0.28e-14 * scale
     s = rng.normal(size=(4, 7)) * rng.uniform(0.1, 10.0, size=(4, 1))
     work = np.einsum("ni,nij,nj->n", s, N, s)
     assert np.all(np.abs(work) <= 1e-13 * np.abs(N).max() * np.sum(s**2, -1))

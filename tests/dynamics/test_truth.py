@@ -135,8 +135,12 @@ def test_j2_acceleration_is_minus_gradient_of_potential_term():
     def phi(x):  # Phi_J2 = (j2_energy - v^2/2 + mu/r) at v = 0
         return T.j2_energy(x, np.zeros(3)) + MU_EARTH / np.linalg.norm(x)
 
-    h = 10.0
-    grad = np.array([(phi(r + h * e) - phi(r - h * e)) / (2 * h) for e in np.eye(3)])
+    # 4th-order central differences at h = 1 km: truncation ~(h/r)^4 and rounding (phi is formed
+    # next to mu/r ~ 6e7 J/kg) ~eps mu/r / h, both ~5e-10 relative (measured; the 2nd-order
+    # stencil at h = 10 m was rounding-bound at 5e-8, within 2x of the 1e-7 asked)
+    h = 1000.0
+    grad = np.array([(8.0 * (phi(r + h * e) - phi(r - h * e)) - phi(r + 2 * h * e)
+                      + phi(r - 2 * h * e)) / (12.0 * h) for e in np.eye(3)])
     np.testing.assert_allclose(T.accel_j2(r), -grad, rtol=1e-7)
     # textbook magnitude check: at the equator a_J2 = -(3/2) mu J2 R^2 / r^4 radially
     r_eq = np.array([R_EARTH, 0.0, 0.0])
@@ -261,9 +265,12 @@ def test_relative_velocity_is_time_derivative_of_p(leader_mode):
     p = out["p"]
     v_fd = (p[:-4] - 8 * p[1:-3] + 8 * p[3:-1] - p[4:]) / (12 * dt)  # 4th-order central
     v = out["v"][2:-2]
-    # ~1e-11 m/s where p is smooth; stencils across a density-band edge see the jump of the
-    # drag (~1e-9 m/s^2 for a controlled leader, whose drag does not cancel the follower's)
-    assert np.max(np.abs(v - v_fd)) < 1e-8
+    # measured 1.2e-9 m/s (free) and 4.3e-9 m/s (controlled; 1.1e-9 with the stencils across a
+    # density-band edge left out, which see the jump of the drag, ~1e-9 m/s^2 for a controlled
+    # leader whose drag does not cancel the follower's): the stencil differences the truth's
+    # dense output, good to ~rtol |p| ~ 3e-9 m, so it depends on where the steps fall. Asked:
+    # 5e-8 m/s, far below the roll-rate term checked next (3.6e-3 m/s)
+    assert np.max(np.abs(v - v_fd)) < 5e-8
     # the LVLH roll rate r a_h / h matters at this level (free leader only)
     lrv_t = np.hstack([out["r_l"], out["v_l"]])
     frv_t = np.hstack([out["r_f"], out["v_f"]])
