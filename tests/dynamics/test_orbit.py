@@ -57,7 +57,10 @@ def test_anomaly_rates_against_finite_differences_of_kepler():
     np.testing.assert_allclose(nu_dot, nd_fd, rtol=1e-7)
     np.testing.assert_allclose(nu_ddot, ndd_fd, atol=1e-6 * np.abs(nu_ddot).max())
     r_fd = lambda tt: anomaly_rates(nu(tt), a, e)[0]  # noqa: E731
-    np.testing.assert_allclose(r_dot, (r_fd(t + h) - r_fd(t - h)) / (2 * h), atol=1e-5)
+    # 4th-order stencil (measured 4.6e-9 m/s off): the 2nd-order one's truncation error,
+    # h^2 r_dddot / 6, was 7.1e-5 m/s at perigee, within 1.4x of the tolerance
+    r_dot_fd = (8.0 * (r_fd(t + h) - r_fd(t - h)) - r_fd(t + 2 * h) + r_fd(t - 2 * h)) / (12 * h)
+    np.testing.assert_allclose(r_dot, r_dot_fd, atol=1e-5)
 
 
 def test_seed_orbit_numbers():
