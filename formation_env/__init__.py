@@ -40,6 +40,12 @@ def _register():
             id=GOAL_ENV_ID,
             entry_point="formation_env.envs.goal:FormationGoal6DOFEnv",
             vector_entry_point="formation_env.envs.goal:FormationGoal6DOFVectorEnv",
+            # gym.make returns the env itself, without Gymnasium's PassiveEnvChecker and
+            # OrderEnforcing wrappers (the env checks its inputs and the reset-before-step
+            # order itself): Gymnasium 1.x wrappers forward no attributes, and goal-env users
+            # (SB3's check_env, HER) call env.compute_reward on what gym.make returns
+            order_enforce=False,
+            disable_env_checker=True,
         )
 
 

@@ -14,13 +14,17 @@ body, scalar first, eta >= 0]``. ``compute_reward(achieved_goal, desired_goal, i
 the transition from ``info["reward_inputs"]`` (:data:`REWARD_INPUTS`: the state after the step,
 the position before it, the action and the step count) with the achieved pose in place of the
 state's and the desired pose as the target, and evaluates it with :func:`core.reward`: the
-core's step reward for that goal, bit for bit.
+core's step reward for that goal, bit for bit. An ``info`` without them (SB3's
+``HerReplayBuffer`` with its default ``copy_info_dict=False`` passes empty dicts) has them
+looked up by the achieved goal in :data:`TRANSITIONS`, the process's memory of its goal envs'
+recent steps. Every goal and reward input is checked first (one-line ValueErrors).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 
+import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
@@ -127,10 +131,14 @@ class GoalSpec:
     # --- the goal API ------------------------------------------------------------------------
     def _transitions(self, achieved_goal, desired_goal, info):
         """(batch shape, State before, action, State after) of the transitions of ``info``
-        with the achieved pose and the desired target (see the module docstring)."""
+        with the achieved pose and the desired target (see the module docstring); every input
+        is checked first (ValueError naming the argument, the problem and what is allowed)."""
         ag = _goals(achieved_goal, "achieved_goal")
         dg = _goals(desired_goal, "desired_goal")
         ri = _reward_inputs_of(info)
+        if ri is None:  # no reward inputs in info (SB3's HER without copy_info_dict)
+            ri = TRANSITIONS.lookup(ag)
+        _check_reward_inputs(ri)
         try:
             shape = np.broadcast_shapes(ag.shape[:-1], dg.shape[:-1], ri.shape[:-1])
         except ValueError:
@@ -143,6 +151,7 @@ class GoalSpec:
         ri = np.broadcast_to(ri, (*shape, REWARD_INPUTS_SIZE)).reshape(n, REWARD_INPUTS_SIZE)
         x = ri[:, RI_STATE].copy()
         x[:, L.P], x[:, L.Q_R] = ag[:, :3], ag[:, 3:]
+        core.check_state(x, self.adapter_spec.core_params, "info['reward_inputs']")
         nonfinite = ri[:, RI_NONFINITE] != 0.0
         x0 = x.copy()
         x0[~nonfinite, L.P] = ri[~nonfinite, RI_P_BEFORE]
@@ -176,35 +185,221 @@ class GoalSpec:
 
 
 def _goals(goal, name: str) -> np.ndarray:
+    """A goal argument as a float64 (..., GOAL_SIZE) array, or a one-line ValueError naming
+    ``name``, the problem and what is allowed: a real numeric array of shape (..., 7), finite,
+    the position within the sanity bound and the quaternion unit (:data:`core.QUAT_TOL`)."""
     a = core._real_array(goal, name, f"(..., {GOAL_SIZE})")
     if a.ndim == 0 or a.shape[-1] != GOAL_SIZE:
         raise ValueError(f"{name} must have shape (..., {GOAL_SIZE}) (p [m], q), got {a.shape}")
-    return np.asarray(a, dtype=np.float64)
+    g = np.asarray(a, dtype=np.float64)
+    flat = g.reshape(-1, GOAL_SIZE)
+    bad = ~np.isfinite(flat)
+    if bad.any():
+        rows, cols = np.nonzero(bad)
+        raise ValueError(
+            f"{name} must be finite, got NaN/inf at index {core._first(sorted(set(cols.tolist())))}"
+            f" (of p [m] 0:3, q 3:7) in rows {core._first(sorted(set(rows.tolist())))} "
+            f"(of its {flat.shape[0]} goal(s), shape {g.shape})")
+    pos, quat = core._norms(flat[:, :3]), core._norms(flat[:, 3:])
+    for ok, part, requirement, values in (
+        (pos <= core.MAX_POSITION, "0:3] (position p)", f"have norm <= {core.MAX_POSITION:g} m",
+         pos),
+        (np.abs(quat - 1.0) <= core.QUAT_TOL, "3:7] (attitude quaternion q)",
+         f"be a unit quaternion, scalar first (| |q| - 1 | <= {core.QUAT_TOL:g})", quat),
+    ):
+        if not ok.all():
+            rows = np.flatnonzero(~ok)
+            got = core._first(f"{v:.6g}" for v in values[rows]).replace("'", "")
+            raise ValueError(f"{name}[..., {part} must {requirement}, got norm {got} in rows "
+                             f"{core._first(rows.tolist())} (of its {flat.shape[0]} goal(s), "
+                             f"shape {g.shape})")
+    return g
 
 
-def _reward_inputs_of(info) -> np.ndarray:
+def _reward_inputs_of(info) -> np.ndarray | None:
     """``info["reward_inputs"]`` of one info, a batched info, or a sequence / array of infos,
-    as a (..., REWARD_INPUTS_SIZE) array."""
+    as a (..., REWARD_INPUTS_SIZE) array; None when ``info`` carries none (None, ``{}``, or
+    dicts none of which has them: SB3's ``HerReplayBuffer`` with ``copy_info_dict=False``
+    passes a list of empty dicts), for :data:`TRANSITIONS` to supply them."""
     need = ("info must be the env's info dict (with 'reward_inputs'), a sequence or array of "
             "them, or a batched info")
+    if info is None or (isinstance(info, list | tuple) and len(info) == 0):
+        return None
     if isinstance(info, Mapping):
         if "reward_inputs" not in info:
-            raise ValueError(f"{need}; got a dict without 'reward_inputs' "
-                             f"(keys {core._short(list(info))})")
-        ri = np.asarray(info["reward_inputs"], dtype=np.float64)
+            return None
+        ri = core._real_array(info["reward_inputs"], "info['reward_inputs']",
+                              f"(..., {REWARD_INPUTS_SIZE})")
+        ri = np.asarray(ri, dtype=np.float64)
     else:
         items = np.asarray(info, dtype=object) if not isinstance(info, np.ndarray) else info
         if items.dtype != object or items.size == 0:
             raise ValueError(f"{need}; got {type(info).__name__} {core._short(info)}")
         flat = items.reshape(-1)
-        if not all(isinstance(d, Mapping) and "reward_inputs" in d for d in flat):
-            raise ValueError(f"{need}; got items without 'reward_inputs'")
-        ri = np.stack([np.asarray(d["reward_inputs"], dtype=np.float64) for d in flat])
+        if not all(isinstance(d, Mapping) for d in flat):
+            raise ValueError(f"{need}; got items that are not dicts")
+        has = [("reward_inputs" in d) for d in flat]
+        if not any(has):
+            return None
+        if not all(has):
+            raise ValueError(f"{need}; got items without 'reward_inputs' (at "
+                             f"{core._first(np.flatnonzero(~np.array(has)).tolist())}) beside "
+                             f"items with them")
+        ri = np.stack([np.asarray(core._real_array(d["reward_inputs"], "info['reward_inputs']",
+                                                   f"({REWARD_INPUTS_SIZE},)"), dtype=np.float64)
+                       for d in flat])
         ri = ri.reshape(*items.shape, -1)
     if ri.ndim == 0 or ri.shape[-1] != REWARD_INPUTS_SIZE:
         raise ValueError(f"info['reward_inputs'] must have shape (..., {REWARD_INPUTS_SIZE}), "
                          f"got {ri.shape}")
     return ri
+
+
+def _check_reward_inputs(ri: np.ndarray) -> None:
+    """ValueError (one line, naming the column block and what is allowed) unless the reward
+    inputs ri (..., REWARD_INPUTS_SIZE) are finite, with an integer step count >= -1, a 0/1
+    non-finite flag and a position before the step within the sanity bound (the state is
+    checked with the achieved pose in it, by :func:`core.check_state`)."""
+    flat = ri.reshape(-1, REWARD_INPUTS_SIZE)
+    bad = ~np.isfinite(flat)
+    if bad.any():
+        rows, cols = np.nonzero(bad)
+        blocks = ", ".join(dict.fromkeys(_RI_BLOCK_NAMES[c] for c in cols.tolist()))
+        raise ValueError(
+            f"info['reward_inputs'] must be finite, got NaN/inf at index "
+            f"{core._first(sorted(set(cols.tolist())))} ({blocks}) in rows "
+            f"{core._first(sorted(set(rows.tolist())))}")
+    t, nf = flat[:, RI_T], flat[:, RI_NONFINITE]
+    p0 = core._norms(flat[:, RI_P_BEFORE])
+    for ok, part, requirement, values in (
+        ((t >= -1) & (t == np.round(t)) & (t <= np.iinfo(np.int64).max // 2),
+         f"{RI_T}] (t, steps since the reset before the step)",
+         "be an integer >= -1 (-1: a reset)", t),
+        ((nf == 0.0) | (nf == 1.0), f"{RI_NONFINITE}] (nonfinite flag)", "be 0 or 1", nf),
+        (p0 <= core.MAX_POSITION,
+         f"{RI_P_BEFORE.start}:{RI_P_BEFORE.stop}] (position_before, p before the step)",
+         f"have norm <= {core.MAX_POSITION:g} m", p0),
+    ):
+        if not ok.all():
+            rows = np.flatnonzero(~ok)
+            got = core._first(f"{v:.6g}" for v in values[rows]).replace("'", "")
+            raise ValueError(f"info['reward_inputs'][..., {part} must {requirement}, got {got} "
+                             f"in rows {core._first(rows.tolist())}")
+
+
+_RI_BLOCK_NAMES = [name for name, sl in (
+    ("state", RI_STATE), ("position_before", RI_P_BEFORE), ("action", RI_ACTION),
+    ("t", slice(RI_T, RI_T + 1)), ("nonfinite", slice(RI_NONFINITE, RI_NONFINITE + 1)))
+    for _ in range(sl.start, sl.stop)]
+
+#: How many transitions :data:`TRANSITIONS` remembers by default: SB3's default replay buffer
+#: size (``buffer_size = 1_000_000``), about 0.45 GB when full.
+TRANSITION_MEMORY_SIZE = 1_000_000
+
+
+class TransitionMemory:
+    """The reward inputs of the last ``capacity`` steps of this process's goal envs, keyed by
+    the achieved goal each step reached (its exact float64 bits).
+
+    ``compute_reward`` (and ``compute_terminated`` / ``compute_truncated``) look them up when
+    the ``info`` they are given carries no ``reward_inputs``: SB3's ``HerReplayBuffer`` with its
+    default ``copy_info_dict=False`` keeps no infos and passes empty dicts, with the stored
+    next ``achieved_goal`` (float64, the bits the env returned). Every single and vector goal
+    env of the process records into the one module-level instance :data:`TRANSITIONS`, so the
+    envs of a ``DummyVecEnv`` share it (HER calls the first env's ``compute_reward`` for all).
+    A pose reached twice (a step that left a non-finite state keeps the pose before it) holds
+    the later step's inputs. Rows are allocated as they fill (about 450 bytes a transition).
+    """
+
+    _CHUNK = 1 << 16
+
+    def __init__(self, capacity: int = TRANSITION_MEMORY_SIZE):
+        self.resize(capacity)
+
+    def resize(self, capacity: int) -> None:
+        """Forget everything and remember up to ``capacity`` transitions (0: record none; then
+        ``compute_reward`` needs infos with ``reward_inputs``)."""
+        if not core._is_int(capacity) or capacity < 0:
+            raise ValueError(f"capacity must be an int >= 0 (0: record nothing), got "
+                             f"{core._short(capacity)}")
+        self.capacity = int(capacity)
+        self._index: dict[bytes, int] = {}
+        self._keys: list[bytes | None] = []
+        self._chunks: list[np.ndarray] = []
+        self._next = 0
+
+    def __len__(self) -> int:
+        return len(self._index)
+
+    def record(self, goals: np.ndarray, inputs: np.ndarray) -> None:
+        """Remember rows ``inputs`` (n, REWARD_INPUTS_SIZE) under the achieved goals (n, 7)."""
+        if self.capacity == 0:
+            return
+        goals = np.ascontiguousarray(goals, dtype=np.float64)
+        for g, r in zip(goals, inputs):
+            slot = self._next
+            chunk, row = divmod(slot, self._CHUNK)
+            if slot == len(self._keys):  # still filling
+                self._keys.append(None)
+                if chunk == len(self._chunks):
+                    self._chunks.append(np.empty((min(self._CHUNK, self.capacity - slot),
+                                                  REWARD_INPUTS_SIZE)))
+            old = self._keys[slot]
+            if old is not None and self._index.get(old) == slot:
+                del self._index[old]
+            key = g.tobytes()
+            self._keys[slot] = key
+            self._index[key] = slot
+            self._chunks[chunk][row] = r
+            self._next = (slot + 1) % self.capacity
+
+    def lookup(self, goals: np.ndarray) -> np.ndarray:
+        """The remembered reward inputs (..., REWARD_INPUTS_SIZE) of achieved goals (..., 7),
+        or ValueError naming the rows no recorded step reached."""
+        flat = np.ascontiguousarray(goals, dtype=np.float64).reshape(-1, GOAL_SIZE)
+        slots = [self._index.get(g.tobytes(), -1) for g in flat]
+        missing = [i for i, s in enumerate(slots) if s < 0]
+        if missing:
+            raise ValueError(
+                "info carries no 'reward_inputs' (SB3's HerReplayBuffer with copy_info_dict="
+                "False passes empty dicts), and achieved_goal rows "
+                f"{core._first(missing)} (of {len(flat)}) are not poses reached by a step of "
+                f"this process's goal envs in their last {self.capacity} steps "
+                "(formation_env.envs.goal.TRANSITIONS): pass the step's info, or use "
+                "copy_info_dict=True or agents.goal.FormationHerReplayBuffer (needed with "
+                "SubprocVecEnv, a loaded replay buffer or buffers larger than the memory)")
+        out = np.empty((len(flat), REWARD_INPUTS_SIZE))
+        for i, s in enumerate(slots):
+            chunk, row = divmod(s, self._CHUNK)
+            out[i] = self._chunks[chunk][row]
+        return out.reshape(*np.shape(goals)[:-1], REWARD_INPUTS_SIZE)
+
+
+#: The process's :class:`TransitionMemory` (``TRANSITIONS.resize(n)`` to change its size).
+TRANSITIONS = TransitionMemory()
+
+
+class GoalMethods(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """A wrapper that gives the env beneath it ``compute_reward`` / ``compute_terminated`` /
+    ``compute_truncated`` (the wrapped env's, found with ``env.get_wrapper_attr``): Gymnasium
+    1.x wrappers forward no attributes. ``gym.make("FormationGoal6DOF-v0")`` needs none (it
+    returns the env itself); wrap an env that has wrappers around it, e.g.
+    ``GoalMethods(gym.make("FormationGoal6DOF-v0", max_episode_steps=100))``, for code that
+    calls ``env.compute_reward`` (SB3's ``check_env``). Steps and resets pass through."""
+
+    def __init__(self, env: gym.Env):
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
+
+    def compute_reward(self, achieved_goal, desired_goal, info):
+        return self.env.get_wrapper_attr("compute_reward")(achieved_goal, desired_goal, info)
+
+    def compute_terminated(self, achieved_goal, desired_goal, info):
+        return self.env.get_wrapper_attr("compute_terminated")(achieved_goal, desired_goal,
+                                                               info)
+
+    def compute_truncated(self, achieved_goal, desired_goal, info):
+        return self.env.get_wrapper_attr("compute_truncated")(achieved_goal, desired_goal, info)
 
 
 class _GoalMethods:
@@ -271,6 +466,30 @@ class FormationGoal6DOFEnv(_GoalMethods, Formation6DOFEnv):
     shape. ``info`` may be one info (broadcast over the goals), a sequence or array of infos
     (SB3's ``HerReplayBuffer`` passes an array of dicts) or a batched info (the vector env's).
 
+    Stock SB3 HER works as its docs show it, ``SAC("MultiInputPolicy",
+    gym.make("FormationGoal6DOF-v0"), replay_buffer_class=HerReplayBuffer)``: with the default
+    ``copy_info_dict=False`` SB3 keeps no infos and calls ``compute_reward(next achieved goals,
+    goals, [{}, ...])``. An ``info`` without ``reward_inputs`` (None, ``{}`` or empty dicts) has
+    them looked up by the achieved goal (its exact float64 bits, as the env returned it) in
+    :data:`TRANSITIONS`: every goal env of the process (single or vector; the envs of a
+    ``DummyVecEnv`` or of the project's batched SB3 vec env) records the reward inputs of its
+    last 1,000,000 steps (``TRANSITIONS.resize(n)``; about 450 bytes a step), so the reward is
+    the same, bit for bit. That needs the steps to have run in this process: with
+    ``SubprocVecEnv``, a replay buffer loaded from disk or one larger than the memory, use
+    ``replay_buffer_kwargs={"copy_info_dict": True}`` or ``agents.goal.FormationHerReplayBuffer``
+    (the recipe's: 37 floats a transition), else ``compute_reward`` raises a ValueError saying
+    so. ``gym.make`` returns the env itself (no ``PassiveEnvChecker`` / ``OrderEnforcing``:
+    Gymnasium 1.x wrappers forward no attributes), so ``env.compute_reward`` and SB3's
+    ``check_env(gym.make("FormationGoal6DOF-v0"))`` work; an env with wrappers around it can be
+    wrapped in :class:`GoalMethods`, or use ``env.unwrapped.compute_reward`` /
+    ``env.get_wrapper_attr("compute_reward")`` (what SB3's ``env_method`` does).
+
+    The goal methods check their inputs first and raise a one-line ValueError naming the
+    argument: a goal must be a real array of shape (..., 7), finite, with the position of norm
+    <= 1e12 m and a unit quaternion (| |q| - 1 | <= 1e-6); ``info["reward_inputs"]`` of shape
+    (..., 37), finite, with a valid state (:func:`formation_env.core.check_state`, with the
+    achieved pose in it), an integer step count >= -1 and a 0/1 non-finite flag.
+
     The reward is Markov in (state after the step, goal, action): it does not read the hold
     counter. The success test does (see Episode End), so it stays a metric and is never a
     reward input: relabelling never needs the counter, and no term pays for reaching.
@@ -304,6 +523,14 @@ class FormationGoal6DOFEnv(_GoalMethods, Formation6DOFEnv):
     ## Version History
     * v0: initial version (the core of Formation6DOF-v0 with the reward "v4"; shell target
       distribution; ``reward_inputs`` in ``info``).
+    * v0, later revision (same ID; observations, rewards and episodes unchanged bit for bit):
+      ``gym.make`` returns the env without Gymnasium's ``PassiveEnvChecker`` and
+      ``OrderEnforcing`` wrappers (``env.compute_reward`` works on it; the env checks the
+      reset-before-step order itself); ``compute_reward`` / ``compute_terminated`` /
+      ``compute_truncated`` take infos without ``reward_inputs`` (SB3's stock
+      ``HerReplayBuffer``) through :data:`TRANSITIONS`, and refuse malformed goals and reward
+      inputs with a one-line ValueError (a zero or huge goal and zero reward inputs raised
+      ZeroDivisionError; NaN goals gave NaN rewards and ``compute_terminated`` True).
     """
 
     def __init__(self, scenario: str | EnvConfig | dict = "default",
@@ -330,7 +557,9 @@ class FormationGoal6DOFEnv(_GoalMethods, Formation6DOFEnv):
         a = np.asarray(action, dtype=np.float64).reshape(1, 6)
         info["reward_inputs"] = GoalSpec.reward_inputs(
             self._state.x, p_before, a, t0, "nonfinite" in info["termination"])[0]
-        return self._goal_obs(obs), reward, terminated, truncated, info
+        goal_obs = self._goal_obs(obs)
+        TRANSITIONS.record(goal_obs["achieved_goal"][None, :], info["reward_inputs"][None, :])
+        return goal_obs, reward, terminated, truncated, info
 
 class FormationGoal6DOFVectorEnv(_GoalMethods, Formation6DOFVectorEnv):
     """``num_envs`` copies of :class:`FormationGoal6DOFEnv` (whose docstring is the spec)
@@ -389,10 +618,13 @@ class FormationGoal6DOFVectorEnv(_GoalMethods, Formation6DOFVectorEnv):
         obs, reward, terminated, truncated, info = super().step(actions)
         a = core.check_action(actions, n)
         mode = self.autoreset_mode
+        goal_obs = self._goal_obs(obs)
         if mode == AutoresetMode.NEXT_STEP:
-            self._add_inputs(info, ~skip, p_before, a, t0)
+            stepped = ~skip
+            self._add_inputs(info, stepped, p_before, a, t0)
         elif mode == AutoresetMode.SAME_STEP:
             done = info.get("_final_info", np.zeros(n, dtype=np.bool_))
+            stepped = ~done
             self._add_inputs(info, ~done, p_before, a, t0)
             if done.any():
                 self._add_inputs(info["final_info"], done, p_before, a, t0)
@@ -402,6 +634,9 @@ class FormationGoal6DOFVectorEnv(_GoalMethods, Formation6DOFVectorEnv):
                     one = self.goal_spec.observation(final_obs[i][None, :], fin["state"][i:i + 1],
                                                      fin["target"][i:i + 1])
                     final_obs[i] = {k: v[0] for k, v in one.items()}
+                    TRANSITIONS.record(one["achieved_goal"], fin["reward_inputs"][i:i + 1])
         else:
-            self._add_inputs(info, np.ones(n, dtype=np.bool_), p_before, a, t0)
-        return self._goal_obs(obs), reward, terminated, truncated, info
+            stepped = np.ones(n, dtype=np.bool_)
+            self._add_inputs(info, stepped, p_before, a, t0)
+        TRANSITIONS.record(goal_obs["achieved_goal"][stepped], info["reward_inputs"][stepped])
+        return goal_obs, reward, terminated, truncated, info

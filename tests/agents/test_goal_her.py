@@ -303,3 +303,31 @@ def test_train_refuses_an_extractor_that_is_not_the_envs():
         *argv, "--env-kwargs", "reward:{guidance_max_speed: 0.3}", "-params",
         "policy_kwargs:{net_arch: [64, 64], features_extractor_class: GoalFeaturesExtractor, "
         "features_extractor_kwargs: {guidance_max_speed: 0.3}}"]))
+
+
+@pytest.mark.parametrize("venv_of", [
+    lambda: gym.make(GOAL, **SHORT),
+    lambda: make_venv(GOAL, 2, "dummy", 0, SHORT),
+    lambda: make_venv(GOAL, 2, "batched", 0, SHORT),
+], ids=["gym.make", "dummy", "batched"])
+def test_stock_sb3_her_with_default_kwargs(venv_of):
+    """SB3's HER docs as they are: SAC("MultiInputPolicy", env, replay_buffer_class=
+    HerReplayBuffer) with the default replay_buffer_kwargs (copy_info_dict=False: SB3 keeps no
+    infos and passes empty dicts to compute_reward). The rewards it recomputes are the env's:
+    for the real goals they equal the stored rewards."""
+    env = venv_of()
+    model = SAC("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer,
+                learning_starts=120, batch_size=32, buffer_size=5000, seed=0,
+                policy_kwargs={"net_arch": [16]})
+    assert not model.replay_buffer.copy_info_dict
+    model.learn(300)
+    buf, venv = model.replay_buffer, model.get_env()
+    n = buf.pos
+    for e in range(buf.n_envs):
+        ag = buf.next_observations["achieved_goal"][:n, e]
+        dg = buf.observations["desired_goal"][:n, e]
+        (got,) = venv.env_method("compute_reward", ag, dg, [{} for _ in range(n)],
+                                 indices=[0])  # what HER calls
+        assert np.array_equal(got.astype(np.float32), buf.rewards[:n, e])
+    batch = buf.sample(64, None)  # real and relabelled transitions
+    assert np.isfinite(batch.rewards.numpy()).all()

@@ -11,7 +11,13 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from formation_env import core
 from formation_env.config import make_config
-from formation_env.envs.goal import GOAL_SIZE, REWARD_INPUTS_SIZE, FormationGoal6DOFEnv
+from formation_env.envs.goal import (
+    GOAL_SIZE,
+    REWARD_INPUTS_SIZE,
+    FormationGoal6DOFEnv,
+    GoalMethods,
+    TransitionMemory,
+)
 
 from .conftest import mixed_actions
 
@@ -35,7 +41,10 @@ def test_checkers_without_warnings():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(gym.make(GOAL).unwrapped)
-        # SB3's checker calls env.compute_reward, which Gymnasium 1.x wrappers do not forward
+        # SB3's checker calls env.compute_reward: gym.make's outermost wrapper (GoalMethods)
+        # has it, though Gymnasium 1.x wrappers forward no attributes
+        sb3_check_env(gym.make(GOAL))
+        sb3_check_env(GoalMethods(gym.make(GOAL, max_episode_steps=50)))
         sb3_check_env(gym.make(GOAL).unwrapped)
         check_env(gym.make(GOAL, observation={"time_to_go": True}).unwrapped,
                   skip_render_check=True)
@@ -185,7 +194,8 @@ def test_bad_input_same_errors_as_the_single_env():
     with pytest.raises(ValueError, match="reward_inputs"):
         u.compute_reward(obs["achieved_goal"], obs["desired_goal"], {})
     with pytest.raises(ValueError, match="broadcast"):
-        u.compute_reward(np.zeros((3, 7)), np.zeros((2, 7)), info)
+        u.compute_reward(np.tile(obs["achieved_goal"], (3, 1)),
+                         np.tile(obs["desired_goal"], (2, 1)), info)
 
 
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
@@ -332,3 +342,137 @@ def test_sb3_goal_vecenv_compute_reward_is_the_step_reward():
                                infos)) == 3
     with pytest.raises(NotImplementedError, match="per-env objects"):
         ours.env_method("render")
+
+
+# --- the goal methods on what gym.make returns; the transition memory; malformed goals ----------
+def test_gym_make_exposes_the_goal_methods_and_recreates_from_its_spec():
+    env = gym.make(GOAL)
+    assert type(env) is FormationGoal6DOFEnv  # no wrapper hides compute_reward
+    # (gym.make(env.spec) adds TimeLimit(2000): env.spec carries the env's own time limit)
+    wrapped = GoalMethods(gym.make(GOAL, max_episode_steps=100))
+    for e in (env, wrapped):
+        obs, _ = e.reset(seed=3)
+        obs, r, _, _, info = e.step(np.full(6, 0.3))
+        args = (obs["achieved_goal"], obs["desired_goal"], info)
+        u = e.unwrapped
+        assert e.compute_reward(*args) == u.compute_reward(*args) == r
+        assert e.get_wrapper_attr("compute_reward")(*args) == r
+        assert e.compute_terminated(*args) == u.compute_terminated(*args)
+        assert e.compute_truncated(*args) == u.compute_truncated(*args)
+    with pytest.raises(RuntimeError, match="reset"):  # the env's own order check
+        gym.make(GOAL).step(np.zeros(6))
+
+
+def test_reward_without_infos_from_the_transition_memory():
+    """SB3's HerReplayBuffer(copy_info_dict=False) passes empty dicts: the reward inputs come
+    from TRANSITIONS (keyed by the achieved goal); equal to the reward with the infos for the
+    real and for relabelled goals, single and vector env."""
+    actions = mixed_actions(np.random.default_rng(5), 1, 60, tumble=())[:, 0]
+    ag, dg, infos, rewards, term, _ = _rollout(gym.make(GOAL, task={"max_episode_steps": 60}), 8,
+                                                actions)
+    env = gym.make(GOAL)
+    empty = [{} for _ in range(len(ag))]
+    np.testing.assert_array_equal(env.compute_reward(ag, dg, empty), rewards)
+    np.testing.assert_array_equal(env.compute_reward(ag, dg, None), rewards)
+    np.testing.assert_array_equal(env.compute_terminated(ag, dg, empty), term)
+    relabelled = ag[::-1]
+    np.testing.assert_array_equal(env.compute_reward(ag, relabelled, empty),
+                                  env.compute_reward(ag, relabelled, infos))
+    assert env.compute_reward(ag[3], dg[3], {}) == rewards[3]
+    venv = gym.make_vec(GOAL, 2, vectorization_mode="vector_entry_point",
+                        task={"max_episode_steps": 30})
+    venv.reset(seed=1)
+    for _ in range(40):
+        obs, r, *_, info = venv.step(venv.action_space.sample())
+        stepped = info["reward_inputs"][:, 35] >= 0  # (not the rows reset by autoreset)
+        np.testing.assert_array_equal(
+            venv.compute_reward(obs["achieved_goal"][stepped], obs["desired_goal"][stepped],
+                                [{}] * stepped.sum()), r[stepped])
+
+
+def test_transition_memory_bounds_and_errors():
+    mem = TransitionMemory(3)
+    goals = np.tile(np.r_[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], (5, 1))
+    goals[:, 0] = np.arange(5) * 10.0 + 5.0
+    rows = np.arange(5)[:, None] * np.ones(REWARD_INPUTS_SIZE)
+    mem.record(goals, rows)
+    assert len(mem) == 3
+    np.testing.assert_array_equal(mem.lookup(goals[2:]), rows[2:])
+    with pytest.raises(ValueError, match=r"achieved_goal rows \[0, 1\] \(of 5\).*"
+                                         "copy_info_dict=True"):
+        mem.lookup(goals)
+    mem.resize(0)
+    mem.record(goals, rows)
+    assert len(mem) == 0
+    with pytest.raises(ValueError, match="capacity must be an int >= 0"):
+        TransitionMemory(-1)
+    env = gym.make(GOAL)
+    obs, _ = env.reset(seed=0)  # a reset is no transition: nothing to look up
+    with pytest.raises(ValueError, match="no 'reward_inputs'"):
+        env.compute_reward(obs["achieved_goal"], obs["desired_goal"], [{}])
+
+
+def _one_step():
+    env = gym.make(GOAL)
+    env.reset(seed=0)
+    obs, _, _, _, info = env.step(np.full(6, 0.1))
+    return env, obs["achieved_goal"], obs["desired_goal"], info
+
+
+def _replaced(goal, index, value):
+    g = np.array(goal, dtype=np.float64)
+    g[index] = value
+    return g
+
+
+@pytest.mark.parametrize("which", ["achieved_goal", "desired_goal"])
+@pytest.mark.parametrize("make_bad, match", [
+    (lambda g: np.zeros(7), r"\[\.\.\., 3:7\] \(attitude quaternion q\) must be a unit "
+                            r"quaternion.*got norm \[0\] in rows \[0\]"),
+    (lambda g: np.full(7, 1e300), r"\[\.\.\., 0:3\] \(position p\) must have norm <= 1e\+12 m, "
+                                  r"got norm \[1\.73205e\+300\]"),
+    (lambda g: _replaced(g, 3, 1e300), r"3:7\] \(attitude quaternion q\) must be a unit"),
+    (lambda g: np.full(7, np.nan), r"must be finite, got NaN/inf at index \[0, 1, 2, 3, 4, 5, 6\]"),
+    (lambda g: _replaced(g, 1, np.inf), r"must be finite, got NaN/inf at index \[1\]"),
+    (lambda g: _replaced(g, 4, 0.5), r"must be a unit quaternion, scalar first \(\| \|q\| - 1 \| "
+                                     r"<= 1e-06\)"),
+    (lambda g: np.tile(g, (2, 1)) * np.array([[1.0], [0.0]]), r"in rows \[1\] \(of its 2 goal"),
+    (lambda g: g[:6], r"must have shape \(\.\.\., 7\) \(p \[m\], q\), got \(6,\)"),
+    (lambda g: g.astype(complex), "must be a real numeric array"),
+])
+def test_malformed_goals_one_line_value_errors(which, make_bad, match):
+    env, ag, dg, info = _one_step()
+    goals = {"achieved_goal": ag, "desired_goal": dg}
+    goals[which] = make_bad(goals[which])
+    for method in (env.compute_reward, env.compute_terminated, env.compute_truncated):
+        with pytest.raises(ValueError, match=match) as err:
+            method(goals["achieved_goal"], goals["desired_goal"], info)
+        msg = str(err.value)
+        assert msg.startswith(which) and "\n" not in msg
+
+
+@pytest.mark.parametrize("column, value, match", [
+    (slice(None), 0.0, r"info\['reward_inputs'\]\[:, 0:3\] \(leader position r_l\) must have "
+                       r"norm in \[R_E"),
+    (30, np.nan, r"info\['reward_inputs'\] must be finite, got NaN/inf at index \[30\] "
+                 r"\(action\)"),
+    (2, np.inf, r"at index \[2\] \(state\)"),
+    (35, 0.5, r"\[\.\.\., 35\] \(t, steps since the reset before the step\) must be an "
+              r"integer >= -1"),
+    (35, -2.0, "must be an integer >= -1"),
+    (36, 0.5, r"\[\.\.\., 36\] \(nonfinite flag\) must be 0 or 1"),
+    (26, 1e300, r"\[\.\.\., 26:29\] \(position_before, p before the step\) must have norm"),
+    (10, 1e5, r"info\['reward_inputs'\]\[:, 10:13\] .* must have norm <= 10000 rad/s"),
+])
+def test_malformed_reward_inputs_one_line_value_errors(column, value, match):
+    env, ag, dg, info = _one_step()
+    ri = np.array(info["reward_inputs"])
+    ri[column] = value
+    for method in (env.compute_reward, env.compute_terminated):
+        with pytest.raises(ValueError, match=match) as err:
+            method(ag, dg, {"reward_inputs": ri})
+        assert "\n" not in str(err.value)
+    with pytest.raises(ValueError, match=r"shape \(\.\.\., 37\), got \(36,\)"):
+        env.compute_reward(ag, dg, {"reward_inputs": ri[:36]})
+    with pytest.raises(ValueError, match="items without 'reward_inputs'"):
+        env.compute_reward(np.tile(ag, (2, 1)), dg, [info, {}])
