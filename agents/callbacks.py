@@ -6,14 +6,25 @@ name in its own folder (``.<name>.<pid>.tmp``), flushed to disk and only then ``
 over the old one, so a reader (``--resume``, the evaluation) sees either the previous complete
 file or the new complete one, never a half-written file. While files are written, Ctrl-C and
 SIGTERM are deferred (:class:`Interrupts`): they cannot raise inside ``torch.save`` or pickle.
+
+Each run folder also holds ``manifest.json``: the size and SHA-256 of every file written there
+(:func:`write_files` keeps it for the folders registered with :func:`track_manifest`), so that
+``--resume`` and the evaluation can refuse a truncated or altered file *before* unpickling it
+(:func:`check_run_files`). It guards against damage, not against a malicious folder: the SB3
+zips, ``vecnormalize.pkl`` and the replay buffers are pickles, and loading a run folder from
+someone else runs their code, like any pickle (whoever wrote the files can write the manifest).
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import pickle
 import re
 import signal
+import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -30,10 +41,16 @@ from stable_baselines3.common.callbacks import (
 
 from agents.envs import MULTI_EPISODE_INFO_KEYS, find_vecnormalize
 
-
 # --- signals ----------------------------------------------------------------------------------
+#: The signals that ask a run to stop and save: Ctrl-C, ``kill`` and a closed terminal / SSH
+#: session (SIGHUP).
+STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP")
+                     if hasattr(signal, name))
+
+
 class Interrupts:
-    """Ctrl-C (SIGINT) and SIGTERM as a *request* to stop, honoured at the next step boundary.
+    """Ctrl-C (SIGINT), SIGTERM and SIGHUP as a *request* to stop, honoured at the next step
+    boundary.
 
     The handler never raises into library code while it trains or saves; it only counts:
 
@@ -62,11 +79,11 @@ class Interrupts:
         return self.count > 0
 
     def install(self) -> bool:
-        """Take over SIGINT and SIGTERM (main thread only; False elsewhere)."""
+        """Take over SIGINT, SIGTERM and SIGHUP (main thread only; False elsewhere)."""
         self.count, self.signame, self._writing, self._abortable = 0, None, 0, False
         self.saved = False
         try:
-            for signum in (signal.SIGINT, signal.SIGTERM):
+            for signum in STOP_SIGNALS:
                 self._previous[signum] = signal.signal(signum, self._handle)
         except ValueError:  # not the main thread: signals stay as they are
             self.restore()
@@ -124,6 +141,71 @@ def _say(message: str) -> None:
 
 #: The process's one signal state (the trainer installs it; file writes defer signals).
 INTERRUPTS = Interrupts()
+
+
+# --- output that survives a closed pipe or terminal ------------------------------------------
+class PipeSafeStream:
+    """``sys.stdout`` / ``sys.stderr`` whose writes never raise ``OSError``: once a write or
+    flush fails (EPIPE: ``| tee`` or ``| head`` ended first; EIO: the terminal was closed) the
+    stream's file descriptor is pointed at ``/dev/null`` and everything after it is dropped
+    silently, so training, the final save and SB3's logger (which writes to ``sys.stdout``)
+    go on. Everything else is the wrapped stream's."""
+
+    def __init__(self, stream):
+        self._stream = stream
+        self.broken = False
+
+    def _break(self) -> None:
+        if self.broken:
+            return
+        self.broken = True
+        try:  # the descriptor too: C-level writes and the flush at exit go nowhere
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            try:
+                os.dup2(devnull, self._stream.fileno())
+            finally:
+                os.close(devnull)
+        except (OSError, ValueError, AttributeError):  # no descriptor (a test's capture)
+            pass
+
+    def write(self, text):
+        if self.broken:
+            return len(text)
+        try:
+            return self._stream.write(text)
+        except OSError:
+            self._break()
+            return len(text)
+
+    def writelines(self, lines):
+        for line in lines:
+            self.write(line)
+
+    def flush(self) -> None:
+        if self.broken:
+            return
+        try:
+            self._stream.flush()
+        except OSError:
+            self._break()
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+@contextmanager
+def pipe_safe_output() -> Iterator[None]:
+    """``sys.stdout`` and ``sys.stderr`` as :class:`PipeSafeStream` inside (restored after;
+    a broken descriptor stays on ``/dev/null``)."""
+    saved = sys.stdout, sys.stderr
+    sys.stdout, sys.stderr = (s if isinstance(s, PipeSafeStream) or s is None
+                              else PipeSafeStream(s) for s in saved)
+    try:
+        yield
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        sys.stdout, sys.stderr = saved
 
 
 class StoppableCallbackList(CallbackList):
@@ -190,7 +272,11 @@ def write_files(files: list[tuple[Path | str, Writer]],
     """Write each ``(path, writer)``: ``writer(f)`` fills a temporary file beside ``path``;
     when all are written and synced they are ``os.replace``-d into place in the given order
     (put the file that marks the set complete, e.g. the model zip, last). Signals are
-    deferred meanwhile; on any error the temporary files are removed and the old files stay."""
+    deferred meanwhile; on any error the temporary files are removed and the old files stay.
+
+    In a folder registered with :func:`track_manifest`, ``manifest.json`` is updated first
+    (the new size and SHA-256 of each file, the previous ones kept beside them), so a crash
+    between the two leaves files that the manifest still accepts."""
     temps: list[Path] = []
     with interrupts.deferred():
         try:
@@ -201,7 +287,9 @@ def write_files(files: list[tuple[Path | str, Writer]],
                     writer(f)
                     f.flush()
                     os.fsync(f.fileno())
-            for (path, _), tmp in zip(files, temps, strict=True):
+            written = [(Path(path), tmp) for (path, _), tmp in zip(files, temps, strict=True)]
+            _record(written, temps)
+            for path, tmp in written:
                 os.replace(tmp, path)
         except BaseException:
             for tmp in temps:
@@ -210,6 +298,148 @@ def write_files(files: list[tuple[Path | str, Writer]],
                 except OSError:
                     pass
             raise
+
+
+# --- the run folder's manifest ----------------------------------------------------------------
+MANIFEST = "manifest.json"
+_TRACKED: dict[Path, bool] = {}
+_MANIFEST_LOCK = threading.RLock()
+
+
+class RunFileError(ValueError):
+    """A run folder's file that differs from its ``manifest.json`` (a one-line message)."""
+
+
+def sha256_file(path: Path | str) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def track_manifest(run_dir: Path | str, new_run: bool) -> None:
+    """From now on :func:`write_files` records the files it writes in ``run_dir`` in its
+    ``manifest.json``. ``new_run``: the folder holds no earlier file, so the manifest lists
+    them all (a file it does not name was not written by the trainer); a resumed run from
+    before manifests existed starts one that covers the files written from now on."""
+    run_dir = Path(run_dir).resolve()
+    with _MANIFEST_LOCK:
+        _TRACKED[run_dir] = new_run or bool((read_manifest(run_dir) or {}).get("all_files"))
+
+
+def untrack_manifest(run_dir: Path | str) -> None:
+    with _MANIFEST_LOCK:
+        _TRACKED.pop(Path(run_dir).resolve(), None)
+
+
+def read_manifest(run_dir: Path | str) -> dict | None:
+    """``manifest.json`` of ``run_dir`` (None when there is none: a run from before manifests);
+    :class:`RunFileError` when it is not one."""
+    path = Path(run_dir) / MANIFEST
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text())
+        files = data["files"]
+        if not isinstance(files, dict):
+            raise TypeError("files is not a mapping")
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as err:
+        raise RunFileError(f"{path}: damaged ({type(err).__name__}: {err}); the run's files "
+                           "cannot be checked") from None
+    return data
+
+
+def _write_manifest(run_dir: Path, data: dict) -> Path:
+    tmp = temp_path(run_dir / MANIFEST)
+    with _open_temp(tmp) as f:
+        f.write(json.dumps(data, indent=1, sort_keys=True).encode())
+        f.flush()
+        os.fsync(f.fileno())
+    return tmp
+
+
+def _record(written: list[tuple[Path, Path]], temps: list[Path]) -> None:
+    """Put the new files' sizes and hashes into their tracked folders' manifests (moved into
+    place before the files themselves)."""
+    with _MANIFEST_LOCK:
+        by_dir: dict[Path, list[tuple[Path, Path]]] = {}
+        for path, tmp in written:
+            folder = path.parent.resolve()
+            if folder in _TRACKED and path.name != MANIFEST:
+                by_dir.setdefault(folder, []).append((path, tmp))
+        for folder, items in by_dir.items():
+            data = read_manifest(folder) or {"version": 1, "files": {}}
+            data["all_files"] = _TRACKED[folder]
+            for path, tmp in items:
+                old = data["files"].get(path.name)
+                entry = {"size": tmp.stat().st_size, "sha256": sha256_file(tmp)}
+                if old:
+                    entry["previous"] = {"size": old["size"], "sha256": old["sha256"]}
+                data["files"][path.name] = entry
+            tmp = _write_manifest(folder, data)
+            temps.append(tmp)
+            os.replace(tmp, folder / MANIFEST)
+
+
+def remove_files(paths: list[Path]) -> None:
+    """Delete files of a run folder and their manifest entries (files first: a crash leaves an
+    entry for a missing file, which no check asks about)."""
+    with _MANIFEST_LOCK:
+        for path in paths:
+            Path(path).unlink(missing_ok=True)
+        by_dir: dict[Path, list[str]] = {}
+        for path in paths:
+            folder = Path(path).parent.resolve()
+            if folder in _TRACKED:
+                by_dir.setdefault(folder, []).append(Path(path).name)
+        for folder, names in by_dir.items():
+            data = read_manifest(folder)
+            if data is None or not any(n in data["files"] for n in names):
+                continue
+            for name in names:
+                data["files"].pop(name, None)
+            tmp = _write_manifest(folder, data)
+            os.replace(tmp, folder / MANIFEST)
+
+
+def file_problem(run_dir: Path | str, name: str, manifest: dict | None) -> str | None:
+    """Why ``run_dir/name`` differs from what ``manifest`` (:func:`read_manifest`) records
+    (None: it matches, or there is nothing to check it against). Never unpickles anything."""
+    path = Path(run_dir) / name
+    if manifest is None or not path.is_file():
+        return None
+    entry = manifest["files"].get(name)
+    if entry is None:
+        return ("not recorded in manifest.json (not written by the trainer)"
+                if manifest.get("all_files") else None)
+    size = path.stat().st_size
+    accepted = [entry, entry.get("previous")]
+    accepted = [e for e in accepted if isinstance(e, dict)]
+    if all(size != e.get("size") for e in accepted):
+        return f"{size} bytes, manifest.json records {entry.get('size')} (truncated or altered)"
+    digest = sha256_file(path)
+    if all(digest != e.get("sha256") for e in accepted):
+        return "its SHA-256 differs from manifest.json's (altered or damaged)"
+    return None
+
+
+def check_run_files(run_dir: Path | str, names) -> None:
+    """Check the files ``names`` of a run folder against its ``manifest.json`` -- size and
+    SHA-256, without unpickling anything -- and raise :class:`RunFileError` (a one-line
+    message naming the file) for the first that differs. Call it *before* loading a run's
+    model zip, ``vecnormalize.pkl`` or replay buffer.
+
+    Names that do not exist are left to the caller; a run without a manifest (written before
+    manifests existed) cannot be checked and passes. The check catches truncated and damaged
+    files, not a malicious folder: whoever wrote the files can write the manifest too, and
+    loading a run folder from someone else runs their code, like any pickle."""
+    run_dir = Path(run_dir)
+    manifest = read_manifest(run_dir)
+    for name in names:
+        problem = file_problem(run_dir, name, manifest)
+        if problem is not None:
+            raise RunFileError(f"{run_dir / name}: {problem}; refusing to load it")
 
 
 def write_file(path: Path | str, writer: Writer) -> None:
@@ -251,7 +481,12 @@ def save_model(model, path: Path | str) -> None:
 class AtomicCheckpointCallback(CheckpointCallback):
     """SB3's ``CheckpointCallback`` (same file names) writing through :func:`write_files`:
     the VecNormalize statistics and the replay buffer first, the model zip last, so that a
-    checkpoint zip that exists has its companions."""
+    checkpoint zip that exists has its companions.
+
+    With ``save_replay_buffer`` only the newest checkpoint keeps its replay buffer
+    (``rl_model_replay_buffer_<steps>_steps.pkl``; the older ones are deleted once the new one
+    is in place): a buffer is the size of ``buffer_size`` transitions (174 MB for the SAC
+    recipe: 348 bytes x 500,000), a model zip a few hundred kB."""
 
     def _on_step(self) -> bool:
         if self.n_calls % self.save_freq != 0:
@@ -261,12 +496,18 @@ class AtomicCheckpointCallback(CheckpointCallback):
         if self.save_vecnormalize and vecnorm is not None:
             files.append((self._checkpoint_path("vecnormalize_", extension="pkl"),
                           vecnormalize_writer(vecnorm)))
+        buffer_path = None
         if self.save_replay_buffer and getattr(self.model, "replay_buffer", None) is not None:
-            files.append((self._checkpoint_path("replay_buffer_", extension="pkl"),
-                          replay_buffer_writer(self.model)))
+            buffer_path = Path(self._checkpoint_path("replay_buffer_", extension="pkl"))
+            files.append((buffer_path, replay_buffer_writer(self.model)))
         model_path = self._checkpoint_path(extension="zip")
         files.append((model_path, model_writer(self.model)))
         write_files(files)
+        if buffer_path is not None:
+            pattern = f"{self.name_prefix}_replay_buffer_*_steps.pkl"
+            old = [p for p in buffer_path.parent.glob(pattern) if p.name != buffer_path.name]
+            with INTERRUPTS.deferred():
+                remove_files(old)
         if self.verbose >= 2:
             print(f"Saving model checkpoint to {model_path}")
         return True
@@ -457,16 +698,28 @@ class SuccessEvalCallback(EvalCallback):
         else:
             self.save_fn(self.model, path)
 
-    def restore(self, npz_path: Path | str) -> None:
+    def restore(self, npz_path: Path | str) -> str | None:
         """Continue the history of ``evaluations.npz`` after a resume: the best key and the
-        solved streak are recomputed from it."""
-        restore_eval_history(self, npz_path)
+        solved streak are recomputed from it. A file that does not load (truncated, a member
+        missing) leaves the history empty and returns why (None: restored, or no file)."""
+        try:
+            restore_eval_history(self, npz_path)
+            path = Path(npz_path)
+            if path.is_file():
+                with np.load(path, allow_pickle=False) as data:
+                    if "wall_time" in data.files:
+                        self.evaluations_wall_time = [float(t) for t in data["wall_time"]]
+            lengths = {len(self.evaluations_results), len(self.evaluations_length)}
+            if lengths != {len(self.evaluations_timesteps)}:
+                raise ValueError("its arrays differ in length")
+        except Exception as err:  # any damage: an empty history, said in one line
+            self.evaluations_timesteps, self.evaluations_results = [], []
+            self.evaluations_length, self.evaluations_successes = [], []
+            self.evaluations_wall_time = []
+            problem = f"damaged ({type(err).__name__}: {err})"
+        else:
+            problem = None
         self.best_mean_reward = float("inf")
-        path = Path(npz_path)
-        if path.is_file():
-            with np.load(path) as data:
-                if "wall_time" in data.files:
-                    self.evaluations_wall_time = [float(t) for t in data["wall_time"]]
         if len(self.evaluations_wall_time) != len(self.evaluations_timesteps):
             self.evaluations_wall_time = [float("nan")] * len(self.evaluations_timesteps)
         finite = [t for t in self.evaluations_wall_time if np.isfinite(t)]
@@ -478,6 +731,13 @@ class SuccessEvalCallback(EvalCallback):
                 self.best_key, self.best_timestep = key, int(t)
             solved = self.stop_success is not None and success >= self.stop_success
             self.solved_streak = self.solved_streak + 1 if solved else 0
+        return problem
+
+    def forget_history(self) -> None:
+        """Start the evaluation history empty (a resume whose ``evaluations.npz`` is damaged)."""
+        self.evaluations_timesteps, self.evaluations_results = [], []
+        self.evaluations_length, self.evaluations_successes = [], []
+        self.evaluations_wall_time = []
 
 
 def restore_eval_history(callback: EvalCallback, npz_path: Path | str) -> None:
@@ -485,7 +745,7 @@ def restore_eval_history(callback: EvalCallback, npz_path: Path | str) -> None:
     path = Path(npz_path)
     if not path.is_file():
         return
-    data = np.load(path)
+    data = np.load(path, allow_pickle=False)
     callback.evaluations_timesteps = list(data["timesteps"])
     callback.evaluations_results = [list(r) for r in data["results"]]
     callback.evaluations_length = [list(r) for r in data["ep_lengths"]]
