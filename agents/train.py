@@ -4,16 +4,22 @@ rl-baselines3-zoo's flags and run layout, with hyperparameters from ``configs/<a
 (see :mod:`agents.hyperparams`). Each run gets its own folder ``<log-folder>/<algo>/<env>_<N>/``:
 
 =============================== =================================================================
-``<env>.zip``                   the final model (also written on Ctrl-C / SIGTERM)
+``<env>.zip``                   the final model (also written on Ctrl-C / SIGTERM / SIGHUP and
+                                when training fails with an exception)
 ``best_model.zip``              the best model by evaluation (``evaluations.npz`` beside it)
 ``rl_model_<steps>_steps.zip``  periodic checkpoints (``--save-freq``)
-``replay_buffer.pkl``           off-policy algorithms: the replay buffer at the end / interrupt
+``replay_buffer.pkl``           with ``--save-replay-buffer`` (off-policy algorithms): the replay
+                                buffer at the end (and the newest checkpoint's
+                                ``rl_model_replay_buffer_<steps>_steps.pkl``)
 ``vecnormalize.pkl``            VecNormalize statistics (``best_model_vecnormalize.pkl`` and the
                                 checkpoints' ``rl_model_vecnormalize_<steps>_steps.pkl`` too)
 ``config.yml``, ``args.yml``    the hyperparameters used and the command-line arguments
 ``*monitor.csv``                the Monitor CSV (one per session; resumes add ``resume<k>.``)
-``tb/``                         TensorBoard events (reward terms, success rate, errors)
+``tb/``                         TensorBoard events (reward terms, success rate, errors; another
+                                place with ``-tb DIR``, none with ``-tb ""``)
 ``summary.yml``                 the final evaluation
+``manifest.json``               the size and SHA-256 of each file above (checked on resume)
+``.train.lock``                 the lock of the process that trains in the folder
 =============================== =================================================================
 
 Every file is written crash-safe: to a hidden temporary name in the run folder, then moved
@@ -22,13 +28,26 @@ previous complete version or the new one, never a half-written one.
 
 ``--resume RUN`` continues a run from its newest *loadable* model (the final model or the newest
 checkpoint; a damaged zip is skipped with a one-line note) with its step count, VecNormalize
-statistics and replay buffer; ``-n`` then sets the new *total*. A run whose config normalises
-but whose statistics file is missing or damaged is refused unless ``--fresh-normalization``.
+statistics and replay buffer (when the run saves it, ``--save-replay-buffer``; else it starts
+empty); ``-n`` then sets the new *total*. A run whose config normalises but whose statistics
+file is missing or damaged is refused unless ``--fresh-normalization``.
+
+Run folders are checked before anything in them is unpickled: ``config.yml``, ``args.yml``, the
+model zip, its VecNormalize statistics and replay buffer must match the size and SHA-256 that
+``manifest.json`` records (:func:`agents.callbacks.check_run_files`; a one-line error
+otherwise); a damaged ``evaluations.npz`` is reported in one line and the resumed run starts
+its evaluation history afresh (its next evaluation may then replace ``best_model.zip``). The
+manifest catches damage, not malice: the zips and ``.pkl`` files are pickles, and **loading a
+run folder from someone else runs their code**, like any pickle. One process at a time trains
+in a run folder: it holds an exclusive lock (``fcntl.flock`` on ``.train.lock``, released when
+the process ends, however it ends) and a second ``--resume`` of the same run is refused with
+the holder's pid.
 
 ``--optimize`` runs a hyperparameter sweep of such runs instead (:mod:`agents.tune`).
 
-Ctrl-C and SIGTERM (:class:`agents.callbacks.Interrupts`) only set a flag; nothing is raised
-inside SB3, torch or pickle:
+Ctrl-C, SIGTERM and SIGHUP (a closed terminal or SSH session;
+:class:`agents.callbacks.Interrupts`) only set a flag; nothing is raised inside SB3, torch or
+pickle:
 
 * the first one stops training at the next env-step boundary (a gradient update or an
   evaluation under way finishes first), then the replay buffer, the VecNormalize statistics
@@ -41,6 +60,12 @@ inside SB3, torch or pickle:
 * a third one outside a file write aborts at once: no final save, exit status 130; the run
   folder keeps every file completed before and ``--resume`` continues from the newest
   checkpoint (or the final model of an earlier session).
+
+Output never ends a run: once stdout or stderr fails (``| tee`` or ``| head`` ended first, the
+terminal is gone) the rest of it goes to ``/dev/null``
+(:func:`agents.callbacks.pipe_safe_output`). An exception inside ``model.learn`` (an env or
+worker failure, a bug) still saves the run (the model zip, its statistics and buffer), prints
+one line saying so and is raised again (exit status 1).
 
 ``SubprocVecEnv`` workers ignore SIGINT and SIGTERM (Ctrl-C in a terminal reaches the whole
 process group; they end with the trainer). SIGKILL ends the process unconditionally; at worst
@@ -69,17 +94,6 @@ from typing import Any
 import numpy as np
 import yaml
 
-from agents.envs import (
-    DEFAULT_ENV,
-    VEC_ENVS,
-    find_vecnormalize,
-    is_goal,
-    is_multi,
-    make_raw_venv,
-    make_venv,
-    quiet_load,
-    resolve_vec_env,
-)
 from agents.hyperparams import (
     load_hyperparams,
     merge_env_kwargs,
@@ -88,25 +102,80 @@ from agents.hyperparams import (
     split,
     validate,
 )
-from agents.residual import check_residual
+
+
+# torch, SB3 and the env modules are imported on first use, after the command line is parsed:
+# ``--help`` and a refused flag answer at once instead of after seconds of imports.
+def _lazy(module: str, name: str):
+    def call(*args, **kwargs):
+        import importlib
+
+        return getattr(importlib.import_module(module), name)(*args, **kwargs)
+
+    call.__name__ = call.__qualname__ = name
+    call.__doc__ = f"``{module}.{name}`` (imported on the first call)."
+    return call
+
+
+find_vecnormalize = _lazy("agents.envs", "find_vecnormalize")
+is_goal = _lazy("agents.envs", "is_goal")
+is_multi = _lazy("agents.envs", "is_multi")
+make_raw_venv = _lazy("agents.envs", "make_raw_venv")
+make_venv = _lazy("agents.envs", "make_venv")
+quiet_load = _lazy("agents.envs", "quiet_load")
+resolve_vec_env = _lazy("agents.envs", "resolve_vec_env")
+check_residual = _lazy("agents.residual", "check_residual")
+
+#: ``agents.envs.DEFAULT_ENV`` and ``VEC_ENVS``, and the names of ``agents.ALGOS`` (repeated
+#: here so that the parser needs no import of torch; a test keeps them equal).
+DEFAULT_ENV = "Formation6DOF-v0"
+VEC_ENVS = ("auto", "dummy", "subproc", "batched")
+ALGO_NAMES = ("a2c", "ddpg", "ppo", "sac", "td3", "tqc")
 
 #: Arguments a resumed run takes from the new command line, not from the run's ``args.yml``.
 RESUME_KEEP = ("progress", "device", "threads", "verbose", "max_minutes", "summary_episodes",
                "stop_success", "stop_patience", "fresh_normalization")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from agents import ALGOS
+def prog_name() -> str:
+    """The name the user ran: ``train.py`` or ``formation-train`` (the parser's prog)."""
+    name = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else ""
+    return "train.py" if name in ("", "-c", "__main__.py") else name
 
+
+def command_name() -> str:
+    """The command to type again: ``python train.py`` (as it was given) or
+    ``formation-train`` (closing hints, the sweep's reproduce line)."""
+    name = prog_name()
+    if name.endswith(".py"):
+        given = sys.argv[0] if sys.argv and sys.argv[0].endswith(name) else name
+        return f"python {given}"
+    return name
+
+
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """argparse's defaults in the help, except where the help says its default itself (or
+    there is none to say)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if "default" in text or action.default in (None, False, argparse.SUPPRESS):
+            return text
+        return super()._get_help_string(action)
+
+
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="train.py",
-        description="Train an SB3 agent on the formation-flying env (rl-zoo style).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        prog=prog_name(),
+        description="Train an SB3 agent on the formation-flying env (rl-zoo style). A run "
+                    "folder holds pickles (model zips, .pkl files): resuming or evaluating "
+                    "one from someone else runs their code.",
+        formatter_class=_HelpFormatter,
     )
-    p.add_argument("--algo", default="sac", choices=sorted(ALGOS), help="RL algorithm")
+    p.add_argument("--algo", default="sac", choices=ALGO_NAMES, help="RL algorithm")
     p.add_argument("--env", default=DEFAULT_ENV, help="environment id")
     p.add_argument("-n", "--n-timesteps", type=int, default=-1,
-                   help="total env steps, > 0 (-1: the config's n_timesteps)")
+                   help=f"total env steps, in [1, {N_MAX:.0e}] (-1: the config's n_timesteps)")
     p.add_argument("--seed", type=int, default=-1,
                    help="random seed in [0, 2**31 - 1] (-1: drawn at random)")
     p.add_argument("-f", "--log-folder", default="logs", help="root of the run folders")
@@ -133,12 +202,25 @@ def build_parser() -> argparse.ArgumentParser:
                    help="hyperparameter overrides; YAML values (policy_kwargs:{net_arch: [32]})")
     p.add_argument("-conf", "--conf-file", default=None,
                    help="hyperparameter YAML file (default: configs/<algo>.yml)")
-    p.add_argument("--device", default="cpu", help="torch device")
+    p.add_argument("--device", default="cpu",
+                   help="torch device: cpu, cuda, cuda:<k>, mps or auto (cuda where there is "
+                        "one); a GPU that is not there is an error, not a silent cpu")
     p.add_argument("--threads", type=int, default=1,
                    help="torch threads, >= 1 (more than one was 10-50x slower on a shared "
                         "2-core box)")
     p.add_argument("--resume", default=None, metavar="RUN",
-                   help="continue the run in folder RUN (its step count, buffer, statistics)")
+                   help="continue the run in folder RUN (its step count, buffer, statistics; "
+                        "its files are checked against its manifest.json first, but loading "
+                        "someone else's run folder runs their code, like any pickle)")
+    p.add_argument("--save-replay-buffer", action="store_true",
+                   help="off-policy algorithms: save the replay buffer with the final model "
+                        "and the newest checkpoint, so that --resume continues it (large: "
+                        "buffer_size transitions, 174 MB for the SAC recipe; default: off, as "
+                        "in rl-zoo; a resume then starts it empty). Kept on by a resume of a "
+                        "run that had it")
+    p.add_argument("-tb", "--tensorboard-log", default=None, metavar="DIR",
+                   help="TensorBoard folder (default: the run folder's tb/; \"\": no "
+                        "TensorBoard logs)")
     p.add_argument("--fresh-normalization", action="store_true",
                    help="with --resume: start new VecNormalize statistics when the run's are "
                         "missing or damaged (default: refuse to resume)")
@@ -228,6 +310,8 @@ def _real(lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False, optional=Fals
 
 
 SEED_MAX = 2**31 - 1
+#: The largest step budget ``-n`` takes (int64-safe, and far beyond any run).
+N_MAX = 10**12
 #: Episodes per training evaluation where neither ``--eval-episodes`` nor the recipe's
 #: ``eval_episodes`` says.
 DEFAULT_EVAL_EPISODES = 20
@@ -239,7 +323,8 @@ class RunError(ValueError):
 #: ``(attribute, flag, test, allowed)``: the range of each numeric command-line value. Checked
 #: before anything is written; ``args.yml`` of a resumed run is checked against it too.
 CLI_RANGES = (
-    ("n_timesteps", "-n", _int_in(1, minus_one=True), "a positive integer, or -1 (the config's)"),
+    ("n_timesteps", "-n", _int_in(1, N_MAX, minus_one=True),
+     f"an integer in [1, {N_MAX:.0e}], or -1 (the config's)"),
     ("n_envs", "--n-envs", _int_in(1, minus_one=True), "a positive integer, or -1 (the config's)"),
     ("seed", "--seed", _int_in(0, SEED_MAX, minus_one=True),
      f"an integer in [0, {SEED_MAX}], or -1 (random)"),
@@ -327,11 +412,67 @@ HP_RANGES: dict[str, tuple[Any, str]] = {
 }
 
 
+def _layers(v) -> bool:
+    return isinstance(v, list | tuple) and all(_int_in(1)(n) for n in v)
+
+
+def _net_arch(v) -> bool:
+    """SB3's ``net_arch``: a list of layer widths >= 1, or a mapping of such lists (``pi``,
+    ``vf``, ``qf``)."""
+    if isinstance(v, dict):
+        return bool(v) and all(k in ("pi", "vf", "qf") and _layers(x) for k, x in v.items())
+    return _layers(v)
+
+
 def check_hyperparams(hp: dict[str, Any], source: str) -> None:
     """Raise ``ValueError`` naming ``source`` and the first hyperparameter out of range."""
     for key, (test, allowed) in HP_RANGES.items():
         if key in hp and not test(hp[key]):
             raise ValueError(f"{source}: {key} must be {allowed}, got {hp[key]!r}")
+    policy_kwargs = hp.get("policy_kwargs")
+    if isinstance(policy_kwargs, dict) and "net_arch" in policy_kwargs:
+        if not _net_arch(policy_kwargs["net_arch"]):
+            raise ValueError(f"{source}: policy_kwargs.net_arch must be a list of layer widths "
+                             "(integers >= 1) or a mapping of pi / vf / qf to such lists, got "
+                             f"{policy_kwargs['net_arch']!r}")
+
+
+def check_device(device: str) -> None:
+    """``ValueError`` for a ``--device`` torch does not know or this machine does not have
+    (SB3 would fall back to the cpu without a word)."""
+    import torch
+
+    if device == "auto":
+        return
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError, ValueError):
+        raise ValueError(f"--device must be cpu, cuda, cuda:<k>, mps or auto, got "
+                         f"{device!r}") from None
+    if dev.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise ValueError(f"--device {device}: no CUDA GPU is available here (use --device "
+                             "cpu, or auto for a GPU where there is one)")
+        if dev.index is not None and dev.index >= count:
+            raise ValueError(f"--device {device}: this machine has {count} CUDA GPU(s), "
+                             f"cuda:0 to cuda:{count - 1}")
+    elif dev.type == "mps":
+        if not (hasattr(torch.backends, "mps") and torch.backends.mps.is_available()):
+            raise ValueError(f"--device {device}: MPS is not available here")
+    elif dev.type != "cpu":
+        raise ValueError(f"--device must be cpu, cuda, cuda:<k>, mps or auto, got {device!r}")
+
+
+def check_log_folder(folder) -> None:
+    """``-f`` must be a folder or a path that can become one (no file on the way)."""
+    path = Path(folder)
+    for part in (path, *path.parents):
+        if part.exists():
+            if not part.is_dir():
+                what = "is a file" if part == path else f"is under {part}, a file"
+                raise ValueError(f"-f {folder}: must be a folder; it {what}")
+            return
 
 
 def _probe_env(env_id: str, vec_env: str, env_kwargs: dict, source: str) -> int:
@@ -443,9 +584,13 @@ def latest_model(run_dir: Path, env_id: str, report=print) -> tuple[Path, Path]:
             candidates.append((ckpt, vn, False, int(steps)))
     if not candidates:
         raise RunError(f"--resume {run_dir}: no model (no final model, no checkpoint)")
+    from agents.callbacks import file_problem, read_manifest
+
+    manifest = read_manifest(run_dir)
     good, bad = [], []
     for path, vn, is_final, named in candidates:
-        steps, why = model_zip_problem(path)
+        why = file_problem(run_dir, path.name, manifest)  # before anything is unpickled
+        steps, why = (None, why) if why else model_zip_problem(path)
         (bad if why else good).append((path, vn, is_final, steps if steps is not None else named,
                                        why))
     if not good:
@@ -460,6 +605,41 @@ def latest_model(run_dir: Path, env_id: str, report=print) -> tuple[Path, Path]:
         else:
             report(f"resume: ignoring the damaged older {bad_path.name} ({why})")
     return path, vn
+
+
+#: The lock file of a run folder (:func:`lock_run_dir`).
+LOCK_NAME = ".train.lock"
+
+
+def lock_run_dir(run_dir: Path) -> int:
+    """Take the run folder's exclusive lock (``fcntl.flock`` on ``.train.lock``, which then
+    holds this pid) and return its file descriptor: closing it, or the end of the process
+    however it ends, releases the lock. :class:`RunError` naming the holder's pid when
+    another process has it."""
+    import fcntl
+
+    fd = os.open(run_dir / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+        os.close(fd)
+        raise RunError(f"{run_dir} is in use by process {holder} (it holds "
+                       f"{run_dir / LOCK_NAME}); wait for it to end, or stop it") from None
+    except BaseException:
+        os.close(fd)
+        raise
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    return fd
+
+
+def unlock_run_dir(fd: int | None) -> None:
+    if fd is not None:
+        try:
+            os.close(fd)
+        except OSError:
+            pass
 
 
 def _remove_stale_temp_files(run_dir: Path) -> None:
@@ -550,8 +730,10 @@ def prepare(args: argparse.Namespace, sampled: dict[str, Any] | None = None) -> 
     from agents import ALGOS
 
     check_cli(args)
+    check_device(args.device)
     if args.resume:
         return _prepare_resume(args)
+    check_log_folder(args.log_folder)
 
     cli_env_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
     hp = load_hyperparams(args.algo, args.env, path=args.conf_file,
@@ -604,17 +786,40 @@ def _check_goal_extractor(kwargs: dict, env_kwargs: dict | None) -> None:
 
 
 def _prepare_resume(args: argparse.Namespace) -> dict[str, Any]:
-    from agents import ALGOS
-
+    """The plan of a resume; takes the run folder's lock first (held in ``plan["lock"]``, released
+    on an error), then checks ``config.yml`` and ``args.yml`` against ``manifest.json``."""
     run_dir = Path(args.resume)
     for name in ("args.yml", "config.yml"):
         if not (run_dir / name).is_file():
             raise ValueError(f"--resume {run_dir}: not a run folder (no {name})")
+    lock = lock_run_dir(run_dir)
+    try:
+        plan = _prepare_resume_locked(args, run_dir)
+    except BaseException:
+        unlock_run_dir(lock)
+        raise
+    plan["lock"] = lock
+    return plan
+
+
+def _prepare_resume_locked(args: argparse.Namespace, run_dir: Path) -> dict[str, Any]:
+    from agents import ALGOS
+    from agents.callbacks import RunFileError, check_run_files
+
+    try:
+        check_run_files(run_dir, ["args.yml", "config.yml"])
+    except RunFileError as err:
+        raise RunError(f"--resume: {err}") from None
     saved = _read_mapping(run_dir / "args.yml")
     _check_saved_args(saved, run_dir / "args.yml")
     hp = _read_mapping(run_dir / "config.yml")
     for key in RESUME_KEEP:
         saved[key] = getattr(args, key)
+    # sticky: a resume keeps saving the buffer of a run that did; the flag turns it on
+    saved["save_replay_buffer"] = bool(saved.get("save_replay_buffer")) or bool(
+        getattr(args, "save_replay_buffer", False))
+    if getattr(args, "tensorboard_log", None) is not None:  # else the run's own
+        saved["tensorboard_log"] = args.tensorboard_log
     if args.n_timesteps > 0:
         saved["n_timesteps"] = args.n_timesteps
         hp["n_timesteps"] = args.n_timesteps
@@ -686,19 +891,40 @@ def _train(plan: dict[str, Any], interrupts, extra_callbacks=None) -> dict[str, 
     callback ``eval_cb`` (None without evaluations), e.g. a sweep's trial reporter; one with a
     ``stop_reason`` string set names the rule that ended the run in the summary.
     """
-    run_dir, created = _open_run_dir(plan)
+    from agents.callbacks import track_manifest, untrack_manifest
+
+    try:
+        run_dir, created = _open_run_dir(plan)
+        track_manifest(run_dir, new_run=not plan["resume"])
+        return _train_locked(plan, interrupts, run_dir, created, extra_callbacks)
+    finally:  # the run folder is free again
+        if plan.get("run_dir") is not None:
+            untrack_manifest(plan["run_dir"])
+        unlock_run_dir(plan.pop("lock", None))
+
+
+def _train_locked(plan, interrupts, run_dir: Path, created: list[Path],
+                  extra_callbacks) -> dict[str, Any]:
+    from agents import OFF_POLICY
+
     model, venv, callbacks, eval_cb, budget = _setup_or_exit(plan, run_dir, created)
     if extra_callbacks is not None:
         callbacks = [*callbacks, *extra_callbacks(eval_cb)]
     args, hp = plan["args"], plan["hp"]
     start_steps = model.num_timesteps
-    wall = _learn(plan, model, venv, callbacks, interrupts)
+    keep_buffer = args.algo in OFF_POLICY and bool(getattr(args, "save_replay_buffer", False))
+    try:
+        wall = _learn(plan, model, venv, callbacks, interrupts)
+    except KeyboardInterrupt:  # a third signal: abort without the final save
+        raise
+    except BaseException as err:  # anything else that ends learn: save, say so, raise again
+        _save_after_error(model, run_dir, args, keep_buffer, err)
+        _close(venv, eval_cb)
+        raise
     interrupted, signame = interrupts.requested, interrupts.signame
     if interrupted:
         print(f"\ninterrupted at {model.num_timesteps} steps ({signame}): saving", flush=True)
-    from agents import OFF_POLICY
-
-    _save(model, run_dir, args.env, args.algo in OFF_POLICY)
+    _save(model, run_dir, args.env, keep_buffer)
     interrupts.saved = True  # from now on a signal only skips the final evaluation
     stopped_by = _stop_reason(signame if interrupted else None, budget, eval_cb, model, args,
                               callbacks)
@@ -719,12 +945,33 @@ def _train(plan: dict[str, Any], interrupts, extra_callbacks=None) -> dict[str, 
     return summary
 
 
+def _save_after_error(model, run_dir: Path, args, keep_buffer: bool, err: BaseException) -> None:
+    """The final save after an exception ended ``model.learn``, with one line on stderr."""
+    what = f"{type(err).__name__}: {err}".splitlines()[0][:200] if str(err) else type(
+        err).__name__
+    try:
+        _save(model, run_dir, args.env, keep_buffer)
+    except BaseException as save_err:  # say it, and let the first error through
+        print(f"error: training failed ({what}); the final save failed too "
+              f"({type(save_err).__name__}: {save_err}); {run_dir} keeps the files completed "
+              "before", file=sys.stderr, flush=True)
+        return
+    print(f"error: training failed ({what}); saved {run_dir} at {model.num_timesteps} steps "
+          f"({command_name()} --resume {run_dir} continues it)", file=sys.stderr, flush=True)
+
+
 def _open_run_dir(plan: dict[str, Any]) -> tuple[Path, list[Path]]:
-    """The run folder of ``plan`` and the folders created for it (none for a resume): the next
-    ``<env>_<N>`` of a new run, or ``plan["run_dir"]`` itself when ``plan["fixed_run_dir"]``
-    (a sweep's trial folder; an existing one is an error)."""
+    """The run folder of ``plan`` and the folders created for it (none for a resume), locked
+    (``plan["lock"]``, :func:`lock_run_dir`): the next ``<env>_<N>`` of a new run, or
+    ``plan["run_dir"]`` itself when ``plan["fixed_run_dir"]`` (a sweep's trial folder; an
+    existing one is an error). A resume's lock was taken by :func:`prepare`."""
     run_dir = plan["run_dir"]
     if plan["resume"]:
+        if plan.get("lock") is None:
+            try:
+                plan["lock"] = lock_run_dir(run_dir)
+            except RunError as err:
+                raise SystemExit(f"error: {err}") from None
         _remove_stale_temp_files(run_dir)
         return run_dir, []
     if plan.get("fixed_run_dir"):
@@ -734,10 +981,16 @@ def _open_run_dir(plan: dict[str, Any]) -> tuple[Path, list[Path]]:
             run_dir.mkdir()
         except FileExistsError:
             raise SystemExit(f"error: run folder {run_dir} exists already") from None
+        plan["lock"] = lock_run_dir(run_dir)
         return run_dir, created
     args = plan["args"]
-    run_dir, created = _create_run_dir(args.log_folder, args.algo, args.env)
+    try:
+        run_dir, created = _create_run_dir(args.log_folder, args.algo, args.env)
+    except OSError as err:  # a file on the way, no permission
+        raise SystemExit(f"error: -f {args.log_folder}: cannot create the run folder "
+                         f"({type(err).__name__}: {err})") from None
     plan["run_dir"] = run_dir
+    plan["lock"] = lock_run_dir(run_dir)
     return run_dir, created
 
 
@@ -776,7 +1029,8 @@ def _learn(plan: dict[str, Any], model, venv, callbacks: list, interrupts) -> fl
         model.learn(
             total_timesteps=remaining, callback=StoppableCallbackList(callbacks, interrupts),
             progress_bar=progress, reset_num_timesteps=not resume,
-            tb_log_name=algo.upper(), log_interval=_log_interval(algo, kwargs, n_envs),
+            tb_log_name=_tb_log_name(args, run_dir),
+            log_interval=_log_interval(algo, kwargs, n_envs),
         )
     return time.perf_counter() - t0
 
@@ -798,6 +1052,7 @@ def _run_summary(args, run_dir: Path, model, start_steps: int, wall: float, inte
         "interrupted": interrupted,
         "budget_reached": bool(budget and budget.reached),
         "stopped_by": stopped_by,
+        "tensorboard_dir": tensorboard_dir(args, run_dir),
     }
     if eval_cb is not None and eval_cb.best_timestep is not None:
         summary["best_eval_success"] = eval_cb.best_key[0]
@@ -814,7 +1069,7 @@ def _close(venv, eval_cb) -> None:
         venv.close()
         if eval_cb is not None:
             eval_cb.eval_env.close()
-    except (BrokenPipeError, EOFError):
+    except (OSError, EOFError):  # a worker already gone
         pass
 
 
@@ -845,8 +1100,12 @@ def _setup(args, hp: dict, run_dir: Path, resume: bool):
 def _resume_sources(args, run_dir: Path, norm_kwargs: dict | None) -> tuple[Path, Path | None]:
     """The model a resume loads and its VecNormalize file (None: start new statistics, or
     :class:`RunError` when the run normalises and ``--fresh-normalization`` was not given)."""
+    from agents.callbacks import file_problem, read_manifest
+
     model_path, vecnorm_path = latest_model(run_dir, args.env)
-    problem = vecnormalize_problem(vecnorm_path)
+    # the size and hash first: a file that differs from the manifest is never unpickled
+    problem = file_problem(run_dir, vecnorm_path.name, read_manifest(run_dir))
+    problem = f"damaged ({problem})" if problem else vecnormalize_problem(vecnorm_path)
     if problem is None:
         return model_path, vecnorm_path
     if norm_kwargs is not None and not args.fresh_normalization:
@@ -867,8 +1126,8 @@ def _new_model(args, hp: dict, run_dir: Path, venv):
 
     settings, kwargs = split(hp, int(np.prod(venv.action_space.shape)))
     model = ALGOS[args.algo](settings["policy"], venv, seed=args.seed, device=args.device,
-                             tensorboard_log=str(run_dir / "tb"), verbose=args.verbose,
-                             **kwargs)
+                             tensorboard_log=tensorboard_dir(args, run_dir),
+                             verbose=args.verbose, **kwargs)
     write_files([(run_dir / "config.yml", yaml_writer(_plain(hp))),
                  (run_dir / "args.yml", yaml_writer(_plain({
                      **{k: v for k, v in vars(args).items() if k not in SWEEP_KEYS},
@@ -880,28 +1139,71 @@ def _load_model(args, hp: dict, run_dir: Path, venv, model_path: Path):
     """The resumed model with its replay buffer (off-policy; an empty one when it does not
     match the model or is damaged); the new total goes into ``config.yml`` and ``args.yml``."""
     from agents import ALGOS, OFF_POLICY
-    from agents.callbacks import write_files, yaml_writer
+    from agents.callbacks import file_problem, read_manifest, write_files, yaml_writer
 
     with quiet_load():
         model = ALGOS[args.algo].load(str(model_path), env=venv, device=args.device,
-                                      tensorboard_log=str(run_dir / "tb"))
-    buffer = run_dir / "replay_buffer.pkl"
+                                      tensorboard_log=tensorboard_dir(args, run_dir))
     if args.algo in OFF_POLICY:
-        if buffer.is_file() and model_path.name == f"{env_name(args.env)}.zip":
-            try:
-                model.load_replay_buffer(str(buffer))
-            except Exception as err:  # a damaged pickle: train on, with an empty buffer
-                print(f"resume: {buffer.name} is damaged ({type(err).__name__}: {err}); "
-                      "starting it empty")
-        else:
-            print(f"resume: no replay buffer matching {model_path.name}; starting it empty")
+        _load_buffer(model, run_dir, model_path, args.save_replay_buffer,
+                     read_manifest(run_dir), file_problem)
     print(f"resume: {model_path} at {model.num_timesteps} steps -> {args.n_timesteps}")
     # the new total becomes the run's target for a later --resume
     saved = _read_mapping(run_dir / "args.yml")
     saved["n_timesteps"] = hp["n_timesteps"] = int(args.n_timesteps)
+    saved["save_replay_buffer"] = bool(args.save_replay_buffer)
+    if getattr(args, "tensorboard_log", None) is not None:
+        saved["tensorboard_log"] = args.tensorboard_log
     write_files([(run_dir / "config.yml", yaml_writer(_plain(hp))),
                  (run_dir / "args.yml", yaml_writer(_plain(saved)))])
     return model
+
+
+def buffer_path(run_dir: Path, model_path: Path) -> Path:
+    """The replay buffer saved with ``model_path``: ``replay_buffer.pkl`` beside the final
+    model, ``rl_model_replay_buffer_<steps>_steps.pkl`` beside a checkpoint."""
+    if model_path.name.startswith("rl_model_") and model_path.stem.endswith("_steps"):
+        steps = model_path.stem.split("_")[-2]
+        return run_dir / f"rl_model_replay_buffer_{steps}_steps.pkl"
+    return run_dir / "replay_buffer.pkl"
+
+
+def _load_buffer(model, run_dir: Path, model_path: Path, saving: bool, manifest,
+                 file_problem) -> None:
+    """Load the replay buffer saved with ``model_path`` (checked against the manifest before it
+    is unpickled); one line when it starts empty instead."""
+    buffer = buffer_path(run_dir, model_path)
+    if not buffer.is_file():
+        why = ("the run does not save it (--save-replay-buffer)" if not saving else
+               f"no {buffer.name} beside {model_path.name}")
+        print(f"resume: replay buffer starts empty: {why}")
+        return
+    problem = file_problem(run_dir, buffer.name, manifest)
+    if problem is not None:
+        print(f"resume: replay buffer starts empty: {buffer.name} is damaged ({problem})")
+        return
+    try:
+        model.load_replay_buffer(str(buffer))
+    except Exception as err:  # a damaged pickle: train on, with an empty buffer
+        print(f"resume: replay buffer starts empty: {buffer.name} is damaged "
+              f"({type(err).__name__}: {err})")
+
+
+def tensorboard_dir(args, run_dir: Path) -> str | None:
+    """Where TensorBoard logs go: ``-tb DIR``, else the run folder's ``tb/``; None for
+    ``-tb ""``."""
+    tb = getattr(args, "tensorboard_log", None)
+    if tb is None:
+        return str(run_dir / "tb")
+    return str(tb) or None
+
+
+def _tb_log_name(args, run_dir: Path) -> str:
+    """SB3's name of the TensorBoard run (``SAC`` in the run's own ``tb/``; under a shared
+    ``-tb DIR`` also the algo and run folder, ``sac_Formation6DOF-v0_3``)."""
+    if getattr(args, "tensorboard_log", None) is None:
+        return args.algo.upper()
+    return f"{args.algo}_{run_dir.name}"
 
 
 def _callbacks(args, hp: dict, run_dir: Path, resume: bool, session: int,
@@ -938,18 +1240,39 @@ def _callbacks(args, hp: dict, run_dir: Path, resume: bool, session: int,
             save_fn=save_model,
         )
         if resume:
-            eval_cb.restore(run_dir / "evaluations.npz")
+            _restore_evaluations(eval_cb, run_dir)
         callbacks.append(eval_cb)
     if args.save_freq > 0:
+        from agents import OFF_POLICY
+
         callbacks.append(AtomicCheckpointCallback(
             max(args.save_freq // rows, 1), str(run_dir), name_prefix="rl_model",
             save_vecnormalize=True, verbose=0,
+            save_replay_buffer=bool(getattr(args, "save_replay_buffer", False))
+            and args.algo in OFF_POLICY,
         ))
     budget = None
     if args.max_minutes:
         budget = WallTimeLimit(60.0 * args.max_minutes)
         callbacks.append(budget)
     return callbacks, eval_cb, budget
+
+
+def _restore_evaluations(eval_cb, run_dir: Path) -> None:
+    """The evaluation history of a resumed run; a damaged ``evaluations.npz`` (it differs from
+    the manifest, or does not load) is said in one line and the history starts afresh."""
+    from agents.callbacks import file_problem, read_manifest
+
+    path = run_dir / "evaluations.npz"
+    problem = file_problem(run_dir, path.name, read_manifest(run_dir))
+    if problem is None:
+        problem = eval_cb.restore(path)
+    else:
+        problem = f"damaged ({problem})"
+    if problem is not None:
+        eval_cb.forget_history()
+        print(f"resume: {path.name} is {problem}; the evaluation history starts afresh (the "
+              "next evaluation may replace best_model.zip)")
 
 
 def _stop_reason(signame, budget, eval_cb, model, args, callbacks=()) -> str:
@@ -980,24 +1303,31 @@ def _finite(d):
     return d
 
 
-def _save(model, run_dir: Path, env_id: str, off_policy: bool) -> list[Path]:
-    """The final save: replay buffer and VecNormalize statistics, then the model zip (the last
-    one moved into place), all crash-safe and with signals deferred."""
+def _save(model, run_dir: Path, env_id: str, keep_buffer: bool) -> list[Path]:
+    """The final save: replay buffer (``keep_buffer``: ``--save-replay-buffer`` of an
+    off-policy run) and VecNormalize statistics, then the model zip (the last one moved into
+    place), all crash-safe and with signals deferred. Without the buffer, a
+    ``replay_buffer.pkl`` of an earlier session (it belongs to an older model) is removed."""
     from agents.callbacks import (
+        INTERRUPTS,
         model_writer,
+        remove_files,
         replay_buffer_writer,
         vecnormalize_writer,
         write_files,
     )
 
     files = []
-    if off_policy and getattr(model, "replay_buffer", None) is not None:
+    if keep_buffer and getattr(model, "replay_buffer", None) is not None:
         files.append((run_dir / "replay_buffer.pkl", replay_buffer_writer(model)))
     vecnorm = find_vecnormalize(model.get_env())
     if vecnorm is not None:
         files.append((run_dir / "vecnormalize.pkl", vecnormalize_writer(vecnorm)))
     files.append((run_dir / f"{env_name(env_id)}.zip", model_writer(model)))
     write_files(files)
+    if not keep_buffer and (run_dir / "replay_buffer.pkl").exists():
+        with INTERRUPTS.deferred():
+            remove_files([run_dir / "replay_buffer.pkl"])
     return [path for path, _ in files]
 
 
@@ -1043,21 +1373,29 @@ def print_summary(summary: dict) -> None:
     lines += [
         f"  files in {run_dir}/: " + ", ".join(names) + f" and {n_ckpt} checkpoint(s)",
         f"  evaluate: python -m agents.evaluate {run_dir}",
-        f"  resume:   python train.py --resume {run_dir} [-n TOTAL]",
-        f"  curves:   tensorboard --logdir {run_dir / 'tb'}",
+        f"  resume:   {command_name()} --resume {run_dir} [-n TOTAL]",
+    ]
+    if s.get("tensorboard_dir"):
+        lines.append(f"  curves:   tensorboard --logdir {s['tensorboard_dir']}")
+    lines += [
         "=" * 78,
     ]
     print("\n".join(lines), flush=True)
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
+    """Parse the command line (no torch import before: ``--help`` is quick), then train or
+    sweep with output that survives a closed pipe or terminal."""
     args = build_parser().parse_args(argv)
     os.environ.setdefault("OMP_NUM_THREADS", str(max(1, args.threads)))
-    if args.optimize:
-        from agents.tune import optimize
+    from agents.callbacks import pipe_safe_output
 
-        return optimize(args)
-    return train(args)
+    with pipe_safe_output():
+        if args.optimize:
+            from agents.tune import optimize
+
+            return optimize(args)
+        return train(args)
 
 
 if __name__ == "__main__":

@@ -137,7 +137,7 @@ def test_more_signals_during_the_final_save_are_deferred(signal_mid_write, tmp_p
     of summary.yml): they are deferred, the save completes and the process ends normally."""
     signal_at_step(250, signal.SIGINT, 1, monkeypatch.setattr)
     log = signal_mid_write(pattern, 2)
-    summary = main(train_args("sac", tmp_path, 1000))
+    summary = main(train_args("sac", tmp_path, 1000, "--save-replay-buffer"))
     assert log and log[0][1] > 0
     assert summary["interrupted"]
     run_dir = _only_run(tmp_path)
@@ -153,7 +153,7 @@ def test_signal_during_the_final_save_of_a_finished_run(signal_mid_write, tmp_pa
     """A Ctrl-C only during the final save of a run that reached -n: the save completes and
     the final evaluation is skipped."""
     log = signal_mid_write(pattern, 1)
-    summary = main(train_args("sac", tmp_path, 300))
+    summary = main(train_args("sac", tmp_path, 300, "--save-replay-buffer"))
     assert log
     run_dir = _only_run(tmp_path)
     assert saved_timesteps(run_dir / FINAL) == summary["timesteps"] >= 300
@@ -187,7 +187,7 @@ def _cmd(step, name, count, log_folder, n, *extra):
 def test_ctrl_c_saves_and_resume_continues(tmp_path, capsys):
     """The whole process: Ctrl-C (SIGINT) at step 250 saves model, buffer and statistics and
     exits 0; --resume continues the step count, the replay buffer and the TensorBoard run."""
-    out = run(_cmd(250, "SIGINT", 1, tmp_path, 1_000_000))
+    out = run(_cmd(250, "SIGINT", 1, tmp_path, 1_000_000, "--save-replay-buffer"))
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
     assert "interrupted at" in out.stdout and "SIGINT" in out.stdout
     assert "stopping after this step" in out.stderr
@@ -202,7 +202,7 @@ def test_ctrl_c_saves_and_resume_continues(tmp_path, capsys):
     main(resume_args(run_dir, target))
     stdout = capsys.readouterr().out
     assert f"at {steps} steps -> {target}" in stdout
-    assert "starting it empty" not in stdout  # the replay buffer came back
+    assert "starts empty" not in stdout  # the replay buffer came back
     assert target <= saved_timesteps(final) < target + 2
     from stable_baselines3.common.save_util import load_from_pkl
 

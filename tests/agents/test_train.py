@@ -36,8 +36,8 @@ def test_smoke_every_algorithm(algo, tmp_path):
     assert saved_timesteps(run_dir / "Formation6DOF-v0.zip") >= 300
     if algo in ("ppo", "a2c"):  # the shipped configs normalise observations
         assert (run_dir / "vecnormalize.pkl").is_file()
-    else:
-        assert (run_dir / "replay_buffer.pkl").is_file()
+    else:  # only with --save-replay-buffer
+        assert not list(run_dir.glob("*replay_buffer*"))
     args = yaml.safe_load((run_dir / "args.yml").read_text())
     assert args["algo"] == algo and args["vec_env"] == "batched"
     config = yaml.safe_load((run_dir / "config.yml").read_text())
@@ -85,8 +85,8 @@ def test_tensorboard_has_reward_terms_and_success(tmp_path):
 
 # --- bad command-line values: one line naming the flag, nothing written --------------------------
 BAD_CLI = [
-    (["-n", "-5"], "-n must be a positive integer, or -1"),
-    (["-n", "0"], "-n must be a positive integer, or -1"),
+    (["-n", "-5"], "-n must be an integer in [1, 1e+12], or -1"),
+    (["-n", "0"], "-n must be an integer in [1, 1e+12], or -1"),
     (["--max-minutes", "-1"], "--max-minutes must be a number of minutes > 0"),
     (["--max-minutes", "0"], "--max-minutes must be a number of minutes > 0"),
     (["--n-envs", "0"], "--n-envs must be a positive integer, or -1"),
@@ -114,6 +114,8 @@ BAD_CLI = [
     (["-params", "tau:2"], "tau must be a number in (0, 1]"),
     (["-params", "learning_starts:-1"], "learning_starts must be an integer >= 0"),
     (["-params", "noise_type:pink"], "noise_type must be 'normal' or 'ornstein-uhlenbeck'"),
+    (["-n", "99999999999999999999"], "-n must be an integer in [1, 1e+12], or -1"),
+    (["--device", "potato"], "--device must be cpu, cuda, cuda:<k>, mps or auto, got 'potato'"),
 ]
 
 
@@ -152,7 +154,9 @@ def test_minus_one_keeps_the_configs_values(tmp_path):
 @pytest.mark.parametrize(("extra", "params", "message"), [
     (["--env-kwargs", "task:{success_position: -1}"], [], "--env-kwargs"),
     (["--env-kwargs", "no_such_kwarg:1"], [], "no_such_kwarg"),
-    ([], ["policy_kwargs:{net_arch: abc}"], "cannot build the sac model"),
+    ([], ["policy_kwargs:{net_arch: abc}"], "policy_kwargs.net_arch must be a list of layer"),
+    ([], ["policy_kwargs:{net_arch: [-5]}"], "policy_kwargs.net_arch must be a list of layer"),
+    ([], ["policy_kwargs:{net_arch: {pi: [0]}}"], "policy_kwargs.net_arch must be"),
     ([], ["policy_kwargs:{no_such_kwarg: 1}"], "no_such_kwarg"),
     ([], ["policy_kwargs:{activation_fn: nope}"], "activation_fn"),
 ])
@@ -195,7 +199,7 @@ def test_resume_falls_back_from_a_truncated_final_model(run_copy, capsys):
     (run_copy / "rl_model_400_steps.zip").unlink()  # the final one's twin: fall back further
     summary = main(resume_args(run_copy, 300))
     out = capsys.readouterr().out
-    assert ("resume: Formation6DOF-v0.zip is damaged (not a complete" in out
+    assert ("resume: Formation6DOF-v0.zip is damaged (" in out and "truncated" in out
             and "falling back to rl_model_200_steps.zip, the newest intact checkpoint" in out)
     assert "rl_model_200_steps.zip at 200 steps -> 300" in out
     assert summary["timesteps"] >= 300 and saved_timesteps(final) == summary["timesteps"]
@@ -210,10 +214,16 @@ def test_resume_skips_a_zip_with_a_corrupt_member(run_copy, capsys):
     middle = info.header_offset + 30 + len(info.filename) + info.compress_size // 2
     data[middle] ^= 0xFF  # a flipped byte inside policy.pth: the CRC no longer checks out
     final.write_bytes(bytes(data))
+    corrupt = bytes(data)
     main(resume_args(run_copy, 500))
     out = capsys.readouterr().out
-    assert "Formation6DOF-v0.zip is damaged (member policy.pth is corrupt)" in out
+    assert "Formation6DOF-v0.zip is damaged (its SHA-256 differs from manifest.json" in out
     assert "falling back to rl_model_400_steps.zip" in out
+    # a run without a manifest (older): the zip's own CRCs find it
+    (run_copy / "rl_model_400_steps.zip").write_bytes(corrupt)
+    (run_copy / "manifest.json").unlink()
+    main(resume_args(run_copy, 600))
+    assert "rl_model_400_steps.zip (member policy.pth is corrupt)" in capsys.readouterr().out
 
 
 def test_resume_without_any_loadable_model(run_copy):
@@ -248,6 +258,9 @@ def test_resume_refuses_damaged_vecnormalize(run_copy):
 ])
 def test_resume_reports_a_damaged_file(run_copy, name, content, message):
     (run_copy / name).write_text(content)
+    text = _resume_error(run_copy)  # the manifest: refused before it is read
+    assert f"{name}: " in text and "manifest.json records" in text, text
+    (run_copy / "manifest.json").unlink()  # a run from before manifests: its own checks
     assert message in _resume_error(run_copy)
 
 
@@ -259,6 +272,7 @@ def test_resume_reports_a_damaged_file(run_copy, name, content, message):
     ("env", None, "field env must be an env id"),
 ])
 def test_resume_reports_a_bad_args_field(run_copy, field, value, message):
+    (run_copy / "manifest.json").unlink()  # else refused as altered, before these checks
     args = yaml.safe_load((run_copy / "args.yml").read_text())
     args[field] = value
     (run_copy / "args.yml").write_text(yaml.safe_dump(args))
@@ -267,6 +281,7 @@ def test_resume_reports_a_bad_args_field(run_copy, field, value, message):
 
 
 def test_resume_reports_missing_args_field_and_bad_config_value(run_copy):
+    (run_copy / "manifest.json").unlink()  # else refused as altered, before these checks
     args = yaml.safe_load((run_copy / "args.yml").read_text())
     config = yaml.safe_load((run_copy / "config.yml").read_text())
     (run_copy / "args.yml").write_text(yaml.safe_dump({k: v for k, v in args.items()
