@@ -125,9 +125,7 @@ class _ModelBasedController:
             R = self._terms["att"]["R_l_lb"] @ quat_to_dcm(plant.state[:, L.Q_R])
             f_body = np.einsum("nji,nj->ni", R, u[:, :3])
             u[:, :3] = np.where(body[:, None], f_body, u[:, :3])
-        frac = np.clip(u / plant.action_scale, -1.0, 1.0)
-        k = plant.action_exponent
-        return frac if k == 1.0 else np.sign(frac) * np.abs(frac) ** (1.0 / k)
+        return plant.action_of(u)
 
     def _model(self, plant: Plant):
         zero = np.zeros((plant.state.shape[0], 6))

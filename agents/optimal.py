@@ -663,11 +663,11 @@ def replay(config: EnvConfig, seed: int, forces, x0=None, n_steps: int | None = 
     pd = PDPlusController(env)
     _, info = env.reset(seed=int(seed), options=None if x0 is None else {"state": x0})
     hold = max(1, math.ceil(config.task.success_hold_time / config.scenario.dt - 1e-9))
-    scale = env.unwrapped.plant.action_scale
+    plant = env.unwrapped.plant
     pe, sp, ae, re = [], [], [], []
     for k in range(n):
         torque = pd.input(pd.plant())[0, 3:]
-        action = np.r_[forces[k] / scale[:3], np.clip(torque / scale[3:], -1, 1)]
+        action = plant.action_of(np.r_[forces[k], torque])  # the env's map, its exponent too
         _, _, terminated, truncated, info = env.step(action)
         pe.append(info["position_error"])
         sp.append(info["velocity_error"])

@@ -85,7 +85,7 @@ def cw_lines(z_f=20.0, r=6500e3, n_steps=1400):
     n = math.sqrt(cfg.scenario.model_params().mu / r**3)
     tr = optimal.Transfer(x0=np.array([0, -10.0, 0, 0, 0, 0]), p_d=np.array([0, -10.0, z_f]),
                           n_steps=n_steps, hold_steps=1, tol_p=1e-6, tol_v=1e-9,
-                          max_force=np.full(3, 0.5))
+                          max_force=np.full(3, cfg.scenario.actuators.max_force))
     sol = optimal.solve_transfer(model, tr)
     burn = np.flatnonzero(np.linalg.norm(sol.forces, axis=1) > 1e-3)
     return [f"circular leader r = {r / 1e3:.0f} km (n = {n:.6e} rad/s), J2 and drag off; rest "

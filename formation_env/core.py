@@ -714,6 +714,22 @@ def from_physical(x, params: Params, target=None) -> State:
 
 
 # --- the compiled pass ---------------------------------------------------------------------------
+def input_of_action(action, scale, k: float) -> np.ndarray:
+    """The action map: the input U [N, N m] of actions (..., 6) in [-1, 1] (clipped to it),
+    ``U = scale * sign(a) |a|^k`` with ``scale`` (6,) the actuator limits -- what
+    :func:`_prepare_action` computes inside the compiled step, for code outside it."""
+    a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+    return scale * (a if k == 1.0 else np.sign(a) * np.abs(a) ** k)
+
+
+def action_of_input(u, scale, k: float) -> np.ndarray:
+    """The inverse of :func:`input_of_action`: the action (..., 6) in [-1, 1] that applies the
+    input u [N, N m] (saturated at the actuator limits ``scale``). Controllers and
+    open-loop replays go through it, so none re-derives the limits or the exponent."""
+    frac = np.clip(np.asarray(u, dtype=float) / scale, -1.0, 1.0)
+    return frac if k == 1.0 else np.sign(frac) * np.abs(frac) ** (1.0 / k)
+
+
 @njit(cache=True)
 def _prepare_action(A, scale, k, clipped, U):
     """Clip A (n, 6) to [-1, 1], map by ``sign(a) |a|^k`` into ``clipped`` (the applied fraction

@@ -129,6 +129,16 @@ class Plant:
     def num_envs(self) -> int:
         return self.state.shape[0]
 
+    def action_of(self, u) -> np.ndarray:
+        """The action (..., 6) that applies the input u (..., 6) [N, N m] in the actuator axes,
+        saturated at the limits (:func:`formation_env.core.action_of_input`)."""
+        return core.action_of_input(u, self.action_scale, self.action_exponent)
+
+    def input_of(self, action) -> np.ndarray:
+        """The input [N, N m] an action (..., 6) applies (:func:`formation_env.core.
+        input_of_action`, the env's action map)."""
+        return core.input_of_action(action, self.action_scale, self.action_exponent)
+
     @classmethod
     def stack(cls, plants) -> Plant:
         """One Plant of the envs of ``plants`` (all of one configuration and time limit), e.g.

@@ -231,3 +231,15 @@ def test_mpc_evaluates_near_the_floor(tmp_path):
     data = yaml.safe_load((tmp_path / "out" / "evaluation.yml").read_text())
     assert data["summary"]["delta_v_floor_ratio"] == pytest.approx(s["delta_v_floor_ratio"])
     assert all(e["delta_v_floor"] > 0 for e in data["episodes"])
+
+
+def test_replay_applies_the_same_forces_whatever_the_action_exponent():
+    """replay goes through the env's inverse action map: under the cubic map (k = 3) the same
+    forces fly the same episode (it used to divide by the limit only, right for k = 1 alone)."""
+    forces = np.tile([0.02, -0.01, 0.005], (40, 1))
+    out = {k: optimal.replay(make_config(actuators={"action_exponent": k}), 3, forces)
+           for k in (1.0, 3.0)}
+    assert out[1.0]["delta_v"] > 0.0
+    np.testing.assert_allclose(out[3.0]["delta_v"], out[1.0]["delta_v"], rtol=1e-9)
+    np.testing.assert_allclose(out[3.0]["position_error"], out[1.0]["position_error"],
+                               rtol=1e-9, atol=1e-9)

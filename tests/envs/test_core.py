@@ -124,3 +124,23 @@ def test_step_into_equals_step_bit_for_bit():
     clone = pickle.loads(pickle.dumps(buffers))  # fresh buffers, the same results
     np.testing.assert_array_equal(core.step_into(buf, actions[0], PARAMS_RT, clone).record,
                                   core.step(ref, actions[0], PARAMS_RT).record)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6), st.sampled_from([1.0, 2.0, 3.0]))
+def test_action_map_and_its_inverse_round_trip(action, k):
+    """The one owner of the action map (core.input_of_action / action_of_input, Plant's
+    input_of / action_of): the inverse undoes it, and the forward map is the compiled step's."""
+    env_cfg = make_config(actuators={"action_exponent": k})
+    params = core.make_params(env_cfg)
+    a = np.asarray(action)
+    u = core.input_of_action(a, params.action_scale, k)
+    np.testing.assert_allclose(core.action_of_input(u, params.action_scale, k), a, atol=1e-12)
+    assert np.all(np.abs(u) <= params.action_scale * (1 + 1e-12))
+    clipped, applied = np.empty((1, 6)), np.empty((1, 6))
+    assert not core._prepare_action(a.reshape(1, 6), params.action_scale, k, clipped, applied)
+    np.testing.assert_allclose(applied[0], u, rtol=1e-15, atol=0.0)
+    # saturated inputs map to the action limits
+    sign = np.where(a >= 0.0, 1.0, -1.0)
+    big = core.action_of_input(10.0 * params.action_scale * sign, params.action_scale, k)
+    np.testing.assert_array_equal(big, sign)
