@@ -777,12 +777,45 @@ def _check_env_id(env_id: str, flag: str = "--env") -> None:
               f"{' '.join(str(err).split())}")
 
 
-def _env_error(err: BaseException, env_id: str, cli_kwargs: dict) -> str:
-    """The one-line message of a failure to build the env."""
-    text = " ".join(str(err).split()) or type(err).__name__
+def _one_line(err: BaseException) -> str:
+    return " ".join(str(err).split()) or type(err).__name__
+
+
+def _env_error(err: BaseException, env_id: str, cli_kwargs: dict, run_dir=None,
+               env_flag: bool = False) -> str:
+    """The one-line message of a failure to build the env: which flags (or the run's saved
+    env kwargs) made it."""
+    made = []
+    if env_flag:
+        made.append(f"--env {env_id}")
+    if run_dir is not None:
+        made.append(f"the env kwargs of {Path(run_dir) / 'args.yml'}")
     if cli_kwargs:
-        return f"--env-kwargs (env {env_id}): {text}"
-    return f"cannot make env {env_id}: {text}"
+        made.append("--env-kwargs")
+    where = " with ".join(made) if made else f"env {env_id}"
+    if not env_flag and made:
+        where += f" (env {env_id})"
+    return f"{where}: {_one_line(err)}"
+
+
+def _shapes(space):
+    """The shape of a space, per key for a Dict space (what a model's input must match)."""
+    spaces = getattr(space, "spaces", None)
+    if isinstance(spaces, dict):
+        return {k: _shapes(v) for k, v in spaces.items()}
+    return getattr(space, "shape", None)
+
+
+def _check_spaces(model, venv, env_id: str, path: Path) -> None:
+    """The model's observation and action shapes are the env's, else a one-line error (SB3
+    would fail at the first step with a traceback, VecNormalize with an AssertionError)."""
+    for what in ("observation", "action"):
+        ours = _shapes(getattr(venv, f"{what}_space"))
+        theirs = _shapes(getattr(model, f"{what}_space"))
+        if ours != theirs:
+            venv.close()
+            _fail(f"{path.name} does not fit env {env_id}: its {what} shape is {theirs}, the "
+                  f"env's {ours} (--env and --env-kwargs must keep the run's spaces)")
 
 
 #: what building the env raises for bad ids, kwargs or --vec-env (FieldError is a ValueError)
@@ -825,7 +858,7 @@ def _controller_target(args, cli_kwargs) -> _Target:
     try:
         venv = make_venv(env_id, args.episodes, args.vec_env, args.seed, cli_kwargs)
     except _ENV_ERRORS as err:
-        _fail(_env_error(err, env_id, cli_kwargs))
+        _fail(_env_error(err, env_id, cli_kwargs, env_flag=bool(args.env)))
     try:
         policy = make(venv)
     except _ENV_ERRORS as err:
@@ -850,10 +883,12 @@ def _run_target(args, cli_kwargs) -> _Target:
         _fail(str(err))
     env_id = args.env or run_args["env"]
     _check_env_id(env_id, "--env" if args.env else f"{run_dir / 'args.yml'}: env")
+    where = dict(run_dir=run_dir if run_args.get("env_kwargs") else None,
+                 env_flag=bool(args.env))
     try:
         env_kwargs = merge_env_kwargs(run_args.get("env_kwargs"), cli_kwargs)
     except _ENV_ERRORS as err:
-        _fail(_env_error(err, env_id, cli_kwargs))
+        _fail(_env_error(err, env_id, cli_kwargs, **where))
     residual = run_args.get("residual")
 
     def factory(vecnorm_path):
@@ -861,13 +896,17 @@ def _run_target(args, cli_kwargs) -> _Target:
             return make_venv(env_id, args.episodes, args.vec_env, args.seed, env_kwargs,
                              normalize={} if vecnorm_path else None,
                              normalize_path=vecnorm_path, training=False, residual=residual)
+        except AssertionError as err:  # VecNormalize.load: the statistics' shapes
+            _fail(f"{Path(vecnorm_path).name} does not fit env {env_id}: {_one_line(err)} "
+                  "(--env and --env-kwargs must keep the run's spaces)")
         except _ENV_ERRORS as err:
-            _fail(_env_error(err, env_id, cli_kwargs))
+            _fail(_env_error(err, env_id, cli_kwargs, **where))
 
     try:
         model, venv, path = load_policy(run_dir, factory, args.load, args.device)
     except (ValueError, FileNotFoundError) as err:
         _fail(str(err))
+    _check_spaces(model, venv, env_id, path)
     vecnorm = getattr(venv, "obs_rms", None) and venv
 
     def policy_factory(env):

@@ -13,7 +13,7 @@ import pytest
 from agents import evaluate as ev
 from agents.evaluate import build_parser, main
 
-from .conftest import ROOT
+from .conftest import ROOT, SHORT
 
 #: (flags, words the message must hold: the flag and what it allows)
 BAD = [
@@ -101,6 +101,30 @@ def test_run_folder_with_bad_flags(sac_run, tmp_path, capsys):
     assert "--env-kwargs" in text and "max_episode_steps" in text
     text = _one_line_error(capsys, [str(sac_run), "--env", "Nope-v0"])
     assert "--env 'Nope-v0'" in text
+    text = _one_line_error(capsys, [str(sac_run), "--env", "CartPole-v1", "--no-plots",
+                                    "-o", str(tmp_path / "e")])
+    assert text.startswith("error: --env CartPole-v1 with the env kwargs of ")
+    # another env's spaces: the run's VecNormalize statistics (or model) do not fit
+    text = _one_line_error(capsys, [str(sac_run), "--env", "FormationMulti6DOF-v0", "-n", "1",
+                                    "--no-plots", "-o", str(tmp_path / "e"), *SHORT])
+    assert "does not fit env FormationMulti6DOF-v0" in text
+    assert not (tmp_path / "e").exists()
+
+
+def test_model_that_does_not_fit_the_env_is_one_line():
+    from types import SimpleNamespace
+
+    from gymnasium import spaces
+
+    box = spaces.Box(-1, 1, (6,))
+    model = SimpleNamespace(observation_space=spaces.Box(-1, 1, (39,)), action_space=box)
+    venv = SimpleNamespace(observation_space=spaces.Box(-1, 1, (51,)), action_space=box,
+                           close=lambda: None)
+    with pytest.raises(SystemExit, match=r"error: m\.zip does not fit env E: its observation "
+                                         r"shape is \(39,\), the env's \(51,\)"):
+        ev._check_spaces(model, venv, "E", ev.Path("m.zip"))
+    venv.observation_space = spaces.Box(-5, 5, (39,))  # other bounds, same shape: fine
+    ev._check_spaces(model, venv, "E", ev.Path("m.zip"))
 
 
 def test_run_folder_naming_an_unknown_env(sac_run, tmp_path, capsys):
