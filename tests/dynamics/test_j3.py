@@ -149,7 +149,8 @@ def test_kernel_equals_matrix_form_with_j3(rng, leader_mode, attitude, force_fra
         fast = derivative(X, U, prm)
         ref = derivative_reference(X, U, prm)
         scale = np.abs(ref).max(axis=0) + 1e-30
-        assert np.max(np.abs(fast - ref) / scale) < 1e-11
+        # rounding, measured <= 2.0e-12 (see test_srp's twin for why it is not ~1e-16)
+        assert np.max(np.abs(fast - ref) / scale) < 5e-11
 
 
 def test_the_env_core_integrates_j3_as_the_kernel_does():

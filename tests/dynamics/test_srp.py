@@ -64,7 +64,10 @@ def test_kernel_equals_matrix_form_with_srp(rng, leader_mode, attitude, force_fr
     fast = derivative(X, np.zeros(6), prm)
     ref = derivative_reference(X, np.zeros(6), prm)
     scale = np.abs(ref).max(axis=0) + 1e-30
-    assert np.max(np.abs(fast - ref) / scale) < 1e-11
+    # rounding: a free leader's relative acceleration (scale ~5e-4 m/s^2) is formed from terms
+    # ~1e-2 m/s^2, measured 4.9e-12 of its scale (7.0e-12 with other random states); SRP itself
+    # is ~1e-4 of that scale, so a 1e-6 relative error in it still shows
+    assert np.max(np.abs(fast - ref) / scale) < 1e-10
 
 
 def test_config_validation():
