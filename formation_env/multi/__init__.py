@@ -6,13 +6,20 @@
 :mod:`formation_env.multi.parallel` the PettingZoo env (imported by :func:`parallel_env`) and
 :mod:`formation_env.multi.vec` an SB3 VecEnv with one row per follower (parameter-shared
 training; no PettingZoo needed). The uncoordinated PD+ baseline: benchmarks/multi_pd.py.
+
+PettingZoo's module convention: :func:`parallel_env` (the native ``ParallelEnv``),
+:func:`env` (the AEC version: agents act one at a time, through PettingZoo's
+``parallel_to_aec``) and :func:`raw_env` (the same AEC env; PettingZoo's name for the env
+before its default wrappers -- ``parallel_to_aec`` already adds ``OrderEnforcingWrapper``, and
+the env clips finite out-of-range actions itself). All three take the same keywords, with
+``render_mode=None``, ``"rgb_array"`` or ``"human"`` (``metadata["render_modes"]``).
 """
 
 from __future__ import annotations
 
 from formation_env.multi.formation import FORMATIONS, Geometry, make_geometry
 
-__all__ = ["FORMATIONS", "Geometry", "make_geometry", "parallel_env"]
+__all__ = ["FORMATIONS", "Geometry", "env", "make_geometry", "parallel_env", "raw_env"]
 
 
 def parallel_env(**kwargs):
@@ -53,6 +60,9 @@ def parallel_env(**kwargs):
     ``task.max_episode_steps``. Same seed, same trajectory.
 
     Args (keywords):
+        render_mode: None (default), ``"rgb_array"`` (``render()`` returns a frame with one
+            panel per follower) or ``"human"`` (that frame in a pyplot window, after every
+            step) (:meth:`~formation_env.multi.parallel.FormationMultiEnv.render`).
         scenario: and every other keyword not listed here, as ``gym.make("Formation6DOF-v0",
             ...)`` (``task.randomize_target`` must stay False; ``task.start_position`` and
             ``target_*`` are replaced by the formation, the start noise is kept).
@@ -73,3 +83,20 @@ def parallel_env(**kwargs):
         raise ImportError(f"formation_env.multi.parallel_env needs PettingZoo: pip install "
                           f"'formation-env[multi]' ({e})") from e
     return FormationMultiEnv(**kwargs)
+
+
+def raw_env(**kwargs):
+    """The FormationMulti6DOF AEC env (PettingZoo's ``raw_env``): :func:`parallel_env` through
+    ``pettingzoo.utils.parallel_to_aec`` (which adds PettingZoo's ``OrderEnforcingWrapper``).
+    The agents act one at a time in ``possible_agents`` order; the physics steps once all live
+    agents have acted (each gets its reward then). Keywords as :func:`parallel_env`."""
+    from pettingzoo.utils import parallel_to_aec
+
+    return parallel_to_aec(parallel_env(**kwargs))
+
+
+def env(**kwargs):
+    """The FormationMulti6DOF AEC env, as PettingZoo's own ``env()`` (:func:`raw_env`: no other
+    wrapper is needed; out-of-range finite actions are clipped by the env). Keywords as
+    :func:`parallel_env`."""
+    return raw_env(**kwargs)

@@ -22,12 +22,17 @@ class FormationMultiEnv(ParallelEnv):
     """n followers of one leader (rows of one core batch); see :func:`formation_env.multi.
     parallel_env`."""
 
-    metadata: ClassVar[dict[str, Any]] = {"name": "formation_multi_6dof_v0", "render_modes": []}
+    metadata: ClassVar[dict[str, Any]] = {"name": "formation_multi_6dof_v0",
+                                          "render_modes": ["rgb_array", "human"], "render_fps": 10,
+                                          "is_parallelizable": True}
 
     def __init__(self, render_mode=None, **kwargs):
-        if render_mode is not None:
-            raise ValueError(f"render_mode must be None (no rendering), got {render_mode!r}")
-        self.render_mode = None
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or "
+                             f"None, got {render_mode!r}")
+        self.render_mode = render_mode
+        self._histories: list | None = None
+        self._renderers: list | None = None
         self._batch = batch = make_batch(1, **kwargs)
         self.config, self.adapter_spec, self.geometry = batch.spec.config, batch.spec, batch.geom
         self.coupling = c = batch.coupling
@@ -78,6 +83,11 @@ class FormationMultiEnv(ParallelEnv):
         out = self._batch.reset([0], [self._rng])
         self._started = True
         self.agents = list(self.possible_agents)
+        if self.render_mode is not None:
+            from formation_env.render import RenderHistory
+
+            self._histories = [RenderHistory() for _ in self.possible_agents]
+            self._record(out)
         return self._observations(out), self._infos(out)
 
     def step(self, actions):
@@ -94,14 +104,61 @@ class FormationMultiEnv(ParallelEnv):
                   {a: bool(out.truncated[i]) for i, a in enumerate(agents)}, self._infos(out))
         if out.ended[0]:
             self.agents = []
+        if self._histories is not None:
+            self._record(out)
+        if self.render_mode == "human":
+            self.render()
         return result
 
     def close(self):
-        """Nothing to release."""
+        """Close the renderers and the window (if any)."""
+        for r in self._renderers or ():
+            r.close()
+        self._renderers = None
 
     def render(self):
-        """No rendering (``render_mode`` is None)."""
-        return None
+        """With ``render_mode="rgb_array"``: the frame (n * 320, 640, 3) uint8 of the episode
+        so far, one :class:`formation_env.render.FormationRenderer` panel per follower (in
+        ``possible_agents`` order, top to bottom): its LVLH path, body and desired axes, its
+        target and its error histories, as the single env's frames. ``"human"``: that frame
+        shown in a pyplot window (after every step too), None returned. None (with
+        Gymnasium's warning) without a render mode; before ``reset()`` the panels are
+        empty."""
+        if self.render_mode is None:
+            import gymnasium
+
+            gymnasium.logger.warn("You are calling render method without specifying any render "
+                                  "mode: set it at creation, e.g. parallel_env(render_mode="
+                                  "\"rgb_array\")")
+            return None
+        from formation_env.render import FormationRenderer
+
+        n = len(self.possible_agents)
+        if self._renderers is None:
+            self._renderers = [FormationRenderer(self.config, size=(640, 320)) for _ in range(n)]
+            if self.render_mode == "human":  # the last one only shows the tiled frame
+                self._renderers.append(FormationRenderer(self.config, human=True,
+                                                         size=(640, 320 * n)))
+        histories = self._histories or [[] for _ in range(n)]
+        dt = self.config.scenario.dt
+        frame = np.concatenate([r.draw(h, dt) for r, h in zip(self._renderers, histories)],
+                               axis=0)
+        if self.render_mode == "human":
+            self._renderers[n]._show(frame)
+            return None
+        return frame
+
+    def __getstate__(self):
+        d = self.__dict__.copy()
+        d["_renderers"] = None
+        return d
+
+    def _record(self, out: MultiStep) -> None:
+        """Append each follower's step to its render history."""
+        st, rec = out.res.state, out.res.record
+        for i, h in enumerate(self._histories):
+            h.append((st.x[i].copy(), st.target[i].copy(), rec[i, core.R_POS_ERR],
+                      rec[i, core.R_ATT_ERR]))
 
     # --- helpers -----------------------------------------------------------------------------
     def _check_actions(self, actions) -> np.ndarray:

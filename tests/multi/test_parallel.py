@@ -134,7 +134,7 @@ def test_bad_actions(actions, err, match):
     ({"neighbours": 3}, "neighbours must be an int in \\[0, n_followers - 1 = 2\\]"),
     ({"collision_radius": -1.0}, "collision_radius must be a finite number > 0 m"),
     ({"task": {"randomize_target": True}}, "randomize_target must be False"),
-    ({"render_mode": "human"}, "render_mode must be None"),
+    ({"render_mode": "ansi"}, r"render_mode must be one of \['rgb_array', 'human'\] or None"),
     ({"formation": {"start": [[0, -10, 0], [0, -11, 0]], "target": [[0, 9, 0], [0, 19, 0]]}},
      "formation start: followers 0 and 1 are 1 m apart"),
 ])
