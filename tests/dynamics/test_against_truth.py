@@ -284,21 +284,23 @@ def test_gravity_gradient_effect_on_the_seed_run(leader_mode):
 
 
 # measured max attitude angle against the truth over 2000 s, follower spinning at 0.05 rad/s:
-# RK4 1 s x 1: 9.6e-7 rad; adaptive rtol 1e-11 with the translational tolerances on the
-# attitude states too (the old default): 4.1e-9 rad; with ATTITUDE_TOL_FACTOR = 0.01: 3.3e-11
+# the env's RK4 (1 s, 2 substeps): 6.0e-8 rad (1 substep: 9.6e-7); adaptive rtol 1e-11 with the
+# translational tolerances on the attitude states too (the old default): 4.1e-9 rad; with
+# ATTITUDE_TOL_FACTOR = 0.01: 3.3e-11 rad
 def test_adaptive_attitude_accuracy_on_a_spinning_follower():
     """The adaptive method resolves the attitude of a follower spinning at 0.05 rad/s about
     its body z axis (the seed's run, free rigid leader, J2, drag, gravity gradient) to better
     than 5e-10 rad over 2000 s against the independent truth, and beats the env's RK4 at 1 s by
-    far more than 10x; with the old tolerances (attitude states at the translational rtol and
-    atol 1e-12) it was 4.1e-9 rad off (measured), failing the first bound."""
+    far more than 10x (the env's integrator: 1 s, 2 substeps); with the old tolerances
+    (attitude states at the translational rtol and atol 1e-12) it was 4.1e-9 rad off
+    (measured), failing both, and 7.0e-12 rad/s in the rate, failing the rate bound."""
     params, x0 = seed_scenario("free", leader_attitude="rigid")
     x0 = x0.copy()
     x0[L.W_R] = [0.0, 0.0, 0.05]
     t = np.arange(0.0, 2001.0, 1.0)
     ref = _truth_from_state(params, x0, t[::10], rtol=1e-13)
     adaptive = simulate(params, x0, t[::10], method="adaptive")
-    rk4 = simulate(params, x0, t, substeps=1)
+    rk4 = simulate(params, x0, t)
     e_adaptive = truth.attitude_angle(adaptive.q, ref["q_r"]).max()
     e_rk4 = truth.attitude_angle(rk4.q[::10], ref["q_r"]).max()
     assert e_adaptive < 5e-10
