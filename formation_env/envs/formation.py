@@ -139,6 +139,14 @@ class Formation6DOFEnv(gym.Env):
     b adds b to ``reward_position_fine`` at each step from t_a on that is inside every success
     tolerance (and b to r_max).
 
+    The linear terms are unbounded below, by design (a capped term gives no gradient once an
+    error passes the cap). Inside the task's bounds they are small: the escape radius and the
+    tumbling limit end an episode first. A step that leaves them by far, on extreme but valid
+    settings, pays in proportion: a 1 kg, 1000 m^2 follower on a 100 km circular orbit
+    escapes in its first step at -1.9e6 (measured). Train such settings with reward
+    normalisation (the recipes' ``normalize``) or a clipping wrapper
+    (``gymnasium.wrappers.ClipReward``).
+
     r is the sum of the other terms and r_max = 2 the largest per-step reward, so ending an
     episode is always worse than staying at the terminal state's reward forever (and by the
     discounted value of the best reward): ending never pays. The start is worth about -2 per
