@@ -875,8 +875,11 @@ def _run_target(args, cli_kwargs) -> _Target:
 
     run_dir = Path(args.target)
     if not (run_dir / "args.yml").is_file():
+        hint = ""
+        if run_dir.is_file() and (run_dir.parent / "args.yml").is_file():
+            hint = f"; give the run folder {str(run_dir.parent)!r} (and --load for the model)"
         _fail(f"{args.target!r} is neither a controller ({', '.join(CONTROLLERS)}) nor a run "
-              "folder (no args.yml)")
+              f"folder (no args.yml){hint}")
     try:
         run_args, _ = read_run(run_dir)
     except ValueError as err:

@@ -258,3 +258,11 @@ def test_missing_opt_extra_hints_the_wheel_install(tmp_path, monkeypatch, capsys
     out = capsys.readouterr().out
     assert 'no fuel floor: it needs the opt extra (cvxpy, clarabel): pip install ' \
            '"formation-env[opt]"' in out
+
+
+def test_a_model_file_as_target_names_its_run_folder(sac_run, capsys):
+    text = _one_line_error(capsys, [str(sac_run / "best_model.zip")])
+    assert "nor a run folder (no args.yml); give the run folder" in text
+    assert str(sac_run) in text
+    text = _one_line_error(capsys, ["no_such_controller"])
+    assert "neither a controller (pd, smc, mpc) nor a run folder" in text
