@@ -16,12 +16,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from agents.goal import FormationHerReplayBuffer, GoalFeaturesExtractor
 from agents.hyperparams import config_path, load_hyperparams
 from formation_env.config import make_config
-from formation_env.zoo import patch_rl_zoo3
+from formation_env.zoo import main, patch_rl_zoo3, project_hyperparams
 
 REPO = Path(__file__).resolve().parents[2]
 ENV_ID = "Formation6DOF-v0"
+GOAL = "FormationGoal6DOF-v0"
 
 
 def _env():
@@ -100,23 +102,79 @@ from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.utils import ALGOS
 import formation_env  # what --gym-packages formation_env does: the patch applies here
 out = {{}}
-for algo, path in {[(a, str(config_path(a))) for a in ALGOS]!r}:
-    em = ExperimentManager(None, algo, {ENV_ID!r}, {str(tmp_path)!r}, config=path)
-    hp, _ = em.read_hyperparameters()
-    hp, *_ = em._preprocess_hyperparams(hp)
-    params = inspect.signature(ALGOS[algo].__init__).parameters
-    unknown = sorted(k for k in hp if k not in params and k not in ("noise_type", "noise_std"))
-    out[algo] = {{"train": em.env_kwargs, "eval": em.eval_env_kwargs, "unknown": unknown}}
+for env_id in {[ENV_ID, GOAL]!r}:
+    for algo, path in {[(a, str(config_path(a))) for a in ALGOS]!r}:
+        em = ExperimentManager(None, algo, env_id, {str(tmp_path)!r}, config=path)
+        hp, _ = em.read_hyperparameters()
+        hp, *_ = em._preprocess_hyperparams(hp)
+        params = inspect.signature(ALGOS[algo].__init__).parameters
+        unknown = sorted(k for k in hp if k not in params and k not in ("noise_type", "noise_std"))
+        names = sorted(k for k, v in {{**hp, **hp.get("policy_kwargs", {{}})}}.items()
+                       if k.endswith("_class") and isinstance(v, str))
+        out[env_id + " " + algo] = {{"train": em.env_kwargs, "eval": em.eval_env_kwargs,
+                                    "unknown": unknown + names}}
 print(json.dumps(out))
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=tmp_path, env=_env(), timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     result = json.loads(out.stdout.strip().splitlines()[-1])
-    for algo in ALGOS:
-        recipe = load_hyperparams(algo, ENV_ID).get("env_kwargs") or {}
-        assert result[algo]["train"] == result[algo]["eval"] == recipe, algo
-        assert result[algo]["unknown"] == [], algo
+    for env_id in (ENV_ID, GOAL):
+        for algo in ALGOS:
+            got = result[f"{env_id} {algo}"]
+            recipe = load_hyperparams(algo, env_id).get("env_kwargs") or {}
+            assert got["train"] == got["eval"] == recipe, (env_id, algo)
+            assert got["unknown"] == [], (env_id, algo)  # no eval_episodes, no class names
+
+
+def test_project_keys_become_what_the_zoo_and_sb3_take():
+    import yaml
+
+    raw = yaml.safe_load(config_path("sac").read_text())[GOAL]
+    assert raw["eval_episodes"] == 50 and raw["n_steps"] == 8  # the case this is about
+    hp = project_hyperparams(dict(raw))
+    assert "eval_episodes" not in hp and "n_steps" not in hp
+    assert hp["replay_buffer_class"] is FormationHerReplayBuffer
+    assert hp["replay_buffer_kwargs"]["n_steps"] == 8
+    assert hp["replay_buffer_kwargs"]["gamma"] == raw["gamma"]
+    assert hp["policy_kwargs"]["features_extractor_class"] is GoalFeaturesExtractor
+    assert raw["policy_kwargs"]["features_extractor_class"] == "GoalFeaturesExtractor"  # a copy
+    plain = {"n_timesteps": 10, "policy": "MlpPolicy", "n_steps": 8, "learning_rate": 1e-3}
+    assert project_hyperparams(plain) == plain  # nothing else is touched
+    with pytest.raises(ValueError, match="residual"):
+        project_hyperparams({"residual": {"controller": "pd", "scale": 0.2}})
+
+
+def test_patched_create_test_env_lays_the_cli_kwargs_over_the_runs():
+    """rl_zoo3.record_video passes the run's config.yml (with env_kwargs) as hyperparams and
+    only args.yml's env_kwargs (+ render_mode) as env_kwargs: the env must get both."""
+    zoo_utils = pytest.importorskip("rl_zoo3.utils")
+    patch_rl_zoo3()
+    env = zoo_utils.create_test_env(
+        ENV_ID, n_envs=1, hyperparams={"env_kwargs": {"actuators": {"action_exponent": 3.0}}},
+        env_kwargs={"render_mode": "rgb_array"})
+    (cfg,) = env.get_attr("config")
+    assert cfg.scenario.actuators.action_exponent == 3.0
+    assert env.get_attr("render_mode") == ["rgb_array"]
+    env.close()
+
+
+def test_runner_usage_and_script_arguments(monkeypatch):
+    pytest.importorskip("rl_zoo3")
+    with pytest.raises(SystemExit, match="usage"):
+        main([])
+    seen = {}
+
+    def fake_run_module(name, run_name, alter_sys):
+        seen.update(name=name, argv=list(sys.argv), run_name=run_name)
+
+    monkeypatch.setattr("formation_env.zoo.runpy.run_module", fake_run_module)
+    monkeypatch.setattr(sys, "argv", list(sys.argv))
+    main(["record_video", "--algo", "sac", "--gym-packages", "formation_env", "-n", "5"])
+    assert seen == {"name": "rl_zoo3.record_video", "run_name": "__main__",
+                    "argv": ["rl_zoo3.record_video", "--algo", "sac", "-n", "5"]}
+    main(["rl_zoo3.enjoy", "--gym-packages", "formation_env", "--algo", "sac"])
+    assert seen["argv"] == ["rl_zoo3.enjoy", "--algo", "sac", "--gym-packages", "formation_env"]
 
 
 # The zoo run, recording the env settings of every vec env the zoo builds (training and
@@ -175,3 +233,34 @@ def test_zoo_trains_and_evaluates_on_the_recipe_env(tmp_path):
     evaluations = np.load(runs[0] / "evaluations.npz")
     assert list(evaluations["timesteps"]) == [2048, 4096]
     assert (runs[0] / "best_model.zip").is_file()
+
+
+def _zoo(tmp_path, *args, timeout=900):
+    out = subprocess.run([sys.executable, "-m", "formation_env.zoo", *args], cwd=tmp_path,
+                         env={**_env(), "MPLBACKEND": "Agg"}, capture_output=True, text=True,
+                         timeout=timeout)
+    assert out.returncode == 0, (args[0], out.stdout[-3000:], out.stderr[-3000:])
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id, params", [
+    (ENV_ID, ["n_envs:1", "learning_starts:100", "batch_size:32"]),
+    (GOAL, ["n_envs:2", "learning_starts:120", "batch_size:32", "buffer_size:5000"]),
+])
+def test_zoo_train_then_enjoy_and_record_video_with_the_recipe_env(tmp_path, env_id, params):
+    """The recipe trains with the zoo (the goal block too: eval_episodes, class names, n_steps),
+    and rl_zoo3.enjoy and rl_zoo3.record_video replay the run on the recipe's env (SAC's
+    observation has the guidance features: a default env would not fit the policy)."""
+    pytest.importorskip("rl_zoo3")
+    short = ["--env-kwargs", "task:{'max_episode_steps':50}"] if env_id == GOAL else []
+    _zoo(tmp_path, "train", "--algo", "sac", "--env", env_id, "--gym-packages", "formation_env",
+         "--conf-file", str(config_path("sac")), "-n", "300", "--eval-freq", "-1", "--seed", "0",
+         "--num-threads", "1", "--device", "cpu", "-f", "logs", *short, "-params", *params)
+    common = ["--algo", "sac", "--env", env_id, "--gym-packages", "formation_env", "-f", "logs",
+              "-n", "20"]
+    out = _zoo(tmp_path, "enjoy", *common, "--no-render")
+    assert "Error" not in out.stderr
+    _zoo(tmp_path, "record_video", *common, "-o", "video")
+    (video,) = (tmp_path / "video").glob("*.mp4")
+    assert video.stat().st_size > 0
