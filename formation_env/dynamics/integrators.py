@@ -42,11 +42,11 @@ _SOLVERS = ("RK23", "RK45", "DOP853", "Radau", "BDF", "LSODA")
 
 #: Scale of the attitude states' tolerances (rtol and the default atol of the quaternions and
 #: rates) relative to the translational ones in :func:`solve_adaptive`. A quaternion's local
-#: errors add up, step after step, into the attitude angle, and a spinning body makes many
-#: small-angle steps' worth of them: with the translational tolerances on the attitude too
-#: (factor 1), DOP853 at rtol 1e-11 was 4.2e-9 rad off the independent truth after 2000 s for a
-#: follower spinning at 0.05 rad/s on the seed's orbit (drag on); at 0.01, 3.3e-11 rad, for
-#: 1.6x the derivative evaluations (0.1: 4.0e-10 rad, 1.25x). The fixed-step RK4 at 1 s: 9.6e-7.
+#: errors add up, step after step, into the attitude angle, which no later step corrects: with
+#: the translational tolerances on the attitude too (factor 1), DOP853 at rtol 1e-11 was
+#: 4.2e-9 rad off the independent truth after 2000 s for a follower spinning at 0.05 rad/s on
+#: the seed's orbit (drag on); at 0.01, 3.3e-11 rad, for 1.6x the derivative evaluations (0.1:
+#: 4.0e-10 rad, 1.25x). The env's RK4 (1 s, 2 substeps): 6.0e-8 rad (1 substep: 9.6e-7).
 ATTITUDE_TOL_FACTOR = 0.01
 #: scipy's smallest accepted rtol is 100 eps (2.2e-14); stay just above it.
 RTOL_FLOOR = 2.3e-14
