@@ -28,6 +28,9 @@ search space ``configs/search/<algo>.yml`` (:func:`load_space`), with the ``tune
   saves its run folder (as ``train.py`` does), records the trial as failed (it did not run its
   budget) and ends the study cleanly; the best recipe so far is still written. A third Ctrl-C
   outside a file write aborts (exit status 130).
+* **Failures.** A worker none of whose trials ran (every one failed: refused values, no
+  evaluation) writes what it can and exits with status 1 and a one-line summary.
+* Trials never save their replay buffer (``--save-replay-buffer`` is ignored here).
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from __future__ import annotations
 import argparse
 import copy
 import math
+import re
 import shlex
 import socket
 import time
@@ -51,9 +55,13 @@ from agents.train import (
     _plain,
     _train,
     check_cli,
+    command_name,
     env_name,
     prepare,
 )
+
+#: Study names: they name the study's folder under ``<log-folder>/<algo>/``, so no path.
+STUDY_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")
 
 #: Mean returns are squashed by ``tanh(return / RETURN_SCALE)``; the returns of this task's
 #: evaluations run from about -10,000 (untrained) to +1,500 (solved, little fuel).
@@ -237,6 +245,9 @@ class Sweep:
                  base_seed: int, interrupts):
         self.base = {k: copy.deepcopy(v) for k, v in vars(args).items() if k not in SWEEP_KEYS}
         self.base["max_minutes"] = args.trial_minutes or args.max_minutes
+        self.base["save_replay_buffer"] = False  # 174 MB a trial folder: never
+        self.ran: list[int] = []  # trials of this worker that trained (complete or pruned)
+        self.failed: list[tuple[int, str]] = []  # (trial, why) of those that could not
         self.space, self.study_dir = space, study_dir
         self.base_seed, self.interrupts = base_seed, interrupts
 
@@ -247,6 +258,18 @@ class Sweep:
         return args
 
     def run_trial(self, trial) -> float:
+        try:
+            value = self._run_trial(trial)
+        except TrialFailed as err:
+            self.failed.append((trial.number, (str(err).splitlines() or [""])[0][:300]))
+            raise
+        except _optuna().TrialPruned:
+            self.ran.append(trial.number)
+            raise
+        self.ran.append(trial.number)
+        return value
+
+    def _run_trial(self, trial) -> float:
         optuna = _optuna()
         if self.interrupts.requested:  # a signal between two trials: start no new one
             trial.study.stop()
@@ -364,12 +387,21 @@ def check_sweep(args: argparse.Namespace) -> None:
     """``ValueError`` naming the first sweep flag out of range (and the train.py flags)."""
     if args.resume:
         raise ValueError("--optimize starts new trials; it cannot be used with --resume")
+    check_study_name(args.study_name)
     check_cli(args)
     for attr, flag, test, allowed in SWEEP_RANGES:
         value = getattr(args, attr)
         ok = value is None or (isinstance(value, int | float) and not isinstance(value, bool))
         if not ok or not test(value):
             raise ValueError(f"{flag} must be {allowed}, got {value!r}")
+
+
+def check_study_name(name: str) -> None:
+    """A study name names a folder under ``<log-folder>/<algo>/``: letters, digits, ``_``,
+    ``.`` and ``-``, starting with a letter or digit, no ``..`` (``ValueError`` otherwise)."""
+    if not isinstance(name, str) or not STUDY_NAME.fullmatch(name) or ".." in name:
+        raise ValueError(f"--study-name must be 1-100 of A-Z a-z 0-9 _ . - starting with a "
+                         f"letter or digit, without '..', got {name!r}")
 
 
 def write_best(study, args: argparse.Namespace, study_dir: Path) -> Path | None:
@@ -383,7 +415,8 @@ def write_best(study, args: argparse.Namespace, study_dir: Path) -> Path | None:
         print(f"study {study.study_name}: no completed trial yet, no best recipe", flush=True)
         return None
     path = study_dir / f"best_{args.algo}.yml"
-    command = shlex.join(["python", "train.py", "-conf", str(path), *best.user_attrs["command"]])
+    command = shlex.join([*shlex.split(command_name()), "-conf", str(path),
+                          *best.user_attrs["command"]])
     header = [
         f"# The best trial of Optuna study {study.study_name!r}: trial {best.number}, value "
         f"{best.value:.4f} (success {best.user_attrs.get('success', float('nan')):.0%}, "
@@ -438,6 +471,10 @@ def optimize(args: argparse.Namespace):
     finally:
         INTERRUPTS.restore()
     write_best(study, args, study_dir)
+    if sweep.failed and not sweep.ran and not INTERRUPTS.requested:
+        number, why = sweep.failed[-1]
+        raise SystemExit(f"error: study {args.study_name!r}: all {len(sweep.failed)} trial(s) of "
+                         f"this worker failed (trial {number}: {why})")
     return study
 
 

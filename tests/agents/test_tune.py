@@ -191,7 +191,8 @@ def test_trial_reporter_reports_each_evaluation_once_and_prunes():
 def test_sweep_flags_are_checked_before_anything_is_written(tmp_path):
     for flags, message in ((["--n-trials", "0"], "--n-trials must be"),
                            (["--trial-minutes", "-1"], "--trial-minutes must be"),
-                           (["--resume", str(tmp_path)], "cannot be used with --resume")):
+                           (["--resume", str(tmp_path)], "cannot be used with --resume"),
+                           (["--study-name", "../../../../x"], "--study-name must be")):
         out = run(sweep_cmd(tmp_path, 1, *flags))
         assert out.returncode != 0 and message in out.stderr, out.stderr[-2000:]
     bad = tmp_path / "bad.yml"
@@ -199,6 +200,32 @@ def test_sweep_flags_are_checked_before_anything_is_written(tmp_path):
     out = run(sweep_cmd(tmp_path, 1, "--search-space", str(bad)))
     assert out.returncode != 0 and "unknown hyperparameter 'no_such_key'" in out.stderr
     assert not (tmp_path / "sac").exists()
+
+
+@pytest.mark.parametrize("name", ["../../../../x", "..", "a/b", "/abs", ".hidden", "a..b", "",
+                                  "x" * 101, "a b"])
+def test_study_names_that_are_paths_are_refused(name):
+    from agents.tune import check_study_name
+
+    with pytest.raises(ValueError, match="--study-name must be"):
+        check_study_name(name)
+
+
+def test_safe_study_names_pass():
+    from agents.tune import check_study_name
+
+    for name in ("sac_Formation6DOF-v0", "a", "run.2", "A-b_c.d"):
+        check_study_name(name)
+
+
+def test_a_sweep_whose_every_trial_failed_exits_non_zero(tmp_path):
+    """No evaluation at all (--eval-freq -1, --summary-episodes 0): each trial fails; the
+    worker says so in one line and exits 1."""
+    out = run(sweep_cmd(tmp_path, 2, "--eval-freq", "-1", "--summary-episodes", "0", n=100))
+    assert out.returncode == 1, out.stdout[-3000:] + out.stderr[-3000:]
+    (line,) = [x for x in out.stderr.splitlines() if x.startswith("error: ")]
+    assert f"study '{STUDY}': all 2 trial(s) of this worker failed (trial 1: no evaluation" \
+        in line  # (Optuna's own log of each failed trial comes before it)
 
 
 # --- studies ---------------------------------------------------------------------------------
