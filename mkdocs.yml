@@ -4,6 +4,8 @@
 site_name: formation-env
 site_description: A 6-DOF spacecraft formation flying Gymnasium environment and its training
 docs_dir: docs
+# build/ is ignored by git (.gitignore), so `mkdocs build` leaves no untracked folder.
+site_dir: build/site
 theme:
   name: material
   features:
