@@ -2,7 +2,7 @@
 # n_steps 256 x 16 envs per update, batch 512, 10 epochs, lr 3e-4, initial log-std -0.5 (the
 # recipe that learned a prototype of this task in 6-8 minutes). The run stops when solved
 # (train.py's rule: success >= 95 % in two consecutive 20-episode evaluations) or at the cap.
-# Measurements: README, Results (benchmarks/learning.py).
+# Measurements: docs/results/default.md (benchmarks/learning.py).
 default: &default
   policy: MlpPolicy
   n_timesteps: 1000000
@@ -37,7 +37,7 @@ Formation6DOF-v0:
 # SAC's cubic action map u = limit a^3. With the linear map the policy chased the navigation
 # noise (seed 0: 95 % on 100 held-out episodes at 2.83 m/s, 1.35x PD+'s 2.09); with the cubic
 # one small, noise-driven actions give tiny forces (seed 0: 94 % at 1.05 m/s). Measured over
-# seeds: README, Results ("The realistic scenario").
+# seeds: docs/results/realistic.md.
 Formation6DOF-v0@realistic:
   <<: *default
   n_timesteps: 2000000
@@ -131,7 +131,7 @@ FormationMulti6DOF-v0:
 # normalised (not the observation: the extractor reads the goals in metres). Measured
 # (benchmarks/learning.py --env FormationGoal6DOF-v0 --algos ppo --seeds 0 1 2, 100 unseen
 # targets): 100 / 97 / 100 %, stopped solved at 0.95 / 0.6 / 0.7 M steps (under 3 min each),
-# delta-v 0.75-0.80x PD+'s (README, Results, "Goal-conditioned").
+# delta-v 0.75-0.80x PD+'s (docs/results/goal-conditioned.md).
 FormationGoal6DOF-v0:
   <<: *default
   policy: MultiInputPolicy

@@ -7,7 +7,7 @@
 # the linear map SAC held the pose but never met the rate tolerance.
 # The main job stops when the agent is solved (train.py's rule: success >= 95 % in two
 # consecutive 20-episode evaluations, every 50k steps) or at the step cap below, about 14 min on
-# one core. Measurements: README, Results (benchmarks/learning.py).
+# one core. Measurements: docs/results/default.md (benchmarks/learning.py).
 default: &default
   policy: MlpPolicy
   n_timesteps: 100000
@@ -15,7 +15,7 @@ default: &default
 Formation6DOF-v0:
   <<: *default
   n_timesteps: 2000000      # the cap: ~14 min on one core (~2,400 steps/s); seeds 0-4 stopped at
-                            # 0.85-1.1 M steps (README, Results)
+                            # 0.85-1.1 M steps (docs/results/default.md)
   env_kwargs:
     actuators: {action_exponent: 3.0}   # cubic map u = limit a^3 (the env's default is linear)
     reward: {guidance_max_speed: 0.2}   # guidance field v_c = -sat(0.04 e_p, 0.2 m/s) (env: 0.3):
@@ -87,7 +87,7 @@ Pendulum-v1:
 # network, the goal-dependent features of Formation6DOF-v0's observation from the two goals (so
 # they are right for relabelled goals). Otherwise the Formation6DOF-v0 recipe: 8-step returns
 # (FormationHerReplayBuffer's, under each sample's goal), normalised rewards, the 0.2 m/s field.
-# Measured (README, Results, "Goal-conditioned"; benchmarks/learning.py --env
+# Measured (docs/results/goal-conditioned.md; benchmarks/learning.py --env
 # FormationGoal6DOF-v0 --algos sac --seeds 0 1 2, 100 unseen targets, busy 2-core machine):
 # 100 %, 100 %, 100 % (best = final models), stopped solved at 0.80 / 0.80 / 1.35 M steps,
 # 11 / 11 / 18 min; delta-v 0.71x PD+'s. Before (no n-step returns, raw rewards, the 0.3 m/s
