@@ -4,8 +4,9 @@ picks the best model by success and stops a solved run -- and the run's crash-sa
 Crash-safe files (:func:`write_files`): every file of a run is written to a hidden temporary
 name in its own folder (``.<name>.<pid>.tmp``), flushed to disk and only then ``os.replace``-d
 over the old one, so a reader (``--resume``, the evaluation) sees either the previous complete
-file or the new complete one, never a half-written file. While files are written, Ctrl-C and
-SIGTERM are deferred (:class:`Interrupts`): they cannot raise inside ``torch.save`` or pickle.
+file or the new complete one, never a half-written file. While files are written, Ctrl-C,
+SIGTERM and SIGHUP are deferred (:class:`Interrupts`): they cannot raise inside ``torch.save``
+or pickle.
 
 Each run folder also holds ``manifest.json``: the size and SHA-256 of every file written there
 (:func:`write_files` keeps it for the folders registered with :func:`track_manifest`), so that

@@ -815,9 +815,12 @@ def _prepare_resume_locked(args: argparse.Namespace, run_dir: Path) -> dict[str,
     hp = _read_mapping(run_dir / "config.yml")
     for key in RESUME_KEEP:
         saved[key] = getattr(args, key)
-    # sticky: a resume keeps saving the buffer of a run that did; the flag turns it on
-    saved["save_replay_buffer"] = bool(saved.get("save_replay_buffer")) or bool(
-        getattr(args, "save_replay_buffer", False))
+    # sticky: a resume keeps saving the buffer of a run that did (a run from before the flag
+    # did when it has a replay_buffer.pkl); the flag turns it on
+    had = saved.get("save_replay_buffer")
+    if had is None:
+        had = (run_dir / "replay_buffer.pkl").is_file()
+    saved["save_replay_buffer"] = bool(had) or bool(getattr(args, "save_replay_buffer", False))
     if getattr(args, "tensorboard_log", None) is not None:  # else the run's own
         saved["tensorboard_log"] = args.tensorboard_log
     if args.n_timesteps > 0:

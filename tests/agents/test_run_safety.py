@@ -327,6 +327,16 @@ def test_save_replay_buffer_keeps_the_newest_checkpoints_buffer(tmp_path, capsys
     assert "rl_model_600_steps.zip at 600 steps" in out and "starts empty" not in out
     assert yaml.safe_load((run_dir / "args.yml").read_text())["save_replay_buffer"] is True
     assert (run_dir / "replay_buffer.pkl").is_file()  # still saved: the run's setting
+    # a run from before the flag (no field, no manifest) that has a buffer keeps saving it
+    args = yaml.safe_load((run_dir / "args.yml").read_text())
+    del args["save_replay_buffer"]
+    (run_dir / "args.yml").write_text(yaml.safe_dump(args))
+    (run_dir / "manifest.json").unlink()
+    capsys.readouterr()
+    summary = main(resume_args(run_dir, summary["timesteps"] + 200))
+    assert "starts empty" not in capsys.readouterr().out
+    assert (run_dir / "replay_buffer.pkl").is_file()
+    assert yaml.safe_load((run_dir / "args.yml").read_text())["save_replay_buffer"] is True
 
 
 def test_tensorboard_log_flag(tmp_path):
