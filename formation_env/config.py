@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -41,10 +42,10 @@ from formation_env.dynamics.params import (
     ModelParams,
     Perturbations,
     Spacecraft,
-    check_rigid_body,
     force_frame_field,
     leader_attitude_field,
     leader_mode_field,
+    rigid_body_problem,
 )
 from formation_env.schema import FieldError, Section
 
@@ -237,7 +238,10 @@ class ScenarioConfig(Section):
 
     def _check(self):
         for which in ("leader", "follower"):
-            check_rigid_body(f"{which}.inertia", getattr(self, which).inertia_matrix)
+            problem = rigid_body_problem(getattr(self, which).inertia_matrix)
+            if problem is not None:  # a warning: such a body integrates all the same
+                warnings.warn(f"scenario.{which}.inertia is not a rigid body's: {problem}",
+                              UserWarning, stacklevel=2)
         if self.actuators.pulse_width > self.dt:
             raise FieldError("actuators.pulse_width",
                              f"must not exceed the control step dt = {self.dt:g} s "

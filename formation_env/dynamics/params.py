@@ -60,18 +60,17 @@ class InertiaCheck:
         return tuple(tuple(float(v) for v in row) for row in J)
 
 
-def check_rigid_body(name: str, J) -> None:
-    """FieldError unless the principal moments of J (3, 3) [kg m^2] obey J_i <= J_j + J_k, as
-    every rigid body's do (equality: a flat plate). The env's scenarios are held to it; the
-    physics core itself integrates any symmetric positive-definite J."""
+def rigid_body_problem(J) -> str | None:
+    """Why J (3, 3) [kg m^2] is no rigid body's inertia, or None: every rigid body's principal
+    moments obey J_i <= J_j + J_k (equality: a flat plate). The physics integrates any
+    symmetric positive-definite J all the same (the tests' fixtures include such ones)."""
     principal = np.linalg.eigvalsh(np.asarray(J, dtype=float))
     big = float(np.max(principal))
     rest = float(np.sum(principal)) - big
-    if big > rest * (1.0 + 1e-9):
-        raise FieldError(name, f"is not a rigid body's inertia: its largest principal moment "
-                               f"{big:.6g} kg m^2 exceeds the sum of the other two {rest:.6g} "
-                               f"kg m^2 (each must be <= the sum of the others), got "
-                               f"{np.asarray(J).tolist()}")
+    if big <= rest * (1.0 + 1e-9):
+        return None
+    return (f"its largest principal moment {big:.6g} kg m^2 exceeds the sum of the other two "
+            f"{rest:.6g} kg m^2 (no rigid body's does: each must be <= the sum of the others)")
 
 
 @schema.section

@@ -307,11 +307,11 @@ class Formation6DOFEnv(gym.Env):
       ``FormationGoal6DOF-v0`` (:mod:`formation_env.envs.goal`) over the same core.
     * v0, later revision (same ID; episodes unchanged bit for bit): a ``step()`` after
       ``truncated = True`` without ``reset()`` warns once, as one after ``terminated = True``
-      does (the physics goes on and ``truncated`` stays True); a scenario whose leader or
-      follower inertia breaks the triangle inequality (no rigid body's does) is refused, and so
-      is a ``reset(options={"state": x})`` inside the keep-out sphere (it was a collision at
-      the first step). The render history is bounded (``render.RenderHistory``: every step up
-      to 10 000, then evenly decimated), where a 500 k-step episode grew it by 332 MiB.
+      does (the physics goes on and ``truncated`` stays True); a leader or follower inertia
+      that breaks the triangle inequality (no rigid body's does) warns (it integrates all the
+      same); a ``reset(options={"state": x})`` inside the keep-out sphere (a collision at the
+      first step) is refused. The render history is bounded (``render.RenderHistory``: every
+      step up to 10 000, then evenly decimated), where a 500 k-step episode grew it by 332 MiB.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 10}

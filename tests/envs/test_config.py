@@ -1,6 +1,7 @@
 """Configuration: defaults, YAML scenarios, overrides and validation errors."""
 
 import dataclasses
+import warnings
 
 import gymnasium as gym
 import pytest
@@ -71,9 +72,6 @@ def test_gym_make_kwargs_reach_the_env():
         ({"orbit": {"true_anomaly_deg": [10.0, 0.0]}}, "scenario.orbit.true_anomaly_deg"),
         ({"follower": {"mass": 0.0}}, "scenario.follower.mass"),
         ({"leader": {"inertia": [1.0, -1.0, 1.0]}}, "scenario.leader.inertia[1]"),
-        ({"follower": {"inertia": [1.0, 1.0, 5.0]}}, "scenario.follower.inertia is not a rigid"),
-        ({"follower": {"inertia": [[1, 0, 0], [0, 1, 0], [0, 0, 2.01]]}},
-         "scenario.follower.inertia is not a rigid"),
         ({"leader_mode": "perfect"}, "scenario.leader_mode"),
         ({"substeps": 0}, "scenario.substeps"),
         ({"substeps": 1.5}, "scenario.substeps"),
@@ -94,8 +92,17 @@ def test_bad_values_name_the_field(kwargs, field):
         gym.make("Formation6DOF-v0", **kwargs)
 
 
+@pytest.mark.parametrize("inertia", [[1.0, 1.0, 5.0], [[1, 0, 0], [0, 1, 0], [0, 0, 2.01]]])
+def test_an_inertia_no_rigid_body_has_warns(inertia):
+    with pytest.warns(UserWarning, match=r"scenario\.follower\.inertia is not a rigid body's"):
+        make_config(follower={"inertia": inertia})
+
+
 def test_a_flat_plate_inertia_is_accepted_and_the_core_takes_any_spd_inertia():
-    assert make_config(follower={"inertia": [1.0, 1.0, 2.0]}).scenario.follower.inertia[2] == 2.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        cfg = make_config(follower={"inertia": [1.0, 1.0, 2.0]})
+    assert cfg.scenario.follower.inertia[2] == 2.0
     # the physics core integrates any symmetric positive-definite inertia (the env refuses it)
     assert Spacecraft(inertia=(1.0, 1.0, 5.0)).inertia == (1.0, 1.0, 5.0)
 
