@@ -103,9 +103,14 @@ def test_any_axes():
 def test_jerk_is_the_rate_of_the_acceleration(rng):
     X = random_states(rng, 6)
     r, v = X[:, L.R_L], X[:, L.V_L]
-    h = 0.02  # s: truncation ~ (h |v| / r)^2 (measured 1.4e-6 at h = 0.5 s, 1.4e-8 at 0.05 s)
-    fd = (j3_acceleration(r + h * v, K, MU_EARTH, J3, R_EARTH)
-          - j3_acceleration(r - h * v, K, MU_EARTH, J3, R_EARTH)) / (2.0 * h)
+    # 4th-order stencil along the velocity, measured 3.1e-12 (rounding); the 2nd-order one at
+    # h = 0.02 s was truncation-bound, ~(h |v| / r)^2: 2.3e-9, within 4.4x of the bound
+    h = 0.1  # s
+
+    def acc(s):
+        return j3_acceleration(r + s * v, K, MU_EARTH, J3, R_EARTH)
+
+    fd = (8.0 * (acc(h) - acc(-h)) - acc(2.0 * h) + acc(-2.0 * h)) / (12.0 * h)
     jerk = j3_jerk(r, v, K, MU_EARTH, J3, R_EARTH)
     assert np.abs(jerk - fd).max() < 1e-8 * np.abs(jerk).max()
 

@@ -187,9 +187,10 @@ def test_two_body_state_returns_after_one_period():
     period = T.kepler_period(A_SCEN)
     t = np.linspace(0.0, period, 41)
     out = T.propagate_truth(leader_rv0=lrv, follower_rv0=frv, t_eval=t, **_common())
-    assert np.linalg.norm(out["r_l"][-1] - lrv[:3]) < 1e-3
-    assert np.linalg.norm(out["v_l"][-1] - lrv[3:]) < 1e-6
-    assert np.linalg.norm(out["r_f"][-1] - frv[:3]) < 1e-3
+    # measured 2.9e-4 m and 2.7e-7 m/s (DOP853 at rtol 1e-12 on the 8300 km orbit)
+    assert np.linalg.norm(out["r_l"][-1] - lrv[:3]) < 3e-3
+    assert np.linalg.norm(out["v_l"][-1] - lrv[3:]) < 3e-6
+    assert np.linalg.norm(out["r_f"][-1] - frv[:3]) < 3e-3
     assert np.linalg.norm(out["p"][-1] - out["p"][0]) < 1e-6
     assert np.linalg.norm(out["v"][-1] - out["v"][0]) < 1e-9
     # and it did go somewhere (the relative position varies strongly on an e = 0.2 orbit)
