@@ -4,7 +4,8 @@ Both spacecraft are set up in ECI; the model's relative state is formed from the
 package, the truth propagates them in ECI and forms the relative state with its own code. Over
 2000 s on the seed's e = 0.2 orbit the two must agree within 1 mm and 1e-6 rad, in both leader
 modes, with J2, drag, gravity-gradient and drag torques, a constant thrust and torque, and a
-tumbling follower (measured: 2.9e-9 m, 2.2e-9 rad; docs/model.md, "Validation").
+tumbling follower (measured on AMD EPYC: 1.5e-9 m, 4.3e-11 rad with the adaptive method's attitude
+tolerances at 0.01 x rtol; 2.9e-9 m, 2.2e-9 rad before; docs/model.md, "Validation").
 
 With drag, the adaptive reference restarts at the density table's band edges; the tests below
 show it is then more accurate than the env's RK4 against the truth, as a reference should be.
@@ -69,7 +70,7 @@ def test_lvlh_model_matches_inertial_truth_with_j3(leader_mode, leader_attitude,
     """J3 on both spacecraft (free leader) or on the follower (controlled one), in the truth
     and in the model, to the same tolerances; and J3 matters at that scale: switching it off in
     the truth moves the compared quantity by far more than the tolerance (measured: errors
-    2.4e-9 m / 2.0e-9 rad controlled, 1.6e-9 m / 2.2e-9 rad free; J3's effect on p 25 m
+    9.1e-10 m / 2.3e-11 rad controlled, 1.5e-9 m / 1.6e-11 rad free; J3's effect on p 25 m
     controlled, on the free leader's orbit 29 m and on p 1.2 mm)."""
     _, ref = _check_against_truth(leader_mode, leader_attitude, force_frame, j3=True)
     _, ref_off = _check_against_truth(leader_mode, leader_attitude, force_frame, j3=True,
