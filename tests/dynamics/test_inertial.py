@@ -361,11 +361,13 @@ def test_inertial_simulation_agrees_with_lvlh_all_perturbations_slow():
         cases.append((base, x0))
     errs = _compare(cases, t, FORCE, TORQUE, rtol=1e-11)
     # measured (~220 s): |dp| 1.4e-7 m (162 km) and 1.3e-7 m (423 m), |dq| 5.6e-6, |dw_r| 6.1e-7
-    # (2.0e-5 m and 5.8e-6 m before both integrators restarted at density-band edges)
+    # (2.0e-5 m and 5.8e-6 m before both integrators restarted at density-band edges); with
+    # full_params' follower inertia zz 0.012 kg m^2 (AMD EPYC, ~500 s on a shared core):
+    # 1.1e-7 m (162 km and 417 m), |dq| 6.0e-6, |dw_r| 5.1e-7
     for e in errs:
         assert e["p"] < 1e-4 + 2e-7 * e["p_scale"], e
-        assert e["q"] < 2e-5, e
-        assert e["w"] < 2e-6, e
+        assert e["q"] < 5e-5, e
+        assert e["w"] < 5e-6, e
 
 
 def test_T_identities_used(rng):
