@@ -401,6 +401,19 @@ def test_transition_memory_bounds_and_errors():
     with pytest.raises(ValueError, match=r"achieved_goal rows \[0, 1\] \(of 5\).*"
                                          "copy_info_dict=True"):
         mem.lookup(goals)
+    mem = TransitionMemory(10)
+    mem._CHUNK = 4  # chunks of 4, 4 and 2 rows: the ring wraps across them
+    many = np.tile(goals[:1], (23, 1))
+    many[:, 1] = np.arange(23.0)
+    values = np.arange(23.0)[:, None] * np.ones(REWARD_INPUTS_SIZE)
+    for lo, hi in ((0, 3), (3, 9), (9, 9), (9, 23)):
+        mem.record(many[lo:hi], values[lo:hi])
+    assert len(mem) == 10 and [len(c) for c in mem._chunks] == [4, 4, 2]
+    np.testing.assert_array_equal(mem.lookup(many[13:][::-1]), values[13:][::-1])
+    with pytest.raises(ValueError, match=r"rows \[0\]"):
+        mem.lookup(many[12:14])
+    mem.record(many, values)  # more rows than the capacity: the last 10 stay
+    np.testing.assert_array_equal(mem.lookup(many[13:]), values[13:])
     mem.resize(0)
     mem.record(goals, rows)
     assert len(mem) == 0
