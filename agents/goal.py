@@ -5,7 +5,10 @@
   goals), in one array: SB3's own buffer with ``copy_info_dict=True`` keeps every info dict
   (about 2 kB each) and deep-copies the sampled ones at every gradient step. The relabelled
   rewards are the same (``compute_reward`` takes the batched ``{"reward_inputs": (k, 37)}``).
-  SB3's ``HerReplayBuffer`` with ``replay_buffer_kwargs: {copy_info_dict: true}`` works too.
+  SB3's ``HerReplayBuffer`` works too: with ``replay_buffer_kwargs: {copy_info_dict: true}``
+  (the infos), or with its default ``copy_info_dict: false`` in one process (the reward
+  inputs then come from the env's memory of its steps,
+  :data:`formation_env.envs.goal.TRANSITIONS`).
   Its ``sample`` draws SB3's batch bit for bit with one gather per stored array. With
   ``n_steps > 1`` (SB3 has no n-step Dict or HER buffer) it returns n-step returns, as SB3's
   ``NStepReplayBuffer`` does for flat observations: each relabelled transition's n rewards are

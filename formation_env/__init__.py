@@ -4,8 +4,14 @@ Importing the package registers ``Formation6DOF-v0`` and ``FormationGoal6DOF-v0`
 goal-conditioned variant, :mod:`formation_env.envs.goal`) with Gymnasium (also reachable as
 ``gym.make("formation_env:Formation6DOF-v0")`` without a prior import). Imported by
 rl-baselines3-zoo (``python -m rl_zoo3.train --gym-packages formation_env``), it also makes the
-zoo's evaluation env use the recipe's ``env_kwargs`` like its training envs
-(:mod:`formation_env.zoo`).
+zoo's evaluation env use the recipe's ``env_kwargs`` like its training envs and lets the zoo
+train the recipes' project-specific keys (:mod:`formation_env.zoo`); ``python -m
+formation_env.zoo {train,enjoy,record_video} ...`` runs a zoo script with that done
+(``rl_zoo3.record_video`` has no ``--gym-packages``).
+
+``gym.make("FormationGoal6DOF-v0")`` returns the goal env itself, without Gymnasium's
+``PassiveEnvChecker`` / ``OrderEnforcing`` wrappers, so that ``env.compute_reward`` works on it
+(Gymnasium 1.x wrappers forward no attributes; SB3's ``check_env`` and HER docs call it there).
 
 The package itself does not import Gymnasium: ``import formation_env.dynamics`` (the physics)
 needs only numpy, scipy and numba. The registration happens at once when Gymnasium is already
