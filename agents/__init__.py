@@ -5,19 +5,18 @@
 :mod:`agents.controllers` and :mod:`agents.mpc` (the MPC needs the ``opt`` extra, and is
 imported only when used), which share SB3's ``predict`` signature so that one evaluation
 (:mod:`agents.evaluate`) serves both.
+
+Importing ``agents`` imports neither torch, SB3 nor the controllers (gymnasium, scipy, numba):
+``ALGOS`` and the controller classes load on first use, so that ``train.py --help`` and
+``formation-evaluate --help`` answer at once.
 """
 
 from __future__ import annotations
 
-from sb3_contrib import TQC
-from stable_baselines3 import A2C, DDPG, PPO, SAC, TD3
-
-from agents.controllers import PDPlusController, SlidingSurfaceController
-
 
 class _Lazy:
-    """A controller class imported on first use: ``agents.mpc`` needs the optional ``opt``
-    extra (cvxpy, clarabel), which the default install does not have."""
+    """A controller class imported on first use (``agents.mpc`` also needs the optional
+    ``opt`` extra, cvxpy and clarabel, which the default install does not have)."""
 
     def __init__(self, module: str, name: str):
         self.module, self.name = module, name
@@ -34,10 +33,27 @@ class _Lazy:
         return f"<lazy {self.module}.{self.name}>"
 
 
-ALGOS = {"a2c": A2C, "ddpg": DDPG, "ppo": PPO, "sac": SAC, "td3": TD3, "tqc": TQC}
 OFF_POLICY = ("ddpg", "sac", "td3", "tqc")
-#: ``mpc`` (:class:`agents.mpc.MPCController`) needs ``pip install -e ".[opt]"``.
-CONTROLLERS = {"pd": PDPlusController, "smc": SlidingSurfaceController,
+#: ``mpc`` (:class:`agents.mpc.MPCController`) needs the opt extra
+#: (``pip install "formation-env[opt]"``; in a checkout ``pip install -e ".[opt]"``).
+CONTROLLERS = {"pd": _Lazy("agents.controllers", "PDPlusController"),
+               "smc": _Lazy("agents.controllers", "SlidingSurfaceController"),
                "mpc": _Lazy("agents.mpc", "MPCController")}
+
+
+def __getattr__(name: str):
+    """``ALGOS`` and the controller classes, imported on first use."""
+    if name == "ALGOS":
+        from sb3_contrib import TQC
+        from stable_baselines3 import A2C, DDPG, PPO, SAC, TD3
+
+        algos = {"a2c": A2C, "ddpg": DDPG, "ppo": PPO, "sac": SAC, "td3": TD3, "tqc": TQC}
+        globals()["ALGOS"] = algos
+        return algos
+    if name in ("PDPlusController", "SlidingSurfaceController"):
+        from agents import controllers
+
+        return getattr(controllers, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __all__ = ["ALGOS", "CONTROLLERS", "OFF_POLICY", "PDPlusController", "SlidingSurfaceController"]
