@@ -13,8 +13,9 @@ and keeps it there over the last ``task.success_hold_time`` seconds of the episo
 
 x = [p; v] (LVLH, m and m/s), F the force [N] in LVLH axes (``force_frame = "lvlh"``). This is
 a second-order cone program; it is modelled with cvxpy and solved with Clarabel (the optional
-extra ``pip install -e ".[opt]"``). Its optimum is a lower bound on the delta-v of any policy
-on that episode, up to the linearisation error (see below).
+extra: ``pip install "formation-env[opt]"``, in a checkout ``pip install -e ".[opt]"``). Its
+optimum is a lower bound on the delta-v of any policy on that episode, up to the linearisation
+error (see below).
 
 The LTV model (:func:`linearize`) is the physics core's own linearisation, not a re-derived
 one: the leader's reference orbit is propagated with the compiled RK4 kernel of the env (J2 and
@@ -72,16 +73,19 @@ EPS_P, EPS_V, EPS_F = 10.0, 0.1, 0.1
 _PV = slice(13, 19)  # p, v in the state (layout.P, layout.V)
 
 
+#: How to get the opt extra, for a wheel user and in a source checkout.
+_OPT_INSTALL = 'pip install "formation-env[opt]" (in a source checkout: pip install -e ".[opt]")'
+
+
 def _require_cvxpy():
     try:
         import cvxpy as cp
     except ImportError as err:  # pragma: no cover - exercised without the extra
         raise ImportError(
-            "the fuel floor and the MPC baseline need cvxpy and clarabel: "
-            'pip install -e ".[opt]"'
+            f"the fuel floor and the MPC baseline need cvxpy and clarabel: {_OPT_INSTALL}"
         ) from err
     if "CLARABEL" not in cp.installed_solvers():  # pragma: no cover
-        raise ImportError('cvxpy has no Clarabel solver: pip install -e ".[opt]"')
+        raise ImportError(f"cvxpy has no Clarabel solver: {_OPT_INSTALL}")
     return cp
 
 
