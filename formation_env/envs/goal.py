@@ -390,8 +390,9 @@ class TransitionMemory:
                 f"{core._first(missing)} (of {len(flat)}) are not poses reached by a step of "
                 f"this process's goal envs in their last {self.capacity} steps "
                 "(formation_env.envs.goal.TRANSITIONS): pass the step's info, or use "
-                "copy_info_dict=True or agents.goal.FormationHerReplayBuffer (needed with "
-                "SubprocVecEnv, a loaded replay buffer or buffers larger than the memory)")
+                "copy_info_dict=True or agents.goal.FormationHerReplayBuffer (needed with a "
+                "SubprocVecEnv of several envs, a loaded replay buffer or one larger than the "
+                "memory)")
         out = np.empty((len(flat), REWARD_INPUTS_SIZE))
         if len(flat):
             chunk, row = np.divmod(slots, self._CHUNK)
@@ -500,8 +501,9 @@ class FormationGoal6DOFEnv(_GoalMethods, Formation6DOFEnv):
     :data:`TRANSITIONS`: every goal env of the process (single or vector; the envs of a
     ``DummyVecEnv`` or of the project's batched SB3 vec env) records the reward inputs of its
     last 1,000,000 steps (``TRANSITIONS.resize(n)``; about 450 bytes a step), so the reward is
-    the same, bit for bit. That needs the steps to have run in this process: with
-    ``SubprocVecEnv``, a replay buffer loaded from disk or one larger than the memory, use
+    the same, bit for bit. That needs the steps to have run in the process of the env whose
+    ``compute_reward`` is called (HER calls env 0's): with a ``SubprocVecEnv`` of several envs,
+    a replay buffer loaded from disk or one larger than the memory, use
     ``replay_buffer_kwargs={"copy_info_dict": True}`` or ``agents.goal.FormationHerReplayBuffer``
     (the recipe's: 37 floats a transition), else ``compute_reward`` raises a ValueError saying
     so. ``gym.make`` returns the env itself (no ``PassiveEnvChecker`` / ``OrderEnforcing``:
