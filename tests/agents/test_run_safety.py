@@ -79,6 +79,17 @@ def test_a_run_into_a_closed_pipe_finishes_and_saves(algo, tmp_path):
     assert_run_intact(run_dir)
 
 
+def test_sighup_with_the_terminal_gone_saves_and_exits_0(tmp_path):
+    """A closed SSH session: SIGHUP, and stdout leads nowhere; the run is saved, exit 0."""
+    rc, err = _run_with_closed_stdout(_signal_cmd("ppo", 250, "SIGHUP", tmp_path, 1_000_000))
+    assert rc == 0, err[-3000:]
+    run_dir = tmp_path / "ppo" / "Formation6DOF-v0_1"
+    assert saved_timesteps(run_dir / FINAL) >= 250
+    assert yaml.safe_load((run_dir / "summary.yml").read_text())["stopped_by"] == \
+        "interrupted (SIGHUP)"
+    assert_run_intact(run_dir)
+
+
 def test_pipe_safe_stream_drops_output_after_the_first_failure():
     class Broken:
         def __init__(self):
