@@ -397,3 +397,19 @@ def test_the_parser_needs_no_torch_and_names_the_command(monkeypatch):
     formatter = train._HelpFormatter("train.py")
     for action in parser._actions:  # no option's help gives its default twice
         assert formatter._expand_help(action).count("default") <= 1, action.dest
+
+
+def test_help_imports_no_torch():
+    """``train.py --help`` parses before any torch / SB3 import (0.2-0.3 s instead of 10 s)."""
+    code = ("import sys, runpy\n"
+            "sys.argv = ['train.py', '--help']\n"
+            "try:\n"
+            "    runpy.run_path('train.py', run_name='__main__')\n"
+            "except SystemExit:\n"
+            "    pass\n"
+            "heavy = [m for m in ('torch', 'stable_baselines3', 'sb3_contrib')\n"
+            "         if m in sys.modules]\n"
+            "print('HEAVY', heavy)\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                         timeout=120)
+    assert "usage: train.py" in out.stdout and "HEAVY []" in out.stdout, out.stdout + out.stderr
