@@ -142,10 +142,11 @@ def time_limit_in_task(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Any
 
 def _make_thunk(env_id: str, env_kwargs: dict[str, Any], render_mode=None, worker=False):
     def thunk():
-        if worker:  # a SubprocVecEnv worker: Ctrl-C reaches the whole process group, and the
-            import signal  # trainer stops the run itself (its workers must live until then;
+        if worker:  # a SubprocVecEnv worker: Ctrl-C and a closed terminal (SIGHUP) reach the
+            import signal  # whole process group, and the trainer stops the run itself (its
 
-            for signum in (signal.SIGINT, signal.SIGTERM):  # they end with the trainer's pipe)
+            # workers must live until then; they end with the trainer's pipe)
+            for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
                 signal.signal(signum, signal.SIG_IGN)
         import_env_package(env_id)
         kwargs = dict(env_kwargs)

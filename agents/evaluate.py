@@ -239,9 +239,11 @@ def evaluate(policy, venv, deterministic=True, tail=300.0):
 def read_run(run_dir: Path | str) -> tuple[dict, dict]:
     """(args, hyperparams) saved by train.py in ``run_dir``; ``ValueError`` (one line naming the
     file) for an empty, invalid or non-mapping file."""
+    from agents.callbacks import check_run_files
     from agents.train import _read_mapping
 
     run_dir = Path(run_dir)
+    check_run_files(run_dir, ["args.yml", "config.yml"])  # size and SHA-256 (manifest.json)
     args = _read_mapping(run_dir / "args.yml")
     for key in ("algo", "env"):
         if key not in args:
@@ -322,6 +324,10 @@ def load_policy(run_dir: Path | str, venv_factory, which: str = "best", device: 
         raise ValueError(f"{run_dir / 'args.yml'}: field algo is {args['algo']!r}, not one of "
                          f"{', '.join(sorted(ALGOS))}")
     path, vecnorm = model_file(run_dir, which)
+    from agents.callbacks import check_run_files
+
+    # before anything is unpickled: a damaged or swapped file is refused in one line
+    check_run_files(run_dir, [path.name, *([vecnorm.name] if vecnorm is not None else [])])
     if hp.get("normalize") and vecnorm is None:
         raise FileNotFoundError(
             f"{path.name} was trained with VecNormalize but its statistics "

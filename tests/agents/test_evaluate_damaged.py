@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+import zipfile
 
 import pytest
 
@@ -44,6 +45,7 @@ def test_damaged_final_model_falls_back_to_the_newest_checkpoint(run_copy, tmp_p
     ("algo: dqn\nenv: Formation6DOF-v0\n", "field algo is 'dqn', not one of"),
 ])
 def test_bad_args_yml_is_one_line(run_copy, tmp_path, content, message):
+    (run_copy / "manifest.json").unlink()  # a run from before manifests: the parser's errors
     (run_copy / "args.yml").write_text(content)
     with pytest.raises(SystemExit) as exc:
         main([str(run_copy), "--episodes", "1", "--no-plots", "-o", str(tmp_path / "e")])
@@ -56,3 +58,24 @@ def test_damaged_checkpoint_is_named(run_copy, tmp_path):
     with pytest.raises(SystemExit, match=r"rl_model_200_steps\.zip is damaged"):
         main([str(run_copy), "--load", "200", "--episodes", "1", "--no-plots",
               "-o", str(tmp_path / "e")])
+
+
+@pytest.mark.parametrize("name", ["args.yml", "config.yml", "best_model_vecnormalize.pkl"])
+def test_a_file_that_differs_from_the_manifest_is_refused_before_unpickling(run_copy, tmp_path,
+                                                                            name):
+    path = run_copy / name
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # same size, other content: only the hash can tell
+    path.write_bytes(bytes(data))
+    with pytest.raises(SystemExit) as exc:
+        main([str(run_copy), "--episodes", "1", "--no-plots", "-o", str(tmp_path / "e"), *SHORT])
+    text = str(exc.value)
+    assert name in text and "SHA-256 differs from manifest.json" in text and "\n" not in text
+
+
+def test_a_swapped_model_zip_is_refused(run_copy, tmp_path):
+    """A valid zip that is not the one the trainer wrote (the zip's own checks pass)."""
+    with zipfile.ZipFile(run_copy / "best_model.zip", "a") as zf:
+        zf.writestr("extra.txt", "not the trainer's")
+    with pytest.raises(SystemExit, match=r"best_model\.zip: .*manifest\.json"):
+        main([str(run_copy), "--episodes", "1", "--no-plots", "-o", str(tmp_path / "e"), *SHORT])
