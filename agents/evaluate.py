@@ -18,8 +18,7 @@ floor (``delta_v_floor_ratio``; ``--no-floor`` skips it). Figures (PNG, in ``<ou
 * ``learning_curve.png`` -- for runs: Monitor CSV returns and success, evaluations.npz;
 * ``frames/frame_XXXX.png`` -- with ``--frames K``: K frames of the env's ``rgb_array`` render.
 
-``--prefix P`` puts ``P`` before each file name (``-o docs/figures --prefix sac_`` makes the
-README's figures).
+``--prefix P`` puts ``P`` before each file name (e.g. ``-o docs/figures --prefix sac_``).
 
 Examples (``formation-evaluate`` is the same command, installed with the package)::
 

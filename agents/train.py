@@ -153,6 +153,12 @@ def command_name() -> str:
     return name
 
 
+def _evaluate_command() -> str:
+    """The evaluation command that goes with :func:`command_name`: the console script beside
+    ``formation-train``, the module beside ``python train.py``."""
+    return "formation-evaluate" if prog_name() == "formation-train" else "python -m agents.evaluate"
+
+
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     """argparse's defaults in the help, except where the help says its default itself (or
     there is none to say)."""
@@ -1375,7 +1381,7 @@ def print_summary(summary: dict) -> None:
     n_ckpt = len(list(run_dir.glob("rl_model_*_steps.zip")))
     lines += [
         f"  files in {run_dir}/: " + ", ".join(names) + f" and {n_ckpt} checkpoint(s)",
-        f"  evaluate: python -m agents.evaluate {run_dir}",
+        f"  evaluate: {_evaluate_command()} {run_dir}",
         f"  resume:   {command_name()} --resume {run_dir} [-n TOTAL]",
     ]
     if s.get("tensorboard_dir"):

@@ -9,7 +9,7 @@ tolerances at 0.01 x rtol; 2.9e-9 m, 2.2e-9 rad before; docs/model.md, "Validati
 
 With drag, the adaptive reference restarts at the density table's band edges; the tests below
 show it is then more accurate than the env's RK4 against the truth, as a reference should be.
-The last one checks the gravity-gradient figures the README and ``formation_env.paper`` give.
+The last one checks the gravity-gradient figures docs/physics.md and ``formation_env.paper`` give.
 """
 
 from dataclasses import replace
@@ -249,7 +249,7 @@ def test_adaptive_band_restarts_output_and_no_drag_path():
 # and +0.0189 deg (free); attitudes 4.291 and 4.288 deg apart; |w_r| 1.7e-4 against < 2e-6 rad/s
 @pytest.mark.parametrize("leader_mode", ["controlled", "free"])
 def test_gravity_gradient_effect_on_the_seed_run(leader_mode):
-    """What the README and formation_env.paper say of the gravity-gradient torque in the seed's
+    """What docs/physics.md and formation_env.paper say of the gravity-gradient torque in the seed's
     run: toggled alone, it moves the one-orbit relative attitude's rotation angle by only
     0.019 deg, but turns the follower by 4.3 deg; and it acts only through J2, since with
     J_x = J_y it vanishes while the follower's position stays in its body x-y plane."""
