@@ -105,10 +105,15 @@ class GoalSpec:
         })
 
     # --- observations and infos --------------------------------------------------------------
+    @staticmethod
+    def achieved_goal(x: np.ndarray) -> np.ndarray:
+        """(n, 7) the achieved goals [p, q_r (scalar part >= 0)] of physical states x (n, 26)."""
+        return np.concatenate([x[:, L.P], canonical_quaternions(x[:, L.Q_R])], axis=1)
+
     def observation(self, obs: np.ndarray, x: np.ndarray, target: np.ndarray) -> dict:
         """The Dict observation (n rows) of the core's observations obs (n, obs_dim), physical
         states x (n, 26) and targets (n, 7)."""
-        achieved = np.concatenate([x[:, L.P], canonical_quaternions(x[:, L.Q_R])], axis=1)
+        achieved = self.achieved_goal(x)
         desired = np.concatenate([target[:, :3], canonical_quaternions(target[:, 3:])], axis=1)
         return {"observation": obs[:, self.columns], "achieved_goal": achieved,
                 "desired_goal": desired}

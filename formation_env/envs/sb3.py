@@ -36,7 +36,7 @@ from formation_env import core
 from formation_env.config import make_config
 from formation_env.dynamics import layout as L
 from formation_env.envs.batch import make_batch
-from formation_env.envs.goal import GoalSpec, goal_config
+from formation_env.envs.goal import TRANSITIONS, GoalSpec, goal_config
 from formation_env.envs.spec import TASK_LIMIT, AdapterSpec, Plant
 
 _MINIMAL_KEYS = ("is_success", "termination", "position_error", "attitude_error", "delta_v")
@@ -253,6 +253,8 @@ class FormationGoalSB3VecEnv(FormationSB3VecEnv):
         inputs = GoalSpec.reward_inputs(res.state.x, p_before, action, t0, nonfinite)
         for info, row in zip(infos, inputs):
             info["reward_inputs"] = row
+        # every row stepped (SB3 resets in the same step): what stock HerReplayBuffer looks up
+        TRANSITIONS.record(GoalSpec.achieved_goal(res.state.x), inputs)
         return infos
 
     def _reset_infos(self, res: core.Step) -> list[dict[str, Any]]:

@@ -132,6 +132,7 @@ def test_run_folder_naming_an_unknown_env(sac_run, tmp_path, capsys):
     shutil.copytree(sac_run, run)
     text = (run / "args.yml").read_text().replace("env: Formation6DOF-v0", "env: Nope-v0")
     (run / "args.yml").write_text(text)
+    (run / "manifest.json").unlink()  # a hand-edited run (with the manifest, refused for that)
     text = _one_line_error(capsys, [str(run), "--no-plots", "-o", str(tmp_path / "e")])
     assert "args.yml: env 'Nope-v0' is not a registered Gymnasium env" in text
 

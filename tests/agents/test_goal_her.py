@@ -113,7 +113,7 @@ def test_pd_flies_to_the_episode_goal():
 def test_train_py_trains_sac_her_from_the_recipe(tmp_path):
     cmd = ["python", str(ROOT / "train.py"), "--algo", "sac", "--env", GOAL, "-n", "600",
            "--seed", "0", "-f", str(tmp_path), "--eval-freq", "400", "--eval-episodes", "1",
-           "--summary-episodes", "1", "--no-progress", "--verbose", "0",
+           "--summary-episodes", "1", "--no-progress", "--verbose", "0", "--save-replay-buffer",
            "--env-kwargs", "task:{max_episode_steps: 50}",
            "-params", "n_envs:2", "learning_starts:200", "batch_size:32",
            "policy_kwargs:{net_arch: [16], features_extractor_class: GoalFeaturesExtractor, "
@@ -314,7 +314,12 @@ def test_stock_sb3_her_with_default_kwargs(venv_of):
     """SB3's HER docs as they are: SAC("MultiInputPolicy", env, replay_buffer_class=
     HerReplayBuffer) with the default replay_buffer_kwargs (copy_info_dict=False: SB3 keeps no
     infos and passes empty dicts to compute_reward). The rewards it recomputes are the env's:
-    for the real goals they equal the stored rewards."""
+    for the real goals they equal the stored rewards. The memory starts empty, so each adapter
+    must record its own steps (the batched one did not; it passed after the others had flown
+    the same seed-0 poses)."""
+    from formation_env.envs.goal import TRANSITION_MEMORY_SIZE, TRANSITIONS
+
+    TRANSITIONS.resize(TRANSITION_MEMORY_SIZE)
     env = venv_of()
     model = SAC("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer,
                 learning_starts=120, batch_size=32, buffer_size=5000, seed=0,
