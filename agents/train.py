@@ -1093,6 +1093,7 @@ def _setup(args, hp: dict, run_dir: Path, resume: bool):
     if resume:
         model_path, vecnorm_path = _resume_sources(args, run_dir, norm_kwargs)
     residual = getattr(args, "residual", None)
+    _transition_memory_off_if_unused(hp)
     venv = make_venv(args.env, int(hp.get("n_envs", 1)), args.vec_env,
                      args.seed + 7919 * session, args.env_kwargs, monitor_file=monitor,
                      normalize=norm_kwargs, normalize_path=vecnorm_path, residual=residual)
@@ -1104,6 +1105,26 @@ def _setup(args, hp: dict, run_dir: Path, resume: bool):
     callbacks, eval_cb, budget = _callbacks(args, hp, run_dir, resume, session, norm_kwargs,
                                             venv.num_envs)
     return model, venv, callbacks, eval_cb, budget
+
+
+def _transition_memory_off_if_unused(hp: dict) -> None:
+    """The goal envs remember their last steps' reward inputs for stock ``HerReplayBuffer``
+    (``formation_env.envs.goal.TRANSITIONS``, up to ~450 MB); a run whose buffer keeps the
+    infos itself does not need that."""
+    from agents.hyperparams import named_class
+
+    cls = hp.get("replay_buffer_class")
+    if cls is None:
+        return
+    if isinstance(cls, str):
+        cls = named_class("replay_buffer_class", cls)
+    from agents.goal import FormationHerReplayBuffer
+
+    if cls is FormationHerReplayBuffer or (hp.get("replay_buffer_kwargs") or {}).get(
+            "copy_info_dict"):
+        from formation_env.envs.goal import TRANSITIONS
+
+        TRANSITIONS.resize(0)
 
 
 def _resume_sources(args, run_dir: Path, norm_kwargs: dict | None) -> tuple[Path, Path | None]:

@@ -336,3 +336,20 @@ def test_stock_sb3_her_with_default_kwargs(venv_of):
         assert np.array_equal(got.astype(np.float32), buf.rewards[:n, e])
     batch = buf.sample(64, None)  # real and relabelled transitions
     assert np.isfinite(batch.rewards.numpy()).all()
+
+
+def test_train_turns_the_transition_memory_off_where_the_buffer_keeps_infos():
+    from agents.train import _transition_memory_off_if_unused
+    from formation_env.envs.goal import TRANSITION_MEMORY_SIZE, TRANSITIONS
+
+    try:
+        for hp, capacity in (({}, TRANSITION_MEMORY_SIZE),
+                             ({"replay_buffer_class": "HerReplayBuffer"}, TRANSITION_MEMORY_SIZE),
+                             ({"replay_buffer_class": "HerReplayBuffer",
+                               "replay_buffer_kwargs": {"copy_info_dict": True}}, 0),
+                             ({"replay_buffer_class": "FormationHerReplayBuffer"}, 0)):
+            TRANSITIONS.resize(TRANSITION_MEMORY_SIZE)
+            _transition_memory_off_if_unused(hp)
+            assert TRANSITIONS.capacity == capacity, hp
+    finally:
+        TRANSITIONS.resize(TRANSITION_MEMORY_SIZE)
