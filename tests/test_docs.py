@@ -65,7 +65,7 @@ def test_readme_is_a_front_page():
 
 def test_readme_setup_commands_and_ci():
     main = _setup_command("python train.py --algo sac")
-    test = _setup_command("python -m pytest -q")
+    test = _setup_command("python -m pytest -q -n auto")
     for command in (main, test):
         assert " && . .venv/bin/activate && pip install -c constraints.txt -e " in command, command
     # .ci/run is what CI runs: the README's test command, step by step.
