@@ -33,8 +33,15 @@ from stable_baselines3.common.vec_env import (
     VecNormalize,
 )
 
-DEFAULT_ENV = "Formation6DOF-v0"
-VEC_ENVS = ("auto", "dummy", "subproc", "batched")
+from agents.env_ids import (  # noqa: F401  (re-exported)
+    DEFAULT_ENV,
+    GOAL_ENV_ID,
+    MULTI_ENV_ID,
+    VEC_ENVS,
+    is_formation,
+    is_goal,
+    is_multi,
+)
 
 #: info keys written to the Monitor CSV at episode end when the env provides them.
 EPISODE_INFO_KEYS = ("is_success", "position_error", "attitude_error", "delta_v")
@@ -50,21 +57,6 @@ def import_env_package(env_id: str) -> None:
         except ImportError:
             if env_id.startswith("Formation"):
                 raise
-
-
-def is_formation(env_id: str) -> bool:
-    return env_id.split(":")[-1].startswith("Formation")
-
-
-#: The goal-conditioned env (SAC + HER): ``HerReplayBuffer`` calls its
-#: ``env_method("compute_reward", ...)`` (the batched ``FormationGoalSB3VecEnv`` and
-#: ``DummyVecEnv`` over ``gym.make`` copies both answer it).
-GOAL_ENV_ID = "FormationGoal6DOF-v0"
-
-
-def is_goal(env_id: str) -> bool:
-    """Whether ``env_id`` names FormationGoal6DOF (with or without a ``module:`` prefix)."""
-    return env_id.split(":")[-1] == GOAL_ENV_ID
 
 
 def resolve_vec_env(vec_env: str, env_id: str) -> str:
@@ -115,15 +107,6 @@ class EpisodeMonitor(VecMonitor):
                 self.results_writer.write_row(episode_info)
             new_infos[i] = info
         return obs, rewards, dones, new_infos
-
-
-#: The id of several followers (:mod:`agents.multi`; not a Gymnasium registration).
-MULTI_ENV_ID = "FormationMulti6DOF-v0"
-
-
-def is_multi(env_id: str) -> bool:
-    """Whether ``env_id`` names FormationMulti6DOF (with or without a ``module:`` prefix)."""
-    return env_id.split(":")[-1] == MULTI_ENV_ID
 
 
 def time_limit_in_task(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:

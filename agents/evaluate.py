@@ -47,9 +47,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-# copies of agents.envs' (a test checks they agree), so that building the parser imports no SB3
-DEFAULT_ENV = "Formation6DOF-v0"
-VEC_ENVS = ("auto", "dummy", "subproc", "batched")
+from agents.env_ids import DEFAULT_ENV, VEC_ENVS
+
 #: the largest ``--episodes`` (one env per episode, all in one vector env) and ``--frames``
 MAX_EPISODES = 100_000
 MAX_FRAMES = 10_000

@@ -12,7 +12,7 @@ from typing import Any
 
 from stable_baselines3.common.vec_env import VecEnv
 
-from agents.envs import MULTI_ENV_ID, is_multi  # noqa: F401  (re-exported)
+from agents.env_ids import MULTI_ENV_ID, is_multi  # noqa: F401  (re-exported)
 from formation_env.multi.vec import FormationMultiVecEnv
 
 

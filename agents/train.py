@@ -94,6 +94,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from agents.env_ids import DEFAULT_ENV, VEC_ENVS
 from agents.hyperparams import (
     load_hyperparams,
     merge_env_kwargs,
@@ -128,8 +129,6 @@ check_residual = _lazy("agents.residual", "check_residual")
 
 #: ``agents.envs.DEFAULT_ENV`` and ``VEC_ENVS``, and the names of ``agents.ALGOS`` (repeated
 #: here so that the parser needs no import of torch; a test keeps them equal).
-DEFAULT_ENV = "Formation6DOF-v0"
-VEC_ENVS = ("auto", "dummy", "subproc", "batched")
 ALGO_NAMES = ("a2c", "ddpg", "ppo", "sac", "td3", "tqc")
 
 #: Arguments a resumed run takes from the new command line, not from the run's ``args.yml``.
