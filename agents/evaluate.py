@@ -48,6 +48,7 @@ import numpy as np
 import yaml
 
 from agents.env_ids import DEFAULT_ENV, VEC_ENVS
+from agents.run_folder import load_policy, model_file, read_run  # noqa: F401  (re-exported)
 
 #: the largest ``--episodes`` (one env per episode, all in one vector env) and ``--frames``
 MAX_EPISODES = 100_000
@@ -231,116 +232,6 @@ def evaluate(policy, venv, deterministic=True, tail=300.0):
                               ("collision_rate", "follower_collision")):
             summary[key] = float(np.mean([ep.final_info[info_key] for ep in episodes]))
     return summary, episodes, metrics
-
-
-# --- loading a run ----------------------------------------------------------------------------
-def read_run(run_dir: Path | str) -> tuple[dict, dict]:
-    """(args, hyperparams) saved by train.py in ``run_dir``; ``ValueError`` (one line naming the
-    file) for an empty, invalid or non-mapping file."""
-    from agents.callbacks import check_run_files
-    from agents.train import _read_mapping
-
-    run_dir = Path(run_dir)
-    check_run_files(run_dir, ["args.yml", "config.yml"])  # size and SHA-256 (manifest.json)
-    args = _read_mapping(run_dir / "args.yml")
-    for key in ("algo", "env"):
-        if key not in args:
-            raise ValueError(f"{run_dir / 'args.yml'}: field {key!r} is missing")
-    hp = {}
-    if (run_dir / "config.yml").is_file():
-        hp = _read_mapping(run_dir / "config.yml")
-    return args, hp
-
-
-def _intact(path: Path) -> bool:
-    from agents.train import model_zip_problem
-
-    return path.is_file() and model_zip_problem(path)[1] is None
-
-
-def model_file(run_dir: Path, which: str = "best", report=print) -> tuple[Path, Path | None]:
-    """(model zip, matching VecNormalize file or None) for ``which``: best, final or a step.
-
-    A damaged (truncated) zip is skipped for ``best`` and ``final`` with a line to ``report``:
-    best falls back to the final model, the final model to the newest intact checkpoint."""
-    from agents.train import model_zip_problem
-
-    run_dir = Path(run_dir)
-    args, _ = read_run(run_dir)
-    final = run_dir / f"{args['env'].split(':')[-1]}.zip"
-    best = run_dir / "best_model.zip"
-    if which == "best" and best.is_file():
-        if _intact(best):
-            return best, _existing(run_dir / "best_model_vecnormalize.pkl")
-        report(f"{best.name} is damaged ({model_zip_problem(best)[1]}); using the final model")
-    if which in ("best", "final", "last"):
-        if _intact(final):
-            return final, _existing(run_dir / "vecnormalize.pkl")
-        checkpoints = [c for c in sorted(run_dir.glob("rl_model_*_steps.zip"), key=_steps)
-                       if _intact(c)]
-        if final.is_file():
-            instead = (f"using {checkpoints[-1].name}, the newest intact checkpoint"
-                       if checkpoints else "and no checkpoint is intact")
-            report(f"{final.name} is damaged ({model_zip_problem(final)[1]}); {instead}")
-        if checkpoints:
-            return checkpoints[-1], _existing(_checkpoint_vecnorm(checkpoints[-1]))
-        raise FileNotFoundError(f"no intact model in {run_dir}")
-    try:
-        step = int(which)
-    except ValueError:
-        raise ValueError(f"--load must be best, final or a checkpoint step, "
-                         f"got {which!r}") from None
-    path = run_dir / f"rl_model_{step}_steps.zip"
-    if not path.is_file():
-        raise FileNotFoundError(f"no checkpoint {path}")
-    why = model_zip_problem(path)[1]
-    if why is not None:
-        raise ValueError(f"{path} is damaged ({why})")
-    return path, _existing(_checkpoint_vecnorm(path))
-
-
-def _steps(path: Path) -> int:
-    tail = path.stem.split("_")[-2]
-    return int(tail) if tail.isdigit() else -1
-
-
-def _checkpoint_vecnorm(path: Path) -> Path:
-    return path.with_name(f"rl_model_vecnormalize_{_steps(path)}_steps.pkl")
-
-
-def _existing(path: Path) -> Path | None:
-    return path if path.is_file() else None
-
-
-def load_policy(run_dir: Path | str, venv_factory, which: str = "best", device: str = "cpu"):
-    """(model, venv) for a run: the venv from ``venv_factory(normalize_path)``."""
-    from agents import ALGOS
-
-    run_dir = Path(run_dir)
-    args, hp = read_run(run_dir)
-    if args["algo"] not in ALGOS:
-        raise ValueError(f"{run_dir / 'args.yml'}: field algo is {args['algo']!r}, not one of "
-                         f"{', '.join(sorted(ALGOS))}")
-    path, vecnorm = model_file(run_dir, which)
-    from agents.callbacks import check_run_files
-
-    # before anything is unpickled: a damaged or swapped file is refused in one line
-    check_run_files(run_dir, [path.name, *([vecnorm.name] if vecnorm is not None else [])])
-    if hp.get("normalize") and vecnorm is None:
-        raise FileNotFoundError(
-            f"{path.name} was trained with VecNormalize but its statistics "
-            f"file is missing in {run_dir}"
-        )
-    venv = venv_factory(vecnorm if hp.get("normalize") else None)
-    # SB3 builds a HerReplayBuffer on load and needs the env for it (a small one: evaluation
-    # does not train)
-    her = {"env": venv, "custom_objects": {"buffer_size": 1}} \
-        if "HerReplayBuffer" in str(hp.get("replay_buffer_class", "")) else {}
-    from agents.envs import quiet_load
-
-    with quiet_load():
-        model = ALGOS[args["algo"]].load(str(path), device=device, **her)
-    return model, venv, path
 
 
 # --- figures ----------------------------------------------------------------------------------

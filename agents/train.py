@@ -80,19 +80,14 @@ value is a one-line error and leaves no folder behind.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
-import pickle
-import shutil
 import sys
 import time
-import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from agents.env_ids import DEFAULT_ENV, VEC_ENVS
 from agents.hyperparams import (
@@ -102,6 +97,22 @@ from agents.hyperparams import (
     set_dotted,
     split,
     validate,
+)
+from agents.run_folder import (  # noqa: F401  (model_zip_problem: re-exported)
+    RunError,
+    buffer_path,
+    create_run_dir,
+    env_name,
+    latest_model,
+    lock_run_dir,
+    model_zip_problem,
+    next_run_dir,
+    plain,
+    read_mapping,
+    remove_run_dir,
+    remove_stale_temp_files,
+    unlock_run_dir,
+    vecnormalize_problem,
 )
 
 
@@ -321,10 +332,6 @@ N_MAX = 10**12
 #: ``eval_episodes`` says.
 DEFAULT_EVAL_EPISODES = 20
 
-
-class RunError(ValueError):
-    """A refused run whose message already says what and where (printed as it is)."""
-
 #: ``(attribute, flag, test, allowed)``: the range of each numeric command-line value. Checked
 #: before anything is written; ``args.yml`` of a resumed run is checked against it too.
 CLI_RANGES = (
@@ -494,208 +501,6 @@ def _probe_env(env_id: str, vec_env: str, env_kwargs: dict, source: str) -> int:
         venv.close()
 
 
-# --- run folders ------------------------------------------------------------------------------
-def env_name(env_id: str) -> str:
-    return env_id.split(":")[-1]
-
-
-def next_run_dir(log_folder: str | Path, algo: str, env_id: str) -> Path:
-    """``<log_folder>/<algo>/<env>_<N>`` with N one more than the largest present."""
-    root = Path(log_folder) / algo
-    name = env_name(env_id)
-    ids = [0]
-    if root.is_dir():
-        for d in root.glob(f"{name}_*"):
-            tail = d.name[len(name) + 1 :]
-            if tail.isdigit():
-                ids.append(int(tail))
-    return root / f"{name}_{max(ids) + 1}"
-
-
-def _create_run_dir(log_folder, algo: str, env_id: str) -> tuple[Path, list[Path]]:
-    """Create the next run folder (a fresh one even when another run takes a number at once);
-    return it and the folders created for it, deepest first (see :func:`_remove_run_dir`)."""
-    while True:
-        run_dir = next_run_dir(log_folder, algo, env_id)
-        created = [d for d in (run_dir, *run_dir.parents) if not d.exists()]
-        run_dir.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            run_dir.mkdir()
-        except FileExistsError:
-            continue
-        return run_dir, created
-
-
-def _remove_run_dir(created: list[Path]) -> None:
-    """Remove a run folder that failed during setup (nothing of value in it) and the parents
-    created for it, if they are empty."""
-    if created:
-        shutil.rmtree(created[0], ignore_errors=True)
-    for parent in created[1:]:
-        try:
-            parent.rmdir()
-        except OSError:
-            break
-
-
-def model_zip_problem(path: Path) -> tuple[int | None, str | None]:
-    """``(num_timesteps, None)`` when ``path`` is a complete SB3 model zip (every member's CRC
-    checks out and ``data`` names the step count), else ``(None, why)``."""
-    try:
-        with zipfile.ZipFile(path) as zf:
-            bad = zf.testzip()
-            if bad is not None:
-                return None, f"member {bad} is corrupt"
-            names = set(zf.namelist())
-            for member in ("data", "policy.pth"):
-                if member not in names:
-                    return None, f"not a complete SB3 model zip: no {member!r} member"
-            steps = int(json.loads(zf.read("data"))["num_timesteps"])
-    except (zipfile.BadZipFile, zipfile.LargeZipFile) as err:
-        return None, f"not a complete zip file: {err}"
-    except (OSError, EOFError, ValueError, KeyError, TypeError) as err:
-        return None, f"unreadable: {type(err).__name__}: {err}"
-    return steps, None
-
-
-def vecnormalize_problem(path: Path | None) -> str | None:
-    """Why the VecNormalize file ``path`` cannot be used (None: it loads)."""
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    if path is None or not path.is_file():
-        return "missing"
-    try:
-        with open(path, "rb") as f:
-            obj = pickle.load(f)
-    except Exception as err:  # a truncated or foreign pickle: anything may come out
-        return f"damaged ({type(err).__name__}: {err})"
-    if not isinstance(obj, VecNormalize):
-        return f"not VecNormalize statistics (a {type(obj).__name__})"
-    return None
-
-
-def latest_model(run_dir: Path, env_id: str, report=print) -> tuple[Path, Path]:
-    """The newest *loadable* model of a run -- the final model or a checkpoint, by step count
-    (the final model first at equal steps) -- and the path of its VecNormalize file (which may
-    not exist). Damaged zips are skipped; ``report`` gets a line for each one."""
-    candidates = []  # (path, vecnormalize path, is final, step count from the name or None)
-    final = run_dir / f"{env_name(env_id)}.zip"
-    if final.is_file():
-        candidates.append((final, run_dir / "vecnormalize.pkl", True, None))
-    for ckpt in run_dir.glob("rl_model_*_steps.zip"):
-        steps = ckpt.stem.split("_")[-2]
-        if steps.isdigit():
-            vn = run_dir / f"rl_model_vecnormalize_{steps}_steps.pkl"
-            candidates.append((ckpt, vn, False, int(steps)))
-    if not candidates:
-        raise RunError(f"--resume {run_dir}: no model (no final model, no checkpoint)")
-    from agents.callbacks import file_problem, read_manifest
-
-    manifest = read_manifest(run_dir)
-    good, bad = [], []
-    for path, vn, is_final, named in candidates:
-        why = file_problem(run_dir, path.name, manifest)  # before anything is unpickled
-        steps, why = (None, why) if why else model_zip_problem(path)
-        (bad if why else good).append((path, vn, is_final, steps if steps is not None else named,
-                                       why))
-    if not good:
-        raise RunError(f"--resume {run_dir}: no loadable model: "
-                         + "; ".join(f"{p.name} ({why})" for p, _, _, _, why in bad))
-    path, vn, _, steps, _ = max(good, key=lambda c: (c[3], c[2], c[0].stat().st_mtime))
-    for bad_path, _, is_final, named, why in bad:
-        if is_final or named > steps:
-            kind = "checkpoint" if path != final else "model"
-            report(f"resume: {bad_path.name} is damaged ({why}); falling back to {path.name}, "
-                   f"the newest intact {kind}")
-        else:
-            report(f"resume: ignoring the damaged older {bad_path.name} ({why})")
-    return path, vn
-
-
-#: The lock file of a run folder (:func:`lock_run_dir`).
-LOCK_NAME = ".train.lock"
-
-
-def lock_run_dir(run_dir: Path) -> int:
-    """Take the run folder's exclusive lock (``fcntl.flock`` on ``.train.lock``, which then
-    holds this pid) and return its file descriptor: closing it, or the end of the process
-    however it ends, releases the lock. :class:`RunError` naming the holder's pid when
-    another process has it."""
-    import fcntl
-
-    fd = os.open(run_dir / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
-        os.close(fd)
-        raise RunError(f"{run_dir} is in use by process {holder} (it holds "
-                       f"{run_dir / LOCK_NAME}); wait for it to end, or stop it") from None
-    except BaseException:
-        os.close(fd)
-        raise
-    os.ftruncate(fd, 0)
-    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-    return fd
-
-
-def unlock_run_dir(fd: int | None) -> None:
-    if fd is not None:
-        try:
-            os.close(fd)
-        except OSError:
-            pass
-
-
-def _remove_stale_temp_files(run_dir: Path) -> None:
-    """Leftovers of a process killed while writing (``.<name>.<pid>.tmp`` of a dead pid)."""
-    from agents.callbacks import temp_file_pid
-
-    for path in run_dir.iterdir():
-        pid = temp_file_pid(path)
-        if pid is None:
-            continue
-        try:
-            os.kill(pid, 0)
-            continue  # that process still runs
-        except ProcessLookupError:
-            pass
-        except PermissionError:
-            continue
-        path.unlink(missing_ok=True)
-
-
-def _plain(value):
-    """YAML-safe copy (tuples -> lists, numpy scalars -> Python)."""
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
-
-
-def _read_mapping(path: Path) -> dict:
-    """A run's YAML file as a mapping, or ``ValueError`` naming the file and what is wrong."""
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as err:
-        raise ValueError(f"{path}: cannot be read ({type(err).__name__}: {err})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ValueError(f"{path}: not valid YAML ({getattr(err, 'problem', None) or err}"
-                         f"{where})") from None
-    if data is None:
-        raise ValueError(f"{path}: the file is empty")
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: must be a mapping of fields, got a {type(data).__name__}")
-    return data
-
-
 def _check_saved_args(saved: dict, path: Path) -> None:
     """The fields of a run's ``args.yml`` that the resume uses; ``ValueError`` names the field."""
     from agents import ALGOS
@@ -815,9 +620,9 @@ def _prepare_resume_locked(args: argparse.Namespace, run_dir: Path) -> dict[str,
         check_run_files(run_dir, ["args.yml", "config.yml"])
     except RunFileError as err:
         raise RunError(f"--resume: {err}") from None
-    saved = _read_mapping(run_dir / "args.yml")
+    saved = read_mapping(run_dir / "args.yml")
     _check_saved_args(saved, run_dir / "args.yml")
-    hp = _read_mapping(run_dir / "config.yml")
+    hp = read_mapping(run_dir / "config.yml")
     for key in RESUME_KEEP:
         saved[key] = getattr(args, key)
     # sticky: a resume keeps saving the buffer of a run that did (a run from before the flag
@@ -947,7 +752,7 @@ def _train_locked(plan, interrupts, run_dir: Path, created: list[Path],
             print("\nfinal evaluation skipped (interrupted)", flush=True)
     from agents.callbacks import write_file, yaml_writer
 
-    write_file(run_dir / "summary.yml", yaml_writer(_plain(_finite(summary))))
+    write_file(run_dir / "summary.yml", yaml_writer(plain(_finite(summary))))
     _close(venv, eval_cb)
     print_summary(summary)
     return summary
@@ -980,7 +785,7 @@ def _open_run_dir(plan: dict[str, Any]) -> tuple[Path, list[Path]]:
                 plan["lock"] = lock_run_dir(run_dir)
             except RunError as err:
                 raise SystemExit(f"error: {err}") from None
-        _remove_stale_temp_files(run_dir)
+        remove_stale_temp_files(run_dir)
         return run_dir, []
     if plan.get("fixed_run_dir"):
         created = [d for d in (run_dir, *run_dir.parents) if not d.exists()]
@@ -993,7 +798,7 @@ def _open_run_dir(plan: dict[str, Any]) -> tuple[Path, list[Path]]:
         return run_dir, created
     args = plan["args"]
     try:
-        run_dir, created = _create_run_dir(args.log_folder, args.algo, args.env)
+        run_dir, created = create_run_dir(args.log_folder, args.algo, args.env)
     except OSError as err:  # a file on the way, no permission
         raise SystemExit(f"error: -f {args.log_folder}: cannot create the run folder "
                          f"({type(err).__name__}: {err})") from None
@@ -1010,7 +815,7 @@ def _setup_or_exit(plan: dict[str, Any], run_dir: Path, created: list[Path]):
         return _setup(args, hp, run_dir, resume)
     except BaseException as err:
         if not resume:  # nothing of value yet: leave no folder behind
-            _remove_run_dir(created)
+            remove_run_dir(created)
         if isinstance(err, RunError):
             raise SystemExit(f"error: {err}") from None
         if isinstance(err, ValueError | TypeError | FileNotFoundError | AssertionError):
@@ -1157,8 +962,8 @@ def _new_model(args, hp: dict, run_dir: Path, venv):
     model = ALGOS[args.algo](settings["policy"], venv, seed=args.seed, device=args.device,
                              tensorboard_log=tensorboard_dir(args, run_dir),
                              verbose=args.verbose, **kwargs)
-    write_files([(run_dir / "config.yml", yaml_writer(_plain(hp))),
-                 (run_dir / "args.yml", yaml_writer(_plain({
+    write_files([(run_dir / "config.yml", yaml_writer(plain(hp))),
+                 (run_dir / "args.yml", yaml_writer(plain({
                      **{k: v for k, v in vars(args).items() if k not in SWEEP_KEYS},
                      "run_dir": str(run_dir)})))])
     return model
@@ -1178,23 +983,14 @@ def _load_model(args, hp: dict, run_dir: Path, venv, model_path: Path):
                      read_manifest(run_dir), file_problem)
     print(f"resume: {model_path} at {model.num_timesteps} steps -> {args.n_timesteps}")
     # the new total becomes the run's target for a later --resume
-    saved = _read_mapping(run_dir / "args.yml")
+    saved = read_mapping(run_dir / "args.yml")
     saved["n_timesteps"] = hp["n_timesteps"] = int(args.n_timesteps)
     saved["save_replay_buffer"] = bool(args.save_replay_buffer)
     if getattr(args, "tensorboard_log", None) is not None:
         saved["tensorboard_log"] = args.tensorboard_log
-    write_files([(run_dir / "config.yml", yaml_writer(_plain(hp))),
-                 (run_dir / "args.yml", yaml_writer(_plain(saved)))])
+    write_files([(run_dir / "config.yml", yaml_writer(plain(hp))),
+                 (run_dir / "args.yml", yaml_writer(plain(saved)))])
     return model
-
-
-def buffer_path(run_dir: Path, model_path: Path) -> Path:
-    """The replay buffer saved with ``model_path``: ``replay_buffer.pkl`` beside the final
-    model, ``rl_model_replay_buffer_<steps>_steps.pkl`` beside a checkpoint."""
-    if model_path.name.startswith("rl_model_") and model_path.stem.endswith("_steps"):
-        steps = model_path.stem.split("_")[-2]
-        return run_dir / f"rl_model_replay_buffer_{steps}_steps.pkl"
-    return run_dir / "replay_buffer.pkl"
 
 
 def _load_buffer(model, run_dir: Path, model_path: Path, saving: bool, manifest,

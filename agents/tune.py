@@ -49,14 +49,13 @@ import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 
 from agents.hyperparams import load_search_space, parse_key_values, search_space_path
+from agents.run_folder import env_name, plain
 from agents.train import (
     SEED_MAX,
     SWEEP_KEYS,
-    _plain,
     _train,
     check_cli,
     command_name,
-    env_name,
     prepare,
 )
 
@@ -284,7 +283,7 @@ class Sweep:
         trial.set_user_attr("run_dir", str(plan["run_dir"]))
         trial.set_user_attr("host", socket.gethostname())
         trial.set_user_attr("seed", args.seed)
-        trial.set_user_attr("hyperparams", _plain(plan["hp"]))
+        trial.set_user_attr("hyperparams", plain(plan["hp"]))
         trial.set_user_attr("command", reproduce_flags(args, self.base))
         reporters: list[TrialReporter] = []
 
