@@ -10,9 +10,11 @@ inverse of the env's action map ``sign(a) |a|^k``):
 
 * :class:`PDPlusController` -- PD+ (computed torque) with *saturated* outer loops: the
   position error commands a velocity ``v_c = -sat(k_p e_p, v_max)``, the attitude error a rate
-  ``w_c = -sat(k_q theta_e, w_max)``, and the inner loop sets ``x2_dot = -k_v (x2 - x2_c)``
-  through the model (``U = M x2_dot + C x2 + D [p; 0] + n - W``). Capping the commanded rate
-  matters about z, whose inertia (0.003 kg m^2) is 20 times smaller than about x and y.
+  ``w_c = -sat(k_q theta_e, w_max)`` (the reward's guidance law,
+  :func:`formation_env.task.guidance.guidance_command`, its gains by default), and the inner
+  loop sets ``x2_dot = -k_v (x2 - x2_c)`` through the model
+  (``U = M x2_dot + C x2 + D [p; 0] + n - W``). Capping the commanded rate matters
+  about z, whose inertia (0.003 kg m^2) is 20 times smaller than about x and y.
 * :class:`SlidingSurfaceController` -- Slotine-Li: reference velocity ``x2_r = -sat(Lambda e)``,
   sliding variable ``s = x2 - x2_r`` and ``U = M x2_r_dot + C x2_r + D [p; 0] + n - W - K s``
   (``K = k_s M``), with an optional boundary-layer term ``- k_robust M sat(s / phi)``.
@@ -37,12 +39,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from formation_env.config import RewardConfig
 from formation_env.dynamics import layout as L
 from formation_env.dynamics.frames import quat_conj, quat_mul, quat_to_dcm, quat_to_rotvec
 from formation_env.dynamics.model import system_matrices
 from formation_env.envs.spec import Plant
+from formation_env.task.guidance import guidance_command
 
 __all__ = ["PDPlusController", "Plant", "PlantSource", "SlidingSurfaceController"]
+
+#: The env's default guidance field (``reward.guidance_*``): the PD+ outer loops' defaults.
+_GUIDANCE = RewardConfig()
+
 
 def _mv(A, x):
     return np.einsum("...ij,...j->...i", A, x)
@@ -156,10 +164,10 @@ class PDPlusController(_ModelBasedController):
     def __init__(
         self,
         env,
-        k_p: float = 0.04,
-        v_max: float = 0.3,
-        k_q: float = 0.08,
-        w_max: float = 0.03,
+        k_p: float = _GUIDANCE.guidance_position_gain,
+        v_max: float = _GUIDANCE.guidance_max_speed,
+        k_q: float = _GUIDANCE.guidance_attitude_gain,
+        w_max: float = _GUIDANCE.guidance_max_rate,
         k_v: float = 0.3,
         k_w: float = 0.4,
         compensate_perturbations: bool = True,
@@ -170,8 +178,9 @@ class PDPlusController(_ModelBasedController):
 
     def input(self, plant: Plant) -> np.ndarray:
         terms, e_p, v, q_e, w, bias = self._model(plant)
-        v_c = -sat_norm(self.k_p * e_p, self.v_max)
-        w_c = -sat_norm(self.k_q * quat_to_rotvec(q_e), self.w_max)
+        # the guidance law of the env's reward (formation_env.task.guidance)
+        v_c = guidance_command(e_p, self.k_p, self.v_max)
+        w_c = guidance_command(quat_to_rotvec(q_e), self.k_q, self.w_max)
         x2 = np.concatenate([v, w], -1)
         x2_dot = np.concatenate([-self.k_v * (v - v_c), -self.k_w * (w - w_c)], -1)
         return _mv(terms["M"], x2_dot) + _mv(terms["C"], x2) + bias

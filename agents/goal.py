@@ -34,6 +34,7 @@ from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 
+from formation_env.config import RewardConfig
 from formation_env.envs.goal import REWARD_INPUTS_SIZE
 
 
@@ -138,6 +139,9 @@ class FormationHerReplayBuffer(HerReplayBuffer):
         )
 
 
+#: The env's default guidance field (``reward.guidance_*``): the extractor's defaults.
+_GUIDANCE = RewardConfig()
+
 #: ``GoalFeaturesExtractor`` keyword -> the env config field it must equal (the features it
 #: computes are the env's only with the env's scales and guidance field).
 EXTRACTOR_FIELDS = {
@@ -211,9 +215,11 @@ class GoalFeaturesExtractor(BaseFeaturesExtractor):
     def __init__(self, observation_space: spaces.Dict, position_scale: float = 100.0,
                  velocity_scale: float = 0.3, rate_scale: float = 0.1, fine_position: float = 3.0,
                  fine_velocity: float = 0.03, fine_angle: float = 0.05, fine_rate: float = 0.003,
-                 clip: float = 10.0, guidance_position_gain: float = 0.04,
-                 guidance_max_speed: float = 0.3, guidance_attitude_gain: float = 0.08,
-                 guidance_max_rate: float = 0.03):
+                 clip: float = 10.0,
+                 guidance_position_gain: float = _GUIDANCE.guidance_position_gain,
+                 guidance_max_speed: float = _GUIDANCE.guidance_max_speed,
+                 guidance_attitude_gain: float = _GUIDANCE.guidance_attitude_gain,
+                 guidance_max_rate: float = _GUIDANCE.guidance_max_rate):
         obs_dim = observation_space["observation"].shape[0]
         super().__init__(observation_space, obs_dim + 32)
         self.clip, self.position_scale = clip, position_scale
@@ -262,7 +268,8 @@ class GoalFeaturesExtractor(BaseFeaturesExtractor):
         theta = 2.0 * th.atan2(sn, q_e[:, :1])
         error = th.cat([e, q_e[:, 1:] * (theta / sn.clamp_min(1e-12))], dim=1)  # e_p, phi
         size = th.cat([e.norm(dim=1, keepdim=True), theta], dim=1).repeat_interleave(3, dim=1)
-        # v - v_c, w_r - w_c: the guidance command -sat(k e, limit) (the core's gain rule)
+        # v - v_c, w_r - w_c: the guidance command -sat(k e, limit), a torch copy of
+        # formation_env.task.guidance.guidance_error (tests/task holds the two equal)
         gain = th.minimum(self.gain, self.limit / size.clamp_min(1e-12))
         g = o[:, :6] * self.rate_scale + gain * error
         return th.cat([

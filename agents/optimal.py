@@ -65,6 +65,7 @@ import numpy as np
 from formation_env.config import EnvConfig, make_config
 from formation_env.dynamics import kernel
 from formation_env.dynamics import layout as L
+from formation_env.task.hold import hold_steps
 
 #: Bump when the formulation or the model changes: it is part of the cache key.
 FLOOR_VERSION = 1
@@ -257,7 +258,7 @@ class Transfer:
         x0 = np.asarray(x0, dtype=float)
         return cls(
             x0=x0[_PV].copy(), p_d=np.asarray(target, dtype=float)[:3].copy(),
-            n_steps=_steps(config, n_steps), hold_steps=max(1, math.ceil(hold / sc.dt - 1e-9)),
+            n_steps=_steps(config, n_steps), hold_steps=hold_steps(hold, sc.dt),
             tol_p=float(task.success_position), tol_v=float(task.success_velocity),
             max_force=np.full(3, float(sc.actuators.max_force)),
         )
@@ -618,7 +619,7 @@ def episode_floor(config: EnvConfig, seed: int, x0=None, target=None,
                         "status": rec["status"], "solve_s": rec["solve_s"], "cached": True}
         except (OSError, ValueError, KeyError):
             pass
-    hold = math.ceil(config.task.success_hold_time / config.scenario.dt - 1e-9)
+    hold = hold_steps(config.task.success_hold_time, config.scenario.dt)
     if n_steps < hold + 1:  # the start must lie in the ball: not the task's
         return {"seed": int(seed), "delta_v": math.nan, "solve_s": 0.0, "cached": False,
                 "status": f"infeasible: {n_steps} steps, not more than the {hold}-step hold"}
@@ -666,7 +667,7 @@ def replay(config: EnvConfig, seed: int, forces, x0=None, n_steps: int | None = 
     env = gym.make("Formation6DOF-v0", scenario=config, task={"max_episode_steps": int(n)})
     pd = PDPlusController(env)
     _, info = env.reset(seed=int(seed), options=None if x0 is None else {"state": x0})
-    hold = max(1, math.ceil(config.task.success_hold_time / config.scenario.dt - 1e-9))
+    hold = hold_steps(config.task.success_hold_time, config.scenario.dt)
     plant = env.unwrapped.plant
     pe, sp, ae, re = [], [], [], []
     for k in range(n):

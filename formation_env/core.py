@@ -28,7 +28,6 @@ State (:class:`State`), batch n:
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from enum import IntEnum
 from typing import NamedTuple
 
@@ -41,7 +40,32 @@ from formation_env.dynamics import kernel
 from formation_env.dynamics import layout as L
 from formation_env.dynamics.frames import dcm_to_quat, lvlh_basis, quat_mul, rotvec_to_quat
 from formation_env.dynamics.model import leader_kinematics
+from formation_env.dynamics.orbit import orbital_phase
 from formation_env.dynamics.state import co_moving_velocity
+from formation_env.task.guidance import guidance_error
+from formation_env.task.hold import arrival_steps, hold_steps
+from formation_env.task.terminal import terminal_penalty
+from formation_env.validation import (  # noqa: F401 (re-exported)
+    FIELD_OF,
+    MAX_POSITION,
+    MAX_RATE,
+    MAX_SPEED,
+    QUAT_TOL,
+    STATE_FIELDS,
+    check_action,
+    check_bool,
+    check_count,
+    check_options,
+    check_seed,
+    check_state,
+    check_target,
+    first,
+    is_int,
+    nonfinite_action_message,
+    norms,
+    real_array,
+    short,
+)
 
 # --- reward terms, in the order of ``Step.terms`` (info keys are "reward_" + name) ---------------
 TERM_NAMES = (
@@ -112,12 +136,14 @@ _DEG = math.pi / 180.0
 
 
 def _hold_steps(cfg):
-    return max(1, math.ceil(cfg.task.success_hold_time / cfg.scenario.dt - 1e-9))
+    """:func:`formation_env.task.hold.hold_steps` of the task."""
+    return hold_steps(cfg.task.success_hold_time, cfg.scenario.dt)
 
 
 def _arrival_steps(cfg):
-    """The first step count t with t dt >= task.arrival_time."""
-    return max(0, math.ceil(cfg.task.arrival_time / cfg.scenario.dt - 1e-9))
+    """The first step count t with t dt >= task.arrival_time
+    (:func:`formation_env.task.hold.arrival_steps`)."""
+    return arrival_steps(cfg.task.arrival_time, cfg.scenario.dt)
 
 
 #: (name, value from an EnvConfig, meaning [unit]), in the order of the packed vector.
@@ -415,289 +441,9 @@ def initial_from(rngs, params: Params | EnvConfig) -> State:
     return State(x, target, np.zeros(n, dtype=np.int64), np.zeros(n), np.zeros(n, dtype=np.int64))
 
 
-# --- input validation (Python side, before any compiled code runs) -------------------------------
-#: Tolerance of a unit quaternion: | |q| - 1 | <= QUAT_TOL (as ``task.target_quaternion``).
-QUAT_TOL = 1e-6
-#: Sanity bounds of a given state (far beyond any orbit or formation the model is meant for, far
-#: below where the compiled pass overflows): |r_l|, |p| [m]; |v_l|, |v| [m/s]; |w_l|, |w_r| [rad/s].
-MAX_POSITION = 1e12
-MAX_SPEED = 1e6
-MAX_RATE = 1e4
-
-#: (slice, symbol, label) of each block of the state (from formation_env.dynamics.layout)
-STATE_FIELDS = tuple((b.index, b.symbol, b.label) for b in L.STATE.blocks)
-_FIELD_OF = {j: k for k, (sl, _, _) in enumerate(STATE_FIELDS) for j in range(sl.start, sl.stop)}
-
-
-def _short(value, limit=80) -> str:
-    """A one-line, length-limited repr of ``value`` for an error message."""
-    text = " ".join(repr(value).split())
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-def _first(items, limit=10) -> str:
-    """``[a, b, ...]`` of at most ``limit`` items (and how many in all)."""
-    items = list(items)
-    if len(items) <= limit:
-        return str(items)
-    return f"{str(items[:limit])[:-1]}, ...] ({len(items)} in all)"
-
-
-def _real_array(value, name: str, shape: str) -> np.ndarray:
-    """``np.asarray(value)`` when it is a real numeric (bool, int or float) array, else a
-    ValueError naming ``name``: complex values are not truncated, strings not parsed."""
-    try:
-        a = np.asarray(value)
-    except Exception:  # ragged lists; torch tensors that require grad or live on a GPU
-        if hasattr(value, "detach") and hasattr(value, "cpu"):
-            raise ValueError(
-                f"{name} must be a real numeric array of shape {shape}, got a tensor numpy "
-                f"cannot read (it requires grad or is not on the CPU): pass a numpy array, "
-                f"{name}.detach().cpu().numpy()"
-            ) from None
-        raise ValueError(
-            f"{name} must be a real numeric array of shape {shape}, got {_short(value)}"
-        ) from None
-    if a.dtype.kind not in "biuf":
-        raise ValueError(
-            f"{name} must be a real numeric array (bool, int or float) of shape {shape}, "
-            f"got dtype {a.dtype}: {_short(value)}"
-        )
-    return a
-
-
-def _norms(a: np.ndarray) -> np.ndarray:
-    """Row norms of a (n, k) array, without overflow for huge finite entries."""
-    return np.hypot.reduce(a, axis=1) if a.shape[0] else np.zeros(0)
-
-
-def check_state(x, params: Params, name: str = "state", *, single: bool = False) -> np.ndarray:
-    """The physical states x as a float64 (n, 26) array (a copy), or ValueError naming the bad
-    part (``name[19:23] (relative quaternion q_r)``) and what is allowed.
-
-    ``single``: one state, (26,) or (1, 26). Checked, in this order (the first failure is
-    raised): real numeric dtype, shape, finite (:func:`_state_array`); the leader outside the
-    Earth (distance from its centre >= R_E), its velocity not parallel to its position (the LVLH
-    frame needs r_l x v_l != 0; with drag on a free leader also not co-rotating with the Earth)
-    (:func:`_check_leader`); both quaternions unit (:data:`QUAT_TOL`) and the rates
-    (:func:`_check_attitudes`); the follower outside the Earth (:func:`_check_follower`); and
-    the sanity bounds :data:`MAX_POSITION`, :data:`MAX_SPEED`, :data:`MAX_RATE`.
-    """
-    x = _state_array(x, name, single)
-    model = np.asarray(params.model).reshape(-1, L.PARAM_SIZE)[0]
-    norm = [_norms(x[:, sl]) for sl, _, _ in STATE_FIELDS]
-
-    def check(k, ok, requirement, quantity, values, unit=""):
-        _require(name, single, k, ok, requirement, quantity, values, unit)
-
-    _check_leader(x, norm, model, check)
-    _check_attitudes(norm, check)
-    _check_follower(x, norm, float(model[L.RE]), check)
-    return x
-
-
-def _state_array(x, name: str, single: bool) -> np.ndarray:
-    """:func:`check_state`'s dtype, shape and finiteness checks: x as a float64 (n, 26) copy."""
-    shape = f"({L.STATE_SIZE},)" if single else f"(n, {L.STATE_SIZE})"
-    a = _real_array(x, name, shape)
-    x = np.array(a, dtype=np.float64, ndmin=2)
-    if x.ndim != 2 or x.shape[1] != L.STATE_SIZE or (single and x.shape[0] != 1):
-        raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
-    bad = ~np.isfinite(x)
-    if bad.any():
-        rows, cols = np.nonzero(bad)
-        cols = sorted(set(cols.tolist()))
-        fields = ", ".join(
-            dict.fromkeys(
-                f"{STATE_FIELDS[_FIELD_OF[j]][2]} {STATE_FIELDS[_FIELD_OF[j]][1]}" for j in cols
-            )
-        )
-        where = "" if single else f" in rows {_first(sorted(set(rows.tolist())))}"
-        raise ValueError(
-            f"{name} must be finite, got NaN/inf at index {_first(cols)} ({fields}){where}"
-        )
-    return x
-
-
-def _require(name, single, k, ok, requirement, quantity, values, unit=""):
-    """ValueError unless ``ok`` (n,) holds for every state: names state block k
-    (:data:`STATE_FIELDS`), the requirement, the offending ``quantity`` ``values`` and rows."""
-    if ok.all():
-        return
-    sl, sym, desc = STATE_FIELDS[k]
-    rows = np.flatnonzero(~ok)
-    if single:
-        got, where, at = f"{values[0]:.6g}", "", ""
-    else:
-        got = _first(f"{v:.6g}" for v in values[rows]).replace("'", "")
-        where, at = f" in rows {_first(rows.tolist())}", ":, "
-    raise ValueError(
-        f"{name}[{at}{sl.start}:{sl.stop}] ({desc} {sym}) must {requirement}, "
-        f"got {quantity} {got}{unit}{where}"
-    )
-
-
-def _check_leader(x, norm, model, check) -> None:
-    """The leader's position (outside the Earth, bounded) and velocity (bounded, not along r_l,
-    not co-rotating with the atmosphere for a free leader with drag); ``norm`` the block norms
-    of x, ``check`` :func:`_require` bound to the state's name."""
-    r_e = float(model[L.RE])
-    r, v = x[:, L.R_L], x[:, L.V_L]
-    check(
-        0,
-        (norm[0] >= r_e) & (norm[0] <= MAX_POSITION),
-        f"have norm in [R_E = {r_e:.10g} m (the leader outside the Earth), {MAX_POSITION:g} m]",
-        "norm",
-        norm[0],
-        " m",
-    )
-    check(1, norm[1] <= MAX_SPEED, f"have norm <= {MAX_SPEED:g} m/s", "norm", norm[1], " m/s")
-    sin = _norms(np.cross(r / norm[0][:, None], v)) / np.maximum(norm[1], 1e-300)
-    check(
-        1,
-        sin >= 1e-9,
-        "not be zero or parallel to the leader position r_l (the LVLH frame needs r_l x v_l != 0)",
-        "sin(angle to r_l)",
-        sin,
-    )
-    if model[L.LEADER_MODE] == L.FREE and model[L.USE_DRAG] != 0:
-        # the compiled drag derivative of a free leader divides by its air-relative speed
-        air = _norms(v - model[L.WE] * np.stack([-r[:, 1], r[:, 0], np.zeros(len(r))], axis=1))
-        check(
-            1,
-            air > 1e-9,
-            "differ from the co-rotating atmosphere's velocity (free leader with drag)",
-            "air speed",
-            air,
-            " m/s",
-        )
-
-
-def _check_attitudes(norm, check) -> None:
-    """Both quaternions unit, both angular rates bounded (``norm``, ``check``: as for
-    :func:`_check_leader`)."""
-    for k in (2, 6):
-        check(
-            k,
-            np.abs(norm[k] - 1.0) <= QUAT_TOL,
-            f"be a unit quaternion, scalar first (| |q| - 1 | <= {QUAT_TOL:g})",
-            "norm",
-            norm[k],
-        )
-    for k in (3, 7):
-        check(k, norm[k] <= MAX_RATE, f"have norm <= {MAX_RATE:g} rad/s", "norm", norm[k], " rad/s")
-
-
-def _check_follower(x, norm, r_e: float, check) -> None:
-    """The follower's relative position (bounded, outside the Earth: |r_l + p| >= R_E) and
-    velocity (bounded); ``r_e`` the Earth's radius [m], ``norm`` and ``check`` as for
-    :func:`_check_leader`."""
-    check(4, norm[4] <= MAX_POSITION, f"have norm <= {MAX_POSITION:g} m", "norm", norm[4], " m")
-    rho = x[:, L.P].copy()
-    rho[:, 0] += norm[0]  # the follower's position from the Earth's centre, LVLH axes
-    rho = _norms(rho)
-    check(
-        4,
-        rho >= r_e,
-        f"put the follower outside the Earth (|r_l + p| >= R_E = {r_e:.10g} m)",
-        "|r_l + p|",
-        rho,
-        " m",
-    )
-    check(5, norm[5] <= MAX_SPEED, f"have norm <= {MAX_SPEED:g} m/s", "norm", norm[5], " m/s")
-
-
-def check_target(target, n: int, name: str = "target") -> np.ndarray:
-    """Targets as a float64 (n, 7) array [p_d (m, LVLH), q_d (unit, scalar first)] (a copy), or
-    ValueError naming the bad part and what is allowed."""
-    a = _real_array(target, name, f"({n}, 7)")
-    t = np.array(a, dtype=np.float64, ndmin=2)
-    if t.shape != (n, 7):
-        raise ValueError(f"{name} must have shape ({n}, 7), got {a.shape}")
-    bad = ~np.isfinite(t)
-    if bad.any():
-        rows, cols = np.nonzero(bad)
-        raise ValueError(
-            f"{name} must be finite, got NaN/inf at index "
-            f"{_first(sorted(set(cols.tolist())))} in rows "
-            f"{_first(sorted(set(rows.tolist())))}"
-        )
-    pos, quat = _norms(t[:, :3]), _norms(t[:, 3:])
-    for ok, part, requirement, values in (
-        (
-            pos <= MAX_POSITION,
-            "0:3] (target position p_d)",
-            f"have norm <= {MAX_POSITION:g} m",
-            pos,
-        ),
-        (
-            np.abs(quat - 1.0) <= QUAT_TOL,
-            "3:7] (target quaternion q_d)",
-            f"be a unit quaternion, scalar first (| |q| - 1 | <= {QUAT_TOL:g})",
-            quat,
-        ),
-    ):
-        if not ok.all():
-            rows = np.flatnonzero(~ok)
-            got = _first(f"{v:.6g}" for v in values[rows]).replace("'", "")
-            raise ValueError(
-                f"{name}[:, {part} must {requirement}, got norm {got} in rows "
-                f"{_first(rows.tolist())}"
-            )
-    return t
-
-
-def check_options(options, allowed) -> dict:
-    """``reset``'s options as a new dict: None or a mapping with keys in ``allowed``, else
-    TypeError / ValueError listing the allowed keys."""
-    if options is None:
-        return {}
-    if not isinstance(options, Mapping):
-        raise TypeError(
-            f"options must be a dict or None, with keys in {list(allowed)}; "
-            f"got {type(options).__name__} {_short(options)}"
-        )
-    unknown = [k for k in options if k not in allowed]
-    if unknown:
-        raise ValueError(f"unknown reset option(s) {_short(unknown)}; allowed: {list(allowed)}")
-    return dict(options)
-
-
-def _is_int(value) -> bool:
-    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
-
-
-def check_seed(seed, name: str = "seed") -> int | None:
-    """A seed as an int >= 0 (numpy integers accepted) or None, else TypeError / ValueError."""
-    if seed is None:
-        return None
-    if not _is_int(seed):
-        raise TypeError(
-            f"{name} must be an int >= 0 or None, got {type(seed).__name__} {_short(seed)}"
-        )
-    if seed < 0:
-        raise ValueError(f"{name} must be an int >= 0 or None, got {seed}")
-    return int(seed)
-
-
-def check_count(value, name: str, *, optional: bool = False) -> int | None:
-    """A positive int (numpy integers accepted; None too when ``optional``), else TypeError /
-    ValueError naming ``name``."""
-    allowed = f"an int >= 1{' or None' if optional else ''}"
-    if value is None and optional:
-        return None
-    if not _is_int(value):
-        raise TypeError(f"{name} must be {allowed}, got {type(value).__name__} {_short(value)}")
-    if value < 1:
-        raise ValueError(f"{name} must be {allowed}, got {value}")
-    return int(value)
-
-
-def check_bool(value, name: str) -> bool:
-    """``value`` as a bool when it is one (Python or numpy), else TypeError naming ``name``."""
-    if not isinstance(value, bool | np.bool_):
-        raise TypeError(f"{name} must be True or False, got {type(value).__name__} {_short(value)}")
-    return bool(value)
+# --- input validation (formation_env.validation; the old private names kept for its callers) --
+_short, _first, _real_array, _is_int, _norms = short, first, real_array, is_int, norms
+_FIELD_OF = FIELD_OF
 
 
 def from_physical(x, params: Params, target=None) -> State:
@@ -717,7 +463,7 @@ def from_physical(x, params: Params, target=None) -> State:
 def input_of_action(action, scale, k: float) -> np.ndarray:
     """The action map: the input U [N, N m] of actions (..., 6) in [-1, 1] (clipped to it),
     ``U = scale * sign(a) |a|^k`` with ``scale`` (6,) the actuator limits -- what
-    :func:`_prepare_action` computes inside the compiled step, for code outside it."""
+    :func:`prepare_action` computes inside the compiled step, for code outside it."""
     a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
     return scale * (a if k == 1.0 else np.sign(a) * np.abs(a) ** k)
 
@@ -731,7 +477,7 @@ def action_of_input(u, scale, k: float) -> np.ndarray:
 
 
 @njit(cache=True)
-def _prepare_action(A, scale, k, clipped, U):
+def prepare_action(A, scale, k, clipped, U):
     """Clip A (n, 6) to [-1, 1], map by ``sign(a) |a|^k`` into ``clipped`` (the applied fraction
     of the limits) and scale into U; return the non-finite count."""
     bad = 0
@@ -750,6 +496,9 @@ def _prepare_action(A, scale, k, clipped, U):
             clipped[i, j] = a
             U[i, j] = a * scale[j]
     return bad
+
+
+_prepare_action = prepare_action  # the old private name
 
 
 @njit(cache=True, inline="always")
@@ -808,15 +557,6 @@ def _attitude_error(x, t):
 
 
 @njit(cache=True, inline="always")
-def _guidance_error(v, g, lim, e, en):
-    """v + g' e = v - v_c for the guidance command v_c = -sat(g e, lim) (g' = g, or lim / |e|
-    when saturated)."""
-    if g * en > lim:
-        g = lim / en
-    return v[0] + g * e[0], v[1] + g * e[1], v[2] + g * e[2]
-
-
-@njit(cache=True, inline="always")
 def _norm3(m):
     return math.sqrt(m[0] * m[0] + m[1] * m[1] + m[2] * m[2])
 
@@ -866,21 +606,8 @@ def _end_code(c, dl, d, rate, finite):
 
 @njit(cache=True, inline="always")
 def _orbital_phase(x, mu):
-    """(cos nu, sin nu) of the leader's osculating orbit ((1, 0) when nearly circular)."""
-    rx, ry, rz = x[_RL], x[_RL + 1], x[_RL + 2]
-    ux, uy, uz = x[_VL], x[_VL + 1], x[_VL + 2]
-    hx, hy, hz = ry * uz - rz * uy, rz * ux - rx * uz, rx * uy - ry * ux
-    rn = math.sqrt(rx * rx + ry * ry + rz * rz)
-    qx = (uy * hz - uz * hy) / mu - rx / rn
-    qy = (uz * hx - ux * hz) / mu - ry / rn
-    qz = (ux * hy - uy * hx) / mu - rz / rn
-    ecc = math.sqrt(qx * qx + qy * qy + qz * qz)
-    if ecc <= 1e-9:
-        return 1.0, 0.0
-    hn = math.sqrt(hx * hx + hy * hy + hz * hz)
-    cos_nu = (qx * rx + qy * ry + qz * rz) / (ecc * rn)
-    cx, cy, cz = qy * rz - qz * ry, qz * rx - qx * rz, qx * ry - qy * rx
-    return cos_nu, (hx * cx + hy * cy + hz * cz) / (hn * ecc * rn)
+    """:func:`formation_env.dynamics.orbit.orbital_phase` of the leader's state in x."""
+    return orbital_phase(x[_RL], x[_RL + 1], x[_RL + 2], x[_VL], x[_VL + 1], x[_VL + 2], mu)
 
 
 @njit(cache=True, inline="always")
@@ -958,8 +685,8 @@ def _evaluate_one(X0, x, A, T, i, held0, dv0, t0, c, first, o, r):
     q_e, theta, phi = _attitude_error(x, t)
     w = (x[_WR], x[_WR + 1], x[_WR + 2])
     rate = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-    gv = _guidance_error(vel, c[K.K_P], c[K.V_MAX], e, d)
-    gw = _guidance_error(w, c[K.K_Q], c[K.W_MAX], phi, theta)
+    gv = guidance_error(vel, c[K.K_P], c[K.V_MAX], e, d)
+    gw = guidance_error(w, c[K.K_Q], c[K.W_MAX], phi, theta)
     steps = 0 if first else t0 + 1
     within = (d <= c[K.TOL_P] and speed <= c[K.TOL_V] and theta <= c[K.TOL_A]
               and rate <= c[K.TOL_W])
@@ -975,7 +702,7 @@ def _evaluate_one(X0, x, A, T, i, held0, dv0, t0, c, first, o, r):
     t_term = 0.0
     if code != 0 and not first:
         # never pays: worse than receiving min(r, 0) forever, by the largest reward forever
-        t_term = (min(dense, 0.0) - c[K.R_MAX]) / (1.0 - c[K.GAMMA])
+        t_term = terminal_penalty(dense, c[K.R_MAX], c[K.GAMMA])
     if first:
         h = 0
         dvi = 0.0
@@ -1054,12 +781,12 @@ def _advance_rows(X0, U, P, h, substeps, A, T, held0, dv0, t0, c, X, obs, rec, i
 def _advance_serial(X0, A_in, scale, k, P, dt, substeps, T, held0, dv0, t0, c, X, A, obs, rec,
                     ints, flags, dv):
     """One control step of every env on the calling thread: the action map of ``A_in`` into A
-    (:func:`_prepare_action`), RK4 (:func:`kernel.rk4_batch`'s rows) and :func:`_evaluate`'s
+    (:func:`prepare_action`), RK4 (:func:`kernel.rk4_batch`'s rows) and :func:`_evaluate`'s
     rows, in one compiled call. Returns the count of non-finite action entries (> 0: nothing
     stepped, the outputs are garbage)."""
     n = X0.shape[0]
     U = np.empty((n, 6))
-    bad = _prepare_action(A_in, scale, k, A, U)
+    bad = prepare_action(A_in, scale, k, A, U)
     if bad:
         return bad
     for ch in range((n + _CHUNK - 1) // _CHUNK):
@@ -1075,7 +802,7 @@ def _advance_parallel(X0, A_in, scale, k, P, dt, substeps, T, held0, dv0, t0, c,
     the same results bit for bit)."""
     n = X0.shape[0]
     U = np.empty((n, 6))
-    bad = _prepare_action(A_in, scale, k, A, U)
+    bad = prepare_action(A_in, scale, k, A, U)
     if bad:
         return bad
     for ch in prange((n + _CHUNK - 1) // _CHUNK):
@@ -1127,42 +854,6 @@ def _run(x0, x, clipped, state: State, params: Params, first):
     _evaluate(x0, x, clipped, state.target, state.held, state.delta_v, _steps(state), params.coef,
               first, obs, rec, ints, flags, dv)
     return _result(state.target, x, clipped, obs, rec, ints, flags, dv)
-
-
-def check_action(action, n, *, single=False):
-    """The action as a float64 (n, 6) array, or ValueError for a wrong type, dtype or shape.
-
-    A real numeric (bool, int or float) array-like of shape (n, 6), or (6,) when n is 1; with
-    ``single`` exactly (6,) (the single env). Complex values, strings and object arrays are
-    refused (not truncated or parsed), as is a torch tensor numpy cannot read (one that requires
-    grad or lives on a GPU: pass ``action.detach().cpu().numpy()``). Finiteness is checked by
-    :func:`step` (see :func:`nonfinite_action_message`).
-    """
-    if (not single and type(action) is np.ndarray and action.dtype == np.float64
-            and action.shape == (n, 6)):
-        return action  # already checked (the adapters check before core.step): the hot path
-    shape = "(6,)" if single else f"({n}, 6)"
-    a = np.asarray(_real_array(action, "action", shape), dtype=np.float64)
-    if a.shape != (n, 6) or single:
-        if n == 1 and a.shape == (6,):
-            return a.reshape(1, 6)
-        raise ValueError(f"action must have shape {shape}, got {a.shape}")
-    return a
-
-
-def nonfinite_action_message(a) -> str:
-    """The error message for a (n, 6) action with NaN or infinite entries: which rows and
-    columns."""
-    bad = ~np.isfinite(a)
-    if a.shape[0] == 1:
-        cols = np.flatnonzero(bad[0]).tolist()
-        return f"action must be finite, got NaN/inf at index {cols} of {_short(a[0].tolist())}"
-    rows = np.flatnonzero(bad.any(axis=1)).tolist()
-    cols = _first(np.flatnonzero(bad[i]).tolist() for i in rows)
-    return (
-        f"action must be finite: action rows {_first(rows)} contain NaN/inf (at columns "
-        f"{cols}, row by row)"
-    )
 
 
 def _model_rows(params: Params, x0):
@@ -1281,7 +972,7 @@ def reward(state: State, action, next_state: State, params: Params):
     n = state.x.shape[0]
     clipped = np.empty((n, 6))
     a = check_action(action, n)
-    if _prepare_action(a, params.action_scale, params.action_exponent, clipped, np.empty((n, 6))):
+    if prepare_action(a, params.action_scale, params.action_exponent, clipped, np.empty((n, 6))):
         raise ValueError(nonfinite_action_message(a))
     st = State(next_state.x, next_state.target, state.held, state.delta_v, state.t)
     res = _run(state.x, next_state.x.copy(), clipped, st, params, False)
@@ -1350,8 +1041,8 @@ def _observe(X, T, steps, c, obs):
         vel = (x[_V], x[_V + 1], x[_V + 2])
         q_e, theta, phi = _attitude_error(x, t)
         w = (x[_WR], x[_WR + 1], x[_WR + 2])
-        gv = _guidance_error(vel, c[K.K_P], c[K.V_MAX], e, d)
-        gw = _guidance_error(w, c[K.K_Q], c[K.W_MAX], phi, theta)
+        gv = guidance_error(vel, c[K.K_P], c[K.V_MAX], e, d)
+        gw = guidance_error(w, c[K.K_Q], c[K.W_MAX], phi, theta)
         o = obs[i]
         _write_observation(o, c, t, e, vel, q_e, w, phi, _orbital_phase(x, c[K.MU]), gv, gw)
         if c[K.TIME_OBS] != 0.0:

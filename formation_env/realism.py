@@ -293,7 +293,7 @@ class Realism:
         p = self.params
         a = core.check_action(action, self.n)
         applied, nominal = np.empty((self.n, 6)), np.empty((self.n, 6))
-        if core._prepare_action(a, p.action_scale, p.action_exponent, applied, nominal):
+        if core.prepare_action(a, p.action_scale, p.action_exponent, applied, nominal):
             raise ValueError(core.nonfinite_action_message(a))
         rows = range(self.n) if skip is None else np.flatnonzero(~skip)
         noise = self._noise(rows)

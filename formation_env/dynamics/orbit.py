@@ -4,13 +4,20 @@ Angles in radians, lengths in metres. ``argp`` is the argument of perigee and ``
 ascension of the ascending node (the seed's omega and Omega; docs/model.md, correction 3, names
 them apart from the angular velocity). The ECI <-> perifocal rotation is the active one,
 ``R^i_l = Rz(raan) Rx(i) Rz(argp + nu)`` (correction 3).
+
+:func:`orbital_phase` is the one definition of the orbital phase (cos nu, sin nu) of a state,
+compiled (numba, inlined by the compiled pass of :mod:`formation_env.core`: the observation's
+``phase`` feature) and callable from Python; :func:`eci_to_elements` gives the same nu (the
+tests hold them equal).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from formation_env.constants import MU_EARTH
 from formation_env.dynamics.frames import rot_x, rot_z
@@ -147,3 +154,22 @@ def eci_to_elements(r, v, mu=MU_EARTH) -> Elements:
         argp = float(np.arctan2(e_vec @ m_hat, e_vec @ n_hat))
     nu = (u - argp) % (2 * np.pi)
     return Elements(a=float(a), e=e, i=i, raan=raan, argp=argp % (2 * np.pi), nu=nu)
+
+
+@njit(cache=True, inline="always")
+def orbital_phase(rx, ry, rz, ux, uy, uz, mu):
+    """(cos nu, sin nu) of the osculating orbit through ECI r = (rx, ry, rz) [m], v = (ux, uy,
+    uz) [m/s] ((1, 0) when nearly circular: |e| <= 1e-9): the angle from the eccentricity
+    vector e = v x h / mu - r / |r| to r, signed about h = r x v."""
+    hx, hy, hz = ry * uz - rz * uy, rz * ux - rx * uz, rx * uy - ry * ux
+    rn = math.sqrt(rx * rx + ry * ry + rz * rz)
+    qx = (uy * hz - uz * hy) / mu - rx / rn
+    qy = (uz * hx - ux * hz) / mu - ry / rn
+    qz = (ux * hy - uy * hx) / mu - rz / rn
+    ecc = math.sqrt(qx * qx + qy * qy + qz * qz)
+    if ecc <= 1e-9:
+        return 1.0, 0.0
+    hn = math.sqrt(hx * hx + hy * hy + hz * hz)
+    cos_nu = (qx * rx + qy * ry + qz * rz) / (ecc * rn)
+    cx, cy, cz = qy * rz - qz * ry, qz * rx - qx * rz, qx * ry - qy * rx
+    return cos_nu, (hx * cx + hy * cy + hz * cz) / (hn * ecc * rn)

@@ -30,7 +30,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from formation_env import core
+from formation_env import core, validation
 from formation_env.config import EnvConfig, make_config
 from formation_env.dynamics import layout as L
 from formation_env.envs.formation import Formation6DOFEnv
@@ -193,7 +193,7 @@ def _goals(goal, name: str) -> np.ndarray:
     """A goal argument as a float64 (..., GOAL_SIZE) array, or a one-line ValueError naming
     ``name``, the problem and what is allowed: a real numeric array of shape (..., 7), finite,
     the position within the sanity bound and the quaternion unit (:data:`core.QUAT_TOL`)."""
-    a = core._real_array(goal, name, f"(..., {GOAL_SIZE})")
+    a = validation.real_array(goal, name, f"(..., {GOAL_SIZE})")
     if a.ndim == 0 or a.shape[-1] != GOAL_SIZE:
         raise ValueError(f"{name} must have shape (..., {GOAL_SIZE}) (p [m], q), got {a.shape}")
     g = np.asarray(a, dtype=np.float64)
@@ -202,10 +202,11 @@ def _goals(goal, name: str) -> np.ndarray:
     if bad.any():
         rows, cols = np.nonzero(bad)
         raise ValueError(
-            f"{name} must be finite, got NaN/inf at index {core._first(sorted(set(cols.tolist())))}"
-            f" (of p [m] 0:3, q 3:7) in rows {core._first(sorted(set(rows.tolist())))} "
+            f"{name} must be finite, got NaN/inf at index "
+            f"{validation.first(sorted(set(cols.tolist())))}"
+            f" (of p [m] 0:3, q 3:7) in rows {validation.first(sorted(set(rows.tolist())))} "
             f"(of its {flat.shape[0]} goal(s), shape {g.shape})")
-    pos, quat = core._norms(flat[:, :3]), core._norms(flat[:, 3:])
+    pos, quat = validation.norms(flat[:, :3]), validation.norms(flat[:, 3:])
     for ok, part, requirement, values in (
         (pos <= core.MAX_POSITION, "0:3] (position p)", f"have norm <= {core.MAX_POSITION:g} m",
          pos),
@@ -214,9 +215,9 @@ def _goals(goal, name: str) -> np.ndarray:
     ):
         if not ok.all():
             rows = np.flatnonzero(~ok)
-            got = core._first(f"{v:.6g}" for v in values[rows]).replace("'", "")
+            got = validation.first(f"{v:.6g}" for v in values[rows]).replace("'", "")
             raise ValueError(f"{name}[..., {part} must {requirement}, got norm {got} in rows "
-                             f"{core._first(rows.tolist())} (of its {flat.shape[0]} goal(s), "
+                             f"{validation.first(rows.tolist())} (of its {flat.shape[0]} goal(s), "
                              f"shape {g.shape})")
     return g
 
@@ -233,13 +234,13 @@ def _reward_inputs_of(info) -> np.ndarray | None:
     if isinstance(info, Mapping):
         if "reward_inputs" not in info:
             return None
-        ri = core._real_array(info["reward_inputs"], "info['reward_inputs']",
+        ri = validation.real_array(info["reward_inputs"], "info['reward_inputs']",
                               f"(..., {REWARD_INPUTS_SIZE})")
         ri = np.asarray(ri, dtype=np.float64)
     else:
         items = np.asarray(info, dtype=object) if not isinstance(info, np.ndarray) else info
         if items.dtype != object or items.size == 0:
-            raise ValueError(f"{need}; got {type(info).__name__} {core._short(info)}")
+            raise ValueError(f"{need}; got {type(info).__name__} {validation.short(info)}")
         flat = items.reshape(-1)
         if not all(isinstance(d, Mapping) for d in flat):
             raise ValueError(f"{need}; got items that are not dicts")
@@ -248,9 +249,9 @@ def _reward_inputs_of(info) -> np.ndarray | None:
             return None
         if not all(has):
             raise ValueError(f"{need}; got items without 'reward_inputs' (at "
-                             f"{core._first(np.flatnonzero(~np.array(has)).tolist())}) beside "
+                             f"{validation.first(np.flatnonzero(~np.array(has)).tolist())}) beside "
                              f"items with them")
-        ri = np.stack([np.asarray(core._real_array(d["reward_inputs"], "info['reward_inputs']",
+        ri = np.stack([np.asarray(validation.real_array(d["reward_inputs"], "info['reward_inputs']",
                                                    f"({REWARD_INPUTS_SIZE},)"), dtype=np.float64)
                        for d in flat])
         ri = ri.reshape(*items.shape, -1)
@@ -272,10 +273,10 @@ def _check_reward_inputs(ri: np.ndarray) -> None:
         blocks = ", ".join(dict.fromkeys(_RI_BLOCK_NAMES[c] for c in cols.tolist()))
         raise ValueError(
             f"info['reward_inputs'] must be finite, got NaN/inf at index "
-            f"{core._first(sorted(set(cols.tolist())))} ({blocks}) in rows "
-            f"{core._first(sorted(set(rows.tolist())))}")
+            f"{validation.first(sorted(set(cols.tolist())))} ({blocks}) in rows "
+            f"{validation.first(sorted(set(rows.tolist())))}")
     t, nf = flat[:, RI_T], flat[:, RI_NONFINITE]
-    p0 = core._norms(flat[:, RI_P_BEFORE])
+    p0 = validation.norms(flat[:, RI_P_BEFORE])
     for ok, part, requirement, values in (
         ((t >= -1) & (t == np.round(t)) & (t <= np.iinfo(np.int64).max // 2),
          f"{RI_T}] (t, steps since the reset before the step)",
@@ -287,9 +288,9 @@ def _check_reward_inputs(ri: np.ndarray) -> None:
     ):
         if not ok.all():
             rows = np.flatnonzero(~ok)
-            got = core._first(f"{v:.6g}" for v in values[rows]).replace("'", "")
+            got = validation.first(f"{v:.6g}" for v in values[rows]).replace("'", "")
             raise ValueError(f"info['reward_inputs'][..., {part} must {requirement}, got {got} "
-                             f"in rows {core._first(rows.tolist())}")
+                             f"in rows {validation.first(rows.tolist())}")
 
 
 _RI_BLOCK_NAMES = [name for name, sl in (
@@ -328,9 +329,9 @@ class TransitionMemory:
     def resize(self, capacity: int) -> None:
         """Forget everything and remember up to ``capacity`` transitions (0: record none; then
         ``compute_reward`` needs infos with ``reward_inputs``)."""
-        if not core._is_int(capacity) or capacity < 0:
+        if not validation.is_int(capacity) or capacity < 0:
             raise ValueError(f"capacity must be an int >= 0 (0: record nothing), got "
-                             f"{core._short(capacity)}")
+                             f"{validation.short(capacity)}")
         self.capacity = int(capacity)
         self._index: dict[bytes, int] = {}
         self._keys: list[bytes | None] = []
@@ -392,7 +393,7 @@ class TransitionMemory:
             raise ValueError(
                 "info carries no 'reward_inputs' (SB3's HerReplayBuffer with copy_info_dict="
                 "False passes empty dicts), and achieved_goal rows "
-                f"{core._first(missing)} (of {len(flat)}) are not poses reached by a step of "
+                f"{validation.first(missing)} (of {len(flat)}) are not poses reached by a step of "
                 f"this process's goal envs in their last {self.capacity} steps "
                 "(formation_env.envs.goal.TRANSITIONS): pass the step's info, or use "
                 "copy_info_dict=True or agents.goal.FormationHerReplayBuffer (needed with a "

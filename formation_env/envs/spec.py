@@ -31,7 +31,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 
-from formation_env import core
+from formation_env import core, validation
 from formation_env.config import EnvConfig
 from formation_env.dynamics import layout as L
 
@@ -180,7 +180,7 @@ class AdapterSpec:
         if isinstance(max_episode_steps, str):
             if max_episode_steps != TASK_LIMIT:
                 raise TypeError(f"max_episode_steps must be an int >= 1, None or {TASK_LIMIT!r} "
-                                f"(the task's), got str {core._short(max_episode_steps)}")
+                                f"(the task's), got str {validation.short(max_episode_steps)}")
             max_episode_steps = config.task.max_episode_steps
         self.max_episode_steps = core.check_count(max_episode_steps, "max_episode_steps",
                                                   optional=True)
@@ -215,7 +215,7 @@ class AdapterSpec:
             return [int(seed) + i for i in range(n)]
         if isinstance(seed, str | bytes | Mapping) or not isinstance(seed, Iterable):
             raise TypeError(
-                f"seed must be {allowed}, got {type(seed).__name__} {core._short(seed)}"
+                f"seed must be {allowed}, got {type(seed).__name__} {validation.short(seed)}"
             )
         seeds = list(seed)
         if len(seeds) != n:

@@ -9,7 +9,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from formation_env import core
+from formation_env import core, validation
 from formation_env.config import EnvConfig, make_config
 from formation_env.envs.batch import _RECORD_COLS, make_batch, take
 from formation_env.envs.spec import TASK_LIMIT, AdapterSpec, Plant
@@ -134,7 +134,7 @@ class Formation6DOFVectorEnv(VectorEnv):
             if isinstance(mask, np.ndarray):
                 got = f"an array of dtype {mask.dtype} and shape {mask.shape}"
             else:
-                got = f"{type(mask).__name__} {core._short(mask)}"
+                got = f"{type(mask).__name__} {validation.short(mask)}"
             raise ValueError(
                 f"options['reset_mask'] must be a bool array of shape ({n},), got {got}"
             )

@@ -12,7 +12,7 @@ from typing import NamedTuple
 import numpy as np
 from gymnasium import spaces
 
-from formation_env import core
+from formation_env import core, validation
 from formation_env.config import make_config
 from formation_env.dynamics import layout as L
 from formation_env.envs.spec import TASK_LIMIT, AdapterSpec
@@ -219,9 +219,9 @@ def make_batch(m: int = 1, scenario="default", formation="triangle", n_followers
     geom = F.make_geometry(formation, n_followers)
     n = geom.n
     k = min(2, n - 1) if neighbours is None else neighbours
-    if not core._is_int(k) or not 0 <= k <= n - 1:
+    if not validation.is_int(k) or not 0 <= k <= n - 1:
         raise ValueError(f"neighbours must be an int in [0, n_followers - 1 = {n - 1}], "
-                         f"got {core._short(k)}")
+                         f"got {validation.short(k)}")
     coupling = Coupling(
         int(k), _positive(collision_radius, "collision_radius", "m"),
         _positive(separation_radius, "separation_radius", "m"),
@@ -241,7 +241,7 @@ def make_batch(m: int = 1, scenario="default", formation="triangle", n_followers
 def _flag(value, name) -> bool:
     if not isinstance(value, bool | np.bool_):
         raise TypeError(f"{name} must be True or False, got {type(value).__name__} "
-                        f"{core._short(value)}")
+                        f"{validation.short(value)}")
     return bool(value)
 
 
@@ -250,5 +250,5 @@ def _positive(value, name, unit, zero=False) -> float:
     if not ok or not np.isfinite(value) or value < 0 or (value == 0 and not zero):
         bound = ">= 0" if zero else "> 0"
         raise ValueError(f"{name} must be a finite number {bound}{' ' + unit if unit else ''}, "
-                         f"got {core._short(value)}")
+                         f"got {validation.short(value)}")
     return float(value)

@@ -28,10 +28,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formation_env import core
+from formation_env import core, validation
 from formation_env.dynamics import layout as L
 from formation_env.dynamics.frames import quat_mul, rotvec_to_quat
 from formation_env.dynamics.state import co_moving_velocity
+from formation_env.task.guidance import guidance_gains
+from formation_env.task.terminal import terminal_penalties
 
 #: The leader's columns of a state row (r_l, v_l, q_il, w_l).
 LEADER = slice(L.R_L.start, L.W_L.stop)
@@ -123,12 +125,12 @@ DEFAULT_FOLLOWERS = {"triangle": 3, "tetrahedron": 4, "crossing": 3}
 
 
 def _array(value, name: str, n: int | None, width: int) -> np.ndarray:
-    a = np.array(core._real_array(value, name, f"(n, {width})"), dtype=np.float64, ndmin=2)
+    a = np.array(validation.real_array(value, name, f"(n, {width})"), dtype=np.float64, ndmin=2)
     if a.ndim != 2 or a.shape[1] != width or (n is not None and a.shape[0] != n):
         want = f"({'n' if n is None else n}, {width})"
         raise ValueError(f"{name} must have shape {want}, got {np.shape(value)}")
     if not np.isfinite(a).all():
-        raise ValueError(f"{name} must be finite, got {core._short(value)}")
+        raise ValueError(f"{name} must be finite, got {validation.short(value)}")
     return a
 
 
@@ -175,7 +177,7 @@ def make_geometry(formation, n_followers=None) -> Geometry:
         geom = _from_mapping(formation, n)
     else:
         raise TypeError(f"formation must be a name in {list(FORMATIONS)}, a mapping or a "
-                        f"Geometry, got {type(formation).__name__} {core._short(formation)}")
+                        f"Geometry, got {type(formation).__name__} {validation.short(formation)}")
     if n is not None and geom.n != n:
         raise ValueError(f"n_followers = {n} but the formation has {geom.n} followers")
     return geom
@@ -259,15 +261,15 @@ def avoidance_velocity(p: np.ndarray, d: np.ndarray, radius: float, speed: float
 
 def guidance_error(x: np.ndarray, target_p: np.ndarray, coef: np.ndarray) -> np.ndarray:
     """(rows, 3) v - v_c, the single env's velocity guidance error (v_c = -sat(k_p e_p,
-    v_max)), from the states x (rows, 26) and target positions (rows, 3); as the core's."""
+    v_max)), from the states x (rows, 26) and target positions (rows, 3): the core's
+    (:func:`formation_env.task.guidance.guidance_gain`)."""
     e = x[:, L.P] - target_p
     d = np.sqrt((e * e).sum(-1))
-    gain = np.where(coef[core.K.K_P] * d > coef[core.K.V_MAX],
-                    coef[core.K.V_MAX] / np.where(d > 0, d, 1.0), coef[core.K.K_P])
+    gain = guidance_gains(coef[core.K.K_P], coef[core.K.V_MAX], d)
     return x[:, L.V] + gain[:, None] * e
 
 
 def terminal_penalty(r: np.ndarray, coef: np.ndarray) -> np.ndarray:
     """The core's termination reward for per-step rewards r: ``(min(r, 0) - r_max) / (1 -
-    gamma)`` (ending never pays; see Formation6DOF-v0's Rewards)."""
-    return (np.minimum(r, 0.0) - coef[core.K.R_MAX]) / (1.0 - coef[core.K.GAMMA])
+    gamma)`` (:func:`formation_env.task.terminal.terminal_penalty`; ending never pays)."""
+    return terminal_penalties(r, coef[core.K.R_MAX], coef[core.K.GAMMA])

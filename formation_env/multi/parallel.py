@@ -13,7 +13,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from formation_env import core
+from formation_env import core, validation
 from formation_env.envs.spec import Plant, generator
 from formation_env.multi.batch import MultiStep, make_batch
 
@@ -59,7 +59,8 @@ class FormationMultiEnv(ParallelEnv):
 
     def _check_agent(self, agent):
         if agent not in self._index:
-            raise ValueError(f"unknown agent {core._short(agent)}; agents: {self.possible_agents}")
+            raise ValueError(f"unknown agent {validation.short(agent)}; "
+                             f"agents: {self.possible_agents}")
         return agent
 
     # --- model interface ---------------------------------------------------------------------
@@ -171,7 +172,7 @@ class FormationMultiEnv(ParallelEnv):
         missing = [k for k in self.agents if k not in actions]
         if unknown or missing:
             raise ValueError(f"actions must have exactly the keys {self.agents}; unknown "
-                             f"{core._short(unknown)}, missing {missing}")
+                             f"{validation.short(unknown)}, missing {missing}")
         a = np.empty((len(self.possible_agents), 6))
         for agent, value in actions.items():
             try:
