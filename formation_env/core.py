@@ -777,38 +777,39 @@ def _advance_rows(X0, U, P, h, substeps, A, T, held0, dv0, t0, c, X, obs, rec, i
     _finish_rows(X0, X, A, T, held0, dv0, t0, c, False, obs, rec, ints, flags, dv, lo, hi)
 
 
-@njit(cache=True)
-def _advance_serial(X0, A_in, scale, k, P, dt, substeps, T, held0, dv0, t0, c, X, A, obs, rec,
-                    ints, flags, dv):
-    """One control step of every env on the calling thread: the action map of ``A_in`` into A
-    (:func:`prepare_action`), RK4 (:func:`kernel.rk4_batch`'s rows) and :func:`_evaluate`'s
-    rows, in one compiled call. Returns the count of non-finite action entries (> 0: nothing
-    stepped, the outputs are garbage)."""
-    n = X0.shape[0]
-    U = np.empty((n, 6))
-    bad = prepare_action(A_in, scale, k, A, U)
-    if bad:
-        return bad
-    for ch in range((n + _CHUNK - 1) // _CHUNK):
-        _advance_rows(X0, U, P, dt / substeps, substeps, A, T, held0, dv0, t0, c, X, obs, rec,
-                      ints, flags, dv, ch * _CHUNK, min(n, (ch + 1) * _CHUNK))
-    return 0
+def _advance_of(parallel: bool, name: str):
+    """The compiled step, on the calling thread (``parallel`` False) or with its chunks of rows
+    over all threads (True; rows are independent: the same results bit for bit): one body,
+    compiled twice. Each variant is its own function object with its own name (``name``: the
+    file of its on-disk cache) and closure cell (``chunks``: range or prange, in the cache's
+    index key), so the two never share a cache entry."""
+    chunks = prange if parallel else range
+
+    def advance_(X0, A_in, scale, k, P, dt, substeps, T, held0, dv0, t0, c, X, A, obs, rec, ints,
+                 flags, dv):
+        n = X0.shape[0]
+        U = np.empty((n, 6))
+        bad = prepare_action(A_in, scale, k, A, U)
+        if bad:
+            return bad
+        for ch in chunks((n + _CHUNK - 1) // _CHUNK):
+            _advance_rows(X0, U, P, dt / substeps, substeps, A, T, held0, dv0, t0, c, X, obs, rec,
+                          ints, flags, dv, ch * _CHUNK, min(n, (ch + 1) * _CHUNK))
+        return 0
+
+    advance_.__name__ = advance_.__qualname__ = name
+    advance_.__doc__ = (
+        "One control step of every env" + (" (chunks of rows over all threads)" if parallel
+                                           else " on the calling thread")
+        + ": the action map of ``A_in`` into A (:func:`prepare_action`), RK4 "
+        "(:func:`kernel.rk4_batch`'s rows) and :func:`_evaluate`'s rows, in one compiled call. "
+        "Returns the count of non-finite action entries (> 0: nothing stepped, the outputs are "
+        "garbage).")
+    return njit(cache=True, parallel=parallel)(advance_)
 
 
-@njit(cache=True, parallel=True)
-def _advance_parallel(X0, A_in, scale, k, P, dt, substeps, T, held0, dv0, t0, c, X, A, obs, rec,
-                      ints, flags, dv):
-    """:func:`_advance_serial` with the rows in chunks over all threads (rows are independent:
-    the same results bit for bit)."""
-    n = X0.shape[0]
-    U = np.empty((n, 6))
-    bad = prepare_action(A_in, scale, k, A, U)
-    if bad:
-        return bad
-    for ch in prange((n + _CHUNK - 1) // _CHUNK):
-        _advance_rows(X0, U, P, dt / substeps, substeps, A, T, held0, dv0, t0, c, X, obs, rec,
-                      ints, flags, dv, ch * _CHUNK, min(n, (ch + 1) * _CHUNK))
-    return 0
+_advance_serial = _advance_of(False, "_advance_serial")
+_advance_parallel = _advance_of(True, "_advance_parallel")
 
 
 #: Rows per parallel chunk (each chunk allocates its work rows once).
