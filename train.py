@@ -1,6 +1,8 @@
 """Train an agent: ``python train.py --algo sac`` (see ``python train.py --help``).
 
-Thin entry point; the CLI, run folders, callbacks and resume live in :mod:`agents.train`.
+Thin entry point: the CLI is :mod:`agents.train` (its parser :mod:`agents.train_args`, the run's
+plan :mod:`agents.experiment`, run folders :mod:`agents.run_folder`, the session
+:mod:`agents.session`).
 """
 
 from agents.train import main

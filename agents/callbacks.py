@@ -1,5 +1,7 @@
 """Training callbacks: TensorBoard episode statistics, the wall-time budget, the evaluation that
-picks the best model by success and stops a solved run -- and the run's crash-safe files.
+picks the best model by success and stops a solved run -- and the run's crash-safe files
+(written by :mod:`agents.run_files`, signals deferred by :mod:`agents.interrupts`; their names
+are re-exported here).
 
 Crash-safe files (:func:`write_files`): every file of a run is written to a hidden temporary
 name in its own folder (``.<name>.<pid>.tmp``), flushed to disk and only then ``os.replace``-d
@@ -18,19 +20,8 @@ someone else runs their code, like any pickle (whoever wrote the files can write
 
 from __future__ import annotations
 
-import hashlib
-import json
-import os
-import pickle
-import re
-import signal
-import sys
-import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 from pathlib import Path
-from typing import BinaryIO
 
 import numpy as np
 from stable_baselines3.common.callbacks import (
@@ -41,172 +32,36 @@ from stable_baselines3.common.callbacks import (
 )
 
 from agents.envs import MULTI_EPISODE_INFO_KEYS, find_vecnormalize
-
-# --- signals ----------------------------------------------------------------------------------
-#: The signals that ask a run to stop and save: Ctrl-C, ``kill`` and a closed terminal / SSH
-#: session (SIGHUP).
-STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP")
-                     if hasattr(signal, name))
-
-
-class Interrupts:
-    """Ctrl-C (SIGINT), SIGTERM and SIGHUP as a *request* to stop, honoured at the next step
-    boundary.
-
-    The handler never raises into library code while it trains or saves; it only counts:
-
-    1. the first signal sets :attr:`requested`; :class:`StoppableCallbackList` ends
-       ``model.learn`` after the current env step and the trainer saves the run;
-    2. a second one is only acknowledged (the stop is already under way);
-    3. a third one, *outside* a file write, aborts at once (``KeyboardInterrupt``): no final
-       save, the run folder keeps the complete files written before.
-
-    While :meth:`deferred` is active (any :func:`write_files` call) every signal is only
-    counted, so no number of Ctrl-C can leave a file half-written. Once the final save is done
-    (:attr:`saved`) signals are only counted too, except during the final evaluation
-    (:meth:`abortable`), which any signal ends.
-    """
-
-    def __init__(self) -> None:
-        self.count = 0
-        self.signame: str | None = None
-        self._writing = 0
-        self._abortable = False
-        self.saved = False
-        self._previous: dict[int, object] = {}
-
-    @property
-    def requested(self) -> bool:
-        return self.count > 0
-
-    def install(self) -> bool:
-        """Take over SIGINT, SIGTERM and SIGHUP (main thread only; False elsewhere)."""
-        self.count, self.signame, self._writing, self._abortable = 0, None, 0, False
-        self.saved = False
-        try:
-            for signum in STOP_SIGNALS:
-                self._previous[signum] = signal.signal(signum, self._handle)
-        except ValueError:  # not the main thread: signals stay as they are
-            self.restore()
-            return False
-        return True
-
-    def restore(self) -> None:
-        for signum, previous in self._previous.items():
-            signal.signal(signum, previous)
-        self._previous = {}
-
-    @contextmanager
-    def deferred(self) -> Iterator[None]:
-        """Signals are only counted inside (file writes)."""
-        self._writing += 1
-        try:
-            yield
-        finally:
-            self._writing -= 1
-
-    @contextmanager
-    def abortable(self) -> Iterator[None]:
-        """Any signal raises ``KeyboardInterrupt`` inside (nothing left to lose)."""
-        self._abortable = True
-        try:
-            yield
-        finally:
-            self._abortable = False
-
-    def _handle(self, signum, frame) -> None:
-        self.count += 1
-        self.signame = name = signal.Signals(signum).name
-        if self._writing:
-            _say(f"{name}: writing the run's files; they are finished first")
-        elif self._abortable:
-            raise KeyboardInterrupt
-        elif self.saved:
-            _say(f"{name}: the run is saved; finishing")
-        elif self.count == 1:
-            _say(f"{name}: stopping after this step and saving the run "
-                 "(Ctrl-C twice more aborts without the final save)")
-        elif self.count == 2:
-            _say(f"{name}: already stopping; once more aborts without the final save")
-        else:
-            raise KeyboardInterrupt
-
-
-def _say(message: str) -> None:
-    """One line on stderr from a signal handler (``print`` could re-enter a busy stream)."""
-    try:
-        os.write(2, f"\n{message}\n".encode())
-    except OSError:
-        pass
-
-
-#: The process's one signal state (the trainer installs it; file writes defer signals).
-INTERRUPTS = Interrupts()
-
-
-# --- output that survives a closed pipe or terminal ------------------------------------------
-class PipeSafeStream:
-    """``sys.stdout`` / ``sys.stderr`` whose writes never raise ``OSError``: once a write or
-    flush fails (EPIPE: ``| tee`` or ``| head`` ended first; EIO: the terminal was closed) the
-    stream's file descriptor is pointed at ``/dev/null`` and everything after it is dropped
-    silently, so training, the final save and SB3's logger (which writes to ``sys.stdout``)
-    go on. Everything else is the wrapped stream's."""
-
-    def __init__(self, stream):
-        self._stream = stream
-        self.broken = False
-
-    def _break(self) -> None:
-        if self.broken:
-            return
-        self.broken = True
-        try:  # the descriptor too: C-level writes and the flush at exit go nowhere
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            try:
-                os.dup2(devnull, self._stream.fileno())
-            finally:
-                os.close(devnull)
-        except (OSError, ValueError, AttributeError):  # no descriptor (a test's capture)
-            pass
-
-    def write(self, text):
-        if self.broken:
-            return len(text)
-        try:
-            return self._stream.write(text)
-        except OSError:
-            self._break()
-            return len(text)
-
-    def writelines(self, lines):
-        for line in lines:
-            self.write(line)
-
-    def flush(self) -> None:
-        if self.broken:
-            return
-        try:
-            self._stream.flush()
-        except OSError:
-            self._break()
-
-    def __getattr__(self, name):
-        return getattr(self._stream, name)
-
-
-@contextmanager
-def pipe_safe_output() -> Iterator[None]:
-    """``sys.stdout`` and ``sys.stderr`` as :class:`PipeSafeStream` inside (restored after;
-    a broken descriptor stays on ``/dev/null``)."""
-    saved = sys.stdout, sys.stderr
-    sys.stdout, sys.stderr = (s if isinstance(s, PipeSafeStream) or s is None
-                              else PipeSafeStream(s) for s in saved)
-    try:
-        yield
-    finally:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        sys.stdout, sys.stderr = saved
+from agents.interrupts import (  # noqa: F401  (re-exported)
+    INTERRUPTS,
+    STOP_SIGNALS,
+    Interrupts,
+    PipeSafeStream,
+    pipe_safe_output,
+)
+from agents.run_files import (  # noqa: F401  (re-exported)
+    MANIFEST,
+    RunFileError,
+    Writer,
+    check_run_files,
+    file_problem,
+    is_temp_file,
+    model_writer,
+    npz_writer,
+    read_manifest,
+    remove_files,
+    replay_buffer_writer,
+    save_model,
+    sha256_file,
+    temp_file_pid,
+    temp_path,
+    track_manifest,
+    untrack_manifest,
+    vecnormalize_writer,
+    write_file,
+    write_files,
+    yaml_writer,
+)
 
 
 class StoppableCallbackList(CallbackList):
@@ -236,247 +91,6 @@ class StoppableCallbackList(CallbackList):
         if self.locals["replay_buffer"] is None:
             return
         store(*(self.locals[k] for k in self._TRANSITION))
-
-
-# --- crash-safe files -------------------------------------------------------------------------
-Writer = Callable[[BinaryIO], None]
-
-
-def temp_path(path: Path | str) -> Path:
-    """The hidden temporary name ``path`` is written under before it is moved into place."""
-    path = Path(path)
-    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
-
-
-_TEMP_NAME = re.compile(r"^\..+\.(\d+)\.(tmp|sb3\.npz)$")
-
-
-def temp_file_pid(path: Path | str) -> int | None:
-    """The writer's pid if ``path`` is a temporary file of :func:`temp_path` (or SB3's scratch
-    ``evaluations`` file), else None."""
-    match = _TEMP_NAME.match(Path(path).name)
-    return int(match.group(1)) if match else None
-
-
-def is_temp_file(path: Path | str) -> bool:
-    """A leftover of :func:`temp_path` (a process killed with SIGKILL while writing)."""
-    return temp_file_pid(path) is not None
-
-
-def _open_temp(path: Path) -> BinaryIO:
-    """The one place temporary files are opened (the interrupt tests wrap it)."""
-    return open(path, "wb")
-
-
-def write_files(files: list[tuple[Path | str, Writer]],
-                interrupts: Interrupts = INTERRUPTS) -> None:
-    """Write each ``(path, writer)``: ``writer(f)`` fills a temporary file beside ``path``;
-    when all are written and synced they are ``os.replace``-d into place in the given order
-    (put the file that marks the set complete, e.g. the model zip, last). Signals are
-    deferred meanwhile; on any error the temporary files are removed and the old files stay.
-
-    In a folder registered with :func:`track_manifest`, ``manifest.json`` is updated first
-    (the new size and SHA-256 of each file, the previous ones kept beside them), so a crash
-    between the two leaves files that the manifest still accepts."""
-    temps: list[Path] = []
-    with interrupts.deferred():
-        try:
-            for path, writer in files:
-                tmp = temp_path(path)
-                temps.append(tmp)
-                with _open_temp(tmp) as f:
-                    writer(f)
-                    f.flush()
-                    os.fsync(f.fileno())
-            written = [(Path(path), tmp) for (path, _), tmp in zip(files, temps, strict=True)]
-            _record(written, temps)
-            for path, tmp in written:
-                os.replace(tmp, path)
-        except BaseException:
-            for tmp in temps:
-                try:
-                    tmp.unlink()
-                except OSError:
-                    pass
-            raise
-
-
-# --- the run folder's manifest ----------------------------------------------------------------
-MANIFEST = "manifest.json"
-_TRACKED: dict[Path, bool] = {}
-_MANIFEST_LOCK = threading.RLock()
-
-
-class RunFileError(ValueError):
-    """A run folder's file that differs from its ``manifest.json`` (a one-line message)."""
-
-
-def sha256_file(path: Path | str) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
-def track_manifest(run_dir: Path | str, new_run: bool) -> None:
-    """From now on :func:`write_files` records the files it writes in ``run_dir`` in its
-    ``manifest.json``. ``new_run``: the folder holds no earlier file, so the manifest lists
-    them all (a file it does not name was not written by the trainer); a resumed run from
-    before manifests existed starts one that covers the files written from now on."""
-    run_dir = Path(run_dir).resolve()
-    with _MANIFEST_LOCK:
-        _TRACKED[run_dir] = new_run or bool((read_manifest(run_dir) or {}).get("all_files"))
-
-
-def untrack_manifest(run_dir: Path | str) -> None:
-    with _MANIFEST_LOCK:
-        _TRACKED.pop(Path(run_dir).resolve(), None)
-
-
-def read_manifest(run_dir: Path | str) -> dict | None:
-    """``manifest.json`` of ``run_dir`` (None when there is none: a run from before manifests);
-    :class:`RunFileError` when it is not one."""
-    path = Path(run_dir) / MANIFEST
-    if not path.is_file():
-        return None
-    try:
-        data = json.loads(path.read_text())
-        files = data["files"]
-        if not isinstance(files, dict):
-            raise TypeError("files is not a mapping")
-    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as err:
-        raise RunFileError(f"{path}: damaged ({type(err).__name__}: {err}); the run's files "
-                           "cannot be checked") from None
-    return data
-
-
-def _write_manifest(run_dir: Path, data: dict) -> Path:
-    tmp = temp_path(run_dir / MANIFEST)
-    with _open_temp(tmp) as f:
-        f.write(json.dumps(data, indent=1, sort_keys=True).encode())
-        f.flush()
-        os.fsync(f.fileno())
-    return tmp
-
-
-def _record(written: list[tuple[Path, Path]], temps: list[Path]) -> None:
-    """Put the new files' sizes and hashes into their tracked folders' manifests (moved into
-    place before the files themselves)."""
-    with _MANIFEST_LOCK:
-        by_dir: dict[Path, list[tuple[Path, Path]]] = {}
-        for path, tmp in written:
-            folder = path.parent.resolve()
-            if folder in _TRACKED and path.name != MANIFEST:
-                by_dir.setdefault(folder, []).append((path, tmp))
-        for folder, items in by_dir.items():
-            data = read_manifest(folder) or {"version": 1, "files": {}}
-            data["all_files"] = _TRACKED[folder]
-            for path, tmp in items:
-                old = data["files"].get(path.name)
-                entry = {"size": tmp.stat().st_size, "sha256": sha256_file(tmp)}
-                if old:
-                    entry["previous"] = {"size": old["size"], "sha256": old["sha256"]}
-                data["files"][path.name] = entry
-            tmp = _write_manifest(folder, data)
-            temps.append(tmp)
-            os.replace(tmp, folder / MANIFEST)
-
-
-def remove_files(paths: list[Path]) -> None:
-    """Delete files of a run folder and their manifest entries (files first: a crash leaves an
-    entry for a missing file, which no check asks about)."""
-    with _MANIFEST_LOCK:
-        for path in paths:
-            Path(path).unlink(missing_ok=True)
-        by_dir: dict[Path, list[str]] = {}
-        for path in paths:
-            folder = Path(path).parent.resolve()
-            if folder in _TRACKED:
-                by_dir.setdefault(folder, []).append(Path(path).name)
-        for folder, names in by_dir.items():
-            data = read_manifest(folder)
-            if data is None or not any(n in data["files"] for n in names):
-                continue
-            for name in names:
-                data["files"].pop(name, None)
-            tmp = _write_manifest(folder, data)
-            os.replace(tmp, folder / MANIFEST)
-
-
-def file_problem(run_dir: Path | str, name: str, manifest: dict | None) -> str | None:
-    """Why ``run_dir/name`` differs from what ``manifest`` (:func:`read_manifest`) records
-    (None: it matches, or there is nothing to check it against). Never unpickles anything."""
-    path = Path(run_dir) / name
-    if manifest is None or not path.is_file():
-        return None
-    entry = manifest["files"].get(name)
-    if entry is None:
-        return ("not recorded in manifest.json (not written by the trainer)"
-                if manifest.get("all_files") else None)
-    size = path.stat().st_size
-    accepted = [entry, entry.get("previous")]
-    accepted = [e for e in accepted if isinstance(e, dict)]
-    if all(size != e.get("size") for e in accepted):
-        return f"{size} bytes, manifest.json records {entry.get('size')} (truncated or altered)"
-    digest = sha256_file(path)
-    if all(digest != e.get("sha256") for e in accepted):
-        return "its SHA-256 differs from manifest.json's (altered or damaged)"
-    return None
-
-
-def check_run_files(run_dir: Path | str, names) -> None:
-    """Check the files ``names`` of a run folder against its ``manifest.json`` -- size and
-    SHA-256, without unpickling anything -- and raise :class:`RunFileError` (a one-line
-    message naming the file) for the first that differs. Call it *before* loading a run's
-    model zip, ``vecnormalize.pkl`` or replay buffer.
-
-    Names that do not exist are left to the caller; a run without a manifest (written before
-    manifests existed) cannot be checked and passes. The check catches truncated and damaged
-    files, not a malicious folder: whoever wrote the files can write the manifest too, and
-    loading a run folder from someone else runs their code, like any pickle."""
-    run_dir = Path(run_dir)
-    manifest = read_manifest(run_dir)
-    for name in names:
-        problem = file_problem(run_dir, name, manifest)
-        if problem is not None:
-            raise RunFileError(f"{run_dir / name}: {problem}; refusing to load it")
-
-
-def write_file(path: Path | str, writer: Writer) -> None:
-    write_files([(path, writer)])
-
-
-def model_writer(model) -> Writer:
-    """An SB3 model zip (``model.save``)."""
-    return lambda f: model.save(f)
-
-
-def replay_buffer_writer(model) -> Writer:
-    """The replay buffer pickle (what ``model.save_replay_buffer`` writes)."""
-    from stable_baselines3.common.save_util import save_to_pkl
-
-    return lambda f: save_to_pkl(f, model.replay_buffer)
-
-
-def vecnormalize_writer(vecnorm) -> Writer:
-    """The VecNormalize statistics (what ``VecNormalize.save`` writes)."""
-    return lambda f: pickle.dump(vecnorm, f)
-
-
-def yaml_writer(data) -> Writer:
-    import yaml
-
-    return lambda f: f.write(yaml.safe_dump(data, sort_keys=False).encode())
-
-
-def npz_writer(**arrays) -> Writer:
-    return lambda f: np.savez(f, **arrays)
-
-
-def save_model(model, path: Path | str) -> None:
-    """``model.save(path)``, crash-safe (the ``save_fn`` of :class:`SuccessEvalCallback`)."""
-    write_file(path, model_writer(model))
 
 
 class AtomicCheckpointCallback(CheckpointCallback):

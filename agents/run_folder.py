@@ -118,7 +118,7 @@ def latest_model(run_dir: Path, env_id: str, report=print) -> tuple[Path, Path]:
             candidates.append((ckpt, vn, False, int(steps)))
     if not candidates:
         raise RunError(f"--resume {run_dir}: no model (no final model, no checkpoint)")
-    from agents.callbacks import file_problem, read_manifest
+    from agents.run_files import file_problem, read_manifest
 
     manifest = read_manifest(run_dir)
     good, bad = [], []
@@ -178,7 +178,7 @@ def unlock_run_dir(fd: int | None) -> None:
 
 def remove_stale_temp_files(run_dir: Path) -> None:
     """Leftovers of a process killed while writing (``.<name>.<pid>.tmp`` of a dead pid)."""
-    from agents.callbacks import temp_file_pid
+    from agents.run_files import temp_file_pid
 
     for path in run_dir.iterdir():
         pid = temp_file_pid(path)
@@ -238,7 +238,7 @@ def buffer_path(run_dir: Path, model_path: Path) -> Path:
 def read_run(run_dir: Path | str) -> tuple[dict, dict]:
     """(args, hyperparams) saved by train.py in ``run_dir``; ``ValueError`` (one line naming the
     file) for an empty, invalid or non-mapping file."""
-    from agents.callbacks import check_run_files
+    from agents.run_files import check_run_files
 
     run_dir = Path(run_dir)
     check_run_files(run_dir, ["args.yml", "config.yml"])  # size and SHA-256 (manifest.json)
@@ -318,7 +318,7 @@ def load_policy(run_dir: Path | str, venv_factory, which: str = "best", device: 
         raise ValueError(f"{run_dir / 'args.yml'}: field algo is {args['algo']!r}, not one of "
                          f"{', '.join(sorted(ALGOS))}")
     path, vecnorm = model_file(run_dir, which)
-    from agents.callbacks import check_run_files
+    from agents.run_files import check_run_files
 
     # before anything is unpickled: a damaged or swapped file is refused in one line
     check_run_files(run_dir, [path.name, *([vecnorm.name] if vecnorm is not None else [])])
@@ -337,6 +337,15 @@ def load_policy(run_dir: Path | str, venv_factory, which: str = "best", device: 
     with quiet_load():
         model = ALGOS[args["algo"]].load(str(path), device=device, **her)
     return model, venv, path
+
+
+def tensorboard_dir(args, run_dir: Path) -> str | None:
+    """Where TensorBoard logs go: ``-tb DIR``, else the run folder's ``tb/``; None for
+    ``-tb ""``."""
+    tb = getattr(args, "tensorboard_log", None)
+    if tb is None:
+        return str(run_dir / "tb")
+    return str(tb) or None
 
 
 class RunFolder:

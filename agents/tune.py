@@ -48,16 +48,11 @@ from typing import Any
 import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 
+from agents.experiment import prepare
 from agents.hyperparams import load_search_space, parse_key_values, search_space_path
 from agents.run_folder import env_name, plain
-from agents.train import (
-    SEED_MAX,
-    SWEEP_KEYS,
-    _train,
-    check_cli,
-    command_name,
-    prepare,
-)
+from agents.session import run_training
+from agents.train_args import SEED_MAX, SWEEP_KEYS, check_cli, command_name
 
 #: Study names: they name the study's folder under ``<log-folder>/<algo>/``, so no path.
 STUDY_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")
@@ -294,7 +289,7 @@ class Sweep:
 
         self.interrupts.saved = False
         try:
-            summary = _train(plan, self.interrupts, extra_callbacks=extra)
+            summary = run_training(plan, self.interrupts, extra_callbacks=extra)
         except SystemExit as err:  # a one-line refusal of the model (the sampled values)
             raise TrialFailed(str(err.code)) from None
         trial.set_user_attr("stopped_by", summary["stopped_by"])
@@ -406,7 +401,7 @@ def check_study_name(name: str) -> None:
 def write_best(study, args: argparse.Namespace, study_dir: Path) -> Path | None:
     """Write the study's best trial as ``<study folder>/best_<algo>.yml`` (a recipe block keyed
     by the env id) and print it with its command; None while no trial has completed."""
-    from agents.callbacks import write_file
+    from agents.run_files import write_file
 
     try:
         best = study.best_trial
@@ -439,7 +434,7 @@ def optimize(args: argparse.Namespace):
     the best recipe; return the study. Bad flags are one-line ``SystemExit`` errors."""
     import torch
 
-    from agents.callbacks import INTERRUPTS
+    from agents.interrupts import INTERRUPTS
 
     optuna = _optuna()
     args.study_name = args.study_name or f"{args.algo}_{env_name(args.env)}"
@@ -479,7 +474,7 @@ def optimize(args: argparse.Namespace):
 
 def _check_first_trial(sweep: Sweep, optuna) -> int:
     """Refuse a space whose values the recipe cannot take before the study exists: the first
-    choice / low end of every entry through :func:`agents.train.prepare` (nothing is
+    choice / low end of every entry through :func:`agents.experiment.prepare` (nothing is
     written); return the trials' step budget."""
     params = {k: (next(iter(e["choices"])) if "choices" in e else e["low"])
               for k, e in sweep.space.items()}

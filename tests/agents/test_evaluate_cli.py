@@ -230,7 +230,9 @@ def test_ctrl_c_during_the_episodes_writes_nothing(tmp_path, monkeypatch, capsys
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(ev, "run_episodes", interrupted)
+    from agents import rollout  # main's evaluation runs the episodes there
+
+    monkeypatch.setattr(rollout, "run_episodes", interrupted)
     with pytest.raises(SystemExit) as exc:
         main(["pd", "-n", "1", "--no-floor", "-o", str(tmp_path / "e"), "--env-kwargs",
               "max_episode_steps:3"])

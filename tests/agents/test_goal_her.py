@@ -339,7 +339,7 @@ def test_stock_sb3_her_with_default_kwargs(venv_of):
 
 
 def test_train_turns_the_transition_memory_off_where_the_buffer_keeps_infos():
-    from agents.train import _transition_memory_off_if_unused
+    from agents.session import _transition_memory_off_if_unused
     from formation_env.envs.goal import TRANSITION_MEMORY_SIZE, TRANSITIONS
 
     try:

@@ -18,7 +18,7 @@ import sys
 import pytest
 import yaml
 
-from agents import callbacks
+from agents import run_files
 from agents.train import main
 
 from .conftest import (
@@ -65,7 +65,7 @@ def signal_mid_write(monkeypatch):
     Returns the list of (temporary file, bytes on disk when the signals went)."""
     log: list[tuple[str, int]] = []
     armed: list[tuple[str, int, int]] = []
-    original = callbacks._open_temp
+    original = run_files._open_temp
 
     def open_temp(path):
         final_name = path.name[1:].rsplit(".", 2)[0]  # .<name>.<pid>.tmp
@@ -75,7 +75,7 @@ def signal_mid_write(monkeypatch):
                 return _SignalMidWrite(path, count, signum, log)
         return original(path)
 
-    monkeypatch.setattr(callbacks, "_open_temp", open_temp)
+    monkeypatch.setattr(run_files, "_open_temp", open_temp)
 
     def arm(pattern, count=1, signum=signal.SIGINT):
         armed.append((pattern, count, signum))
