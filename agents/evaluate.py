@@ -138,6 +138,12 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                         "(default: %(default)s)")
     p.add_argument("--stochastic", action="store_true",
                    help="sample the policy's actions (default: off, deterministic actions)")
+    _add_output_arguments(p)
+    return p
+
+
+def _add_output_arguments(p: argparse.ArgumentParser) -> None:
+    """The flags of the metrics, figures and files of an evaluation (and its device)."""
     p.add_argument("--tail", type=float, default=300.0, metavar="SECONDS",
                    help="window of the tail averages [s], > 0 (default: %(default)g)")
     p.add_argument(
@@ -164,7 +170,6 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--floor-cache", type=Path, default=None,
                    help="folder of the cached fuel floors (default: $FORMATION_FLOOR_CACHE or "
                    "~/.cache/formation_env/floors)")
-    return p
 
 
 def _fail(message: str):

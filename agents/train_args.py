@@ -97,6 +97,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="hyperparameter overrides; YAML values (policy_kwargs:{net_arch: [32]})")
     p.add_argument("-conf", "--conf-file", default=None,
                    help="hyperparameter YAML file (default: configs/<algo>.yml)")
+    _add_session_arguments(p)
+    _add_sweep_arguments(p)
+    return p
+
+
+def _add_session_arguments(p: argparse.ArgumentParser) -> None:
+    """The flags of the session (device, resume, files, budget, output) beside the run's."""
     p.add_argument("--device", default="cpu",
                    help="torch device: cpu, cuda, cuda:<k>, mps or auto (cuda where there is "
                         "one); a GPU that is not there is an error, not a silent cpu")
@@ -126,8 +133,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summary-episodes", type=int, default=10,
                    help="episodes of the final evaluation, >= 0 (0: none)")
     p.add_argument("--verbose", type=int, default=1, help="0: quiet, 1: SB3's tables")
-    _add_sweep_arguments(p)
-    return p
 
 
 #: The fields of the sweep's flags (:func:`_add_sweep_arguments`): not written to ``args.yml``.
