@@ -252,66 +252,16 @@ class Formation6DOFEnv(gym.Env):
     ``u = action_scale * sign(a) |a|^k``), ``dt`` [s].
 
     ## Version History
-    * v0: initial version (physics core of the seed paper with its corrections, docs/model.md;
-      reward "v4").
-    * v0, later revision (same ID; no effect on episodes that are reset when they end): a
-      ``step()`` after ``terminated = True`` without ``reset()`` returns reward 0.0 and warns
-      once, where it used to pay the terminal penalty again; bad reset options, states, seeds
-      and actions (complex, strings, objects) raise a clear error instead of failing inside the
-      compiled code or being silently converted.
-    * v0, later revision (same ID; episodes unchanged: truncated at step 2000 by default with
-      the same ``info``): the time limit is ``task.max_episode_steps`` and the env truncates
-      itself. The registration no longer adds Gymnasium's ``TimeLimit`` wrapper
-      (``gym.spec("Formation6DOF-v0").max_episode_steps`` is None; ``env.spec.max_episode_steps``
-      of a made env is still the limit, 2000 by default), so ``gym.make(...,
-      max_episode_steps=N)`` can shorten episodes but no longer lengthen them past
-      ``task.max_episode_steps`` (nor ``-1`` remove the limit). ``env.unwrapped.plant`` is the
-      public model interface.
-    * v0, later revision (same ID; the default dynamics, observations and rewards are unchanged
-      bit for bit): optional differential solar radiation pressure, off by default
-      (``perturbations.srp`` and ``perturbations.sun_direction``, per spacecraft ``srp_area`` and
-      ``reflectivity``; docs/model.md); ``leader``, ``follower`` and ``perturbations`` are the
-      physics core's ``Spacecraft`` and ``Perturbations`` (every field: docs/config.md); a value
-      below its range now names that bound first (``must be > 0 kg (in (0, 100000] kg)``);
-      ``import formation_env`` no longer imports Gymnasium (the env registers when Gymnasium is
-      imported).
-    * v0, later revision (same ID; the default observation unchanged bit for bit): optional
-      guidance-error features, ``observation.guidance_features`` (off by default; 12 more
-      features, see Observation Space). The shipped SAC and PPO recipes turn them on.
-    * v0, later revision (same ID; the default observation and reward unchanged bit for bit): a
-      fuel-optimal task, ``scenario="fuel"`` (configs/envs/fuel.yml: arrival at a fixed time,
-      delta-v priced in physical units, time to go observed), from new options, all off by
-      default: ``task.arrival_time`` (the position terms and the hold bonus count from then on;
-      with the success hold time it must fit in the time limit), ``reward.fuel_weight``
-      (-w abs(F) dt / m_f per step, in ``reward_ctrl``), ``reward.progress_weight`` (the
-      distance closed, in ``reward_position``), ``reward.hold_bonus`` (per step inside the
-      success tolerances, in ``reward_position_fine``; r_max grows by it) and
-      ``observation.time_to_go`` (2 more features, last). The core's ``State`` has a step
-      counter ``t`` (steps since the reset; None reads as 0).
-    * v0, later revision (same ID; the default dynamics and observation unchanged bit for bit):
-      optional J3 gravity, ``perturbations.j3`` (off by default; both spacecraft for the free
-      leader, the follower for the controlled one, like J2; docs/model.md).
-    * v0, later revision (same ID; the default env unchanged bit for bit, its random stream
-      too): a realistic GNC scenario, ``scenario="realistic"`` (configs/envs/realistic.yml,
-      models in :mod:`formation_env.realism`), from new options, all off by default:
-      ``navigation.*`` (white noise and per-episode bias on the measured p, v, attitude and
-      rate, ``navigation.delay`` one step; the observation is the measured state's, the reward
-      and the success the true state's), ``actuators.thrust_error_pct``,
-      ``actuators.misalignment_deg``, ``actuators.torque_noise``, ``actuators.pulse_width``
-      (on-off thrusters), and ``dispersion.*`` (the follower's mass, inertia, centre of
-      pressure and drag coefficient drawn per episode). ``plant.state`` is the measured state
-      (the true one without navigation errors); ``plant.packed_model`` stays the nominal model.
-    * v0, later revision (same ID; episodes unchanged bit for bit): a second randomised-target
-      distribution, ``task.target_distribution = "shell"`` with ``task.target_radius_range``
-      (off by default: ``"box"`` is the former one), and the goal-conditioned variant
-      ``FormationGoal6DOF-v0`` (:mod:`formation_env.envs.goal`) over the same core.
-    * v0, later revision (same ID; episodes unchanged bit for bit): a ``step()`` after
-      ``truncated = True`` without ``reset()`` warns once, as one after ``terminated = True``
-      does (the physics goes on and ``truncated`` stays True); a leader or follower inertia
-      that breaks the triangle inequality (no rigid body's does) warns (it integrates all the
-      same); a ``reset(options={"state": x})`` inside the keep-out sphere (a collision at the
-      first step) is refused. The render history is bounded (``render.RenderHistory``: every
-      step up to 10 000, then evenly decimated), where a 500 k-step episode grew it by 332 MiB.
+    * v0: initial version (the seed paper's physics with its corrections, docs/model.md;
+      reward "v4"). Revised since under the same ID, each revision leaving the default episodes
+      bit for bit as they were (the full text of each: docs/environment.md, "Version history"):
+      clear errors for bad input and a warning for a step after the end; the time limit owned by
+      the env (``task.max_episode_steps``, no ``TimeLimit`` wrapper); options, all off by
+      default: solar radiation pressure, J3, guidance-error features, the fuel-optimal task
+      (``scenario="fuel"``), the realistic GNC scenario (``scenario="realistic"``), the
+      ``"shell"`` target distribution and the goal-conditioned ``FormationGoal6DOF-v0``; the
+      triangle-inequality warning, the keep-out check of a reset state and a bounded render
+      history.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
