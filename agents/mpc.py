@@ -77,7 +77,7 @@ class MPCController(_ModelBasedController):
                  margin_v: float = 0.7, soft_weight: float = 1.0, n_steps: int | None = None,
                  backend: str = "clarabel"):
         super().__init__(env, compensate_perturbations=True)
-        optimal._require_cvxpy()
+        optimal.require_cvxpy()
         self.replan_every, self.block = int(replan_every), int(block)
         self.margin_p, self.margin_v, self.soft_weight = margin_p, margin_v, soft_weight
         self.backend = backend
@@ -161,7 +161,7 @@ class MPCController(_ModelBasedController):
         tr = self.transfer_tpl
         nodes = optimal.hold_nodes_of(steps, N, tr.hold_steps, offset=k, lead=True)
         sol = optimal.solve_blocks(
-            A, B, c, x[optimal._PV], lengths, model.dt, model.mass, p_d, nodes,
+            A, B, c, x[optimal.PV], lengths, model.dt, model.mass, p_d, nodes,
             tr.tol_p * self.margin_p, tr.tol_v * self.margin_v, tr.max_force,
             soft_weight=self.soft_weight, backend=self.backend)
         ep.solves += 1
