@@ -46,7 +46,8 @@ from formation_env.dynamics.model import system_matrices
 from formation_env.envs.spec import Plant
 from formation_env.task.guidance import guidance_command
 
-__all__ = ["PDPlusController", "Plant", "PlantSource", "SlidingSurfaceController"]
+__all__ = ["ModelBasedController", "PDPlusController", "Plant", "PlantSource",
+           "SlidingSurfaceController"]
 
 #: The env's default guidance field (``reward.guidance_*``): the PD+ outer loops' defaults.
 _GUIDANCE = RewardConfig()
@@ -97,8 +98,10 @@ class PlantSource:
         return self._read()
 
 
-class _ModelBasedController:
-    """Shared plumbing: plant reading, model terms, saturation, the predict signature."""
+class ModelBasedController:
+    """Shared plumbing: plant reading, model terms, saturation, the predict signature. The base
+    of the controllers here and of :class:`agents.mpc.MPCController`: a subclass defines
+    :meth:`input`."""
 
     def __init__(self, env, compensate_perturbations: bool = True):
         self.env = env
@@ -148,7 +151,7 @@ class _ModelBasedController:
         return terms, p - plant.target_p, v, q_e, w, bias
 
 
-class PDPlusController(_ModelBasedController):
+class PDPlusController(ModelBasedController):
     """PD+ with saturated velocity and rate commands and model feedforward (see module doc).
 
     Args:
@@ -186,7 +189,7 @@ class PDPlusController(_ModelBasedController):
         return _mv(terms["M"], x2_dot) + _mv(terms["C"], x2) + bias
 
 
-class SlidingSurfaceController(_ModelBasedController):
+class SlidingSurfaceController(ModelBasedController):
     """Slotine-Li sliding-surface controller with saturated reference velocities.
 
     Args:

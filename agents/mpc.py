@@ -39,7 +39,7 @@ import math
 import numpy as np
 
 from agents import optimal
-from agents.controllers import PDPlusController, Plant, _ModelBasedController
+from agents.controllers import ModelBasedController, PDPlusController, Plant
 from formation_env.dynamics import layout as L
 
 
@@ -58,7 +58,7 @@ class _Episode:
         self.solve_s = 0.0
 
 
-class MPCController(_ModelBasedController):
+class MPCController(ModelBasedController):
     """Shrinking-horizon fuel-optimal MPC (forces) with the PD+ attitude law (torques).
 
     Args:
