@@ -17,31 +17,27 @@ is redrawn only about ten times per episode. A frame is a pure function of the h
 given: the same history gives the same pixels, whatever was drawn before.
 ``benchmarks/render_speed.py`` measures it (a few ms per frame).
 
-Memory: a plain list history holds every step's full state (about 660 bytes a step: 332 MiB
-over a 500 k-step episode). :class:`RenderHistory` is the bounded history the env records into:
-the follower's position and the two errors of at most ``max_points`` steps (default
-:data:`MAX_HISTORY_POINTS`, 10 000: about 0.5 MB) and only the newest step's state and target,
-which is all a frame shows. Up to ``max_points`` steps it keeps every step, so that the frames
-of such episodes (the default 2000-step one) are the same as a full list's; a longer episode is
-decimated evenly (every ``stride``-th step, the stride doubling whenever the buffer is full, and
-the newest step), so the path and the error curves of a frame are drawn from between
-``max_points / 2`` and ``max_points + 1`` points spread over the whole episode.
+Memory: the env records into a :class:`RenderHistory` (:mod:`formation_env.render_history`),
+bounded to the points a frame draws. The pasted text is :mod:`formation_env.render_text`'s;
+the seed's pyplot figures (:func:`seed_figures`, :func:`clean_title`) are
+:mod:`formation_env.figures`'s. Their names are re-exported here.
 """
 
 from __future__ import annotations
 
 import math
-import re
 
 import numpy as np
 
 from formation_env.config import EnvConfig
 from formation_env.dynamics import layout as L
 from formation_env.dynamics.frames import lvlh_basis, quat_to_dcm
+from formation_env.figures import clean_title, seed_figures  # noqa: F401  (re-exported)
+from formation_env.render_history import MAX_HISTORY_POINTS, RenderHistory  # noqa: F401
+from formation_env.render_text import DPI, Readout, label_sprite, paste
 
 _AXIS_COLORS = ("tab:red", "tab:green", "tab:blue")
 _NICE = (1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0)
-_DPI = 100
 _MIN_ERROR = 1e-6  # floor of the error curves on the log axes
 _CENTRE_STEPS = 5  # the 3D box's centre is on a grid of its span / 5
 
@@ -82,30 +78,6 @@ def nice_ceil(x: float, series=_NICE) -> float:
     return 10.0 ** (e + 1)
 
 
-_TOKEN = re.compile(r"(?:[A-Za-z]:)?[^\s,;:()\[\]'\"]+")
-_ROOTED = re.compile(r"^(?:[A-Za-z]:[\\/]|~?[\\/]|\.{1,2}[\\/])")
-_FILE_EXT = re.compile(
-    r"^(.+)\.(?:zip|pkl|pickle|pt|pth|npz|npy|yml|yaml|json|csv|png|pdf|txt|log|gz)$"
-)
-
-
-def _clean_token(m):
-    tok = m.group(0)
-    if _ROOTED.match(tok) or tok.count("/") + tok.count("\\") >= 2:
-        parts = [p for p in re.split(r"[\\/]", tok) if p]
-        tok = parts[-1] if parts else ""
-    ext = _FILE_EXT.match(tok)
-    return ext.group(1) if ext else tok
-
-
-def clean_title(text: str) -> str:
-    """A figure title without file-system paths or file names: a path (rooted, or with two
-    or more separators) keeps only its last component and a file name loses its extension
-    (``/tmp/x/run3/model.zip`` -> ``model``); units such as ``m/s`` are left alone."""
-    text = _TOKEN.sub(_clean_token, str(text))
-    return re.sub(r"\s+", " ", text).strip()
-
-
 def _decades(values, tol) -> tuple[float, float]:
     """Log-axis limits that hold the finite ``values``, and ``tol`` with a decade either side: the
     upper one a whole decade, the lower one a multiple of 3 decades (few changes)."""
@@ -115,106 +87,6 @@ def _decades(values, tol) -> tuple[float, float]:
     lo_e = 3 * math.floor(math.floor(math.log10(max(lo, _MIN_ERROR)) + 1e-9) / 3)
     hi_e = max(math.ceil(math.log10(max(hi, _MIN_ERROR)) - 1e-9), lo_e + 3)
     return 10.0**lo_e, 10.0**hi_e
-
-
-def _matte(draw_text, size_px):
-    """Render text drawn by ``draw_text(fig)`` on a transparent (w, h) px figure, over black
-    and over white: (premultiplied RGB, transmission), both (h, w, 3) float32. Exact colour
-    and coverage whatever the canvas' alpha convention."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    layers = []
-    for bg in ("black", "white"):
-        f = Figure(figsize=(size_px[0] / _DPI, size_px[1] / _DPI), dpi=_DPI, facecolor=bg)
-        FigureCanvasAgg(f)
-        draw_text(f)
-        f.canvas.draw()
-        layers.append(np.asarray(f.canvas.buffer_rgba())[..., :3].astype(np.float32))
-    on_black, on_white = layers
-    return on_black, (on_white - on_black) / 255.0
-
-
-def _label_sprite(text, color, fontsize, weight="normal"):
-    """A text label with a white halo, rendered once for pasting onto frames:
-    (premultiplied RGB, transmission, anchor row, anchor column), anchored at its centre."""
-    import matplotlib.patheffects as pe
-
-    w, h = 120, 60
-    rgb, trans = _matte(
-        lambda f: f.text(0.5, 0.5, text, color=color, fontsize=fontsize, fontweight=weight,
-                         ha="center", va="center",
-                         path_effects=[pe.withStroke(linewidth=2.0, foreground="white")]),
-        (w, h),
-    )
-    rows, cols = np.nonzero((trans < 1.0 - 1e-6).any(axis=2))
-    r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
-    return rgb[r0:r1, c0:c1], trans[r0:r1, c0:c1], h / 2.0 - r0, w / 2.0 - c0
-
-
-def _paste(frame, sprite, x, y):
-    """Composite ``sprite`` onto ``frame`` (uint8, rows from the top) with its anchor on the
-    display point (x, y) (pixels from the bottom-left), clipped to the frame."""
-    rgb, trans, ar, ac = sprite
-    if not (np.isfinite(x) and np.isfinite(y)):
-        return
-    H, W = frame.shape[:2]
-    r0 = math.floor(H - y - ar + 0.5)
-    c0 = math.floor(x - ac + 0.5)
-    h, w = trans.shape[:2]
-    fr0, fr1 = max(r0, 0), min(r0 + h, H)
-    fc0, fc1 = max(c0, 0), min(c0 + w, W)
-    if fr0 >= fr1 or fc0 >= fc1:
-        return
-    sl = (slice(fr0 - r0, fr1 - r0), slice(fc0 - c0, fc1 - c0))
-    region = frame[fr0:fr1, fc0:fc1]
-    region[...] = np.clip(rgb[sl] + region * trans[sl] + 0.5, 0, 255).astype(np.uint8)
-
-
-class _Readout:
-    """Fast changing text (numbers): a monospace font whose characters are rendered once into
-    cells and pasted side by side. Characters outside ``CHARS`` show as spaces."""
-
-    CHARS = "0123456789abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ.,:;=+-()[]/%"
-
-    def __init__(self, fontsize, color="black"):
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-        from matplotlib.font_manager import FontProperties
-
-        prop = FontProperties(family="DejaVu Sans Mono", size=fontsize)
-        f = Figure(dpi=_DPI)
-        FigureCanvasAgg(f)
-        measure = f.canvas.get_renderer().get_text_width_height_descent
-        adv = (measure("0" * 20, prop, ismath=False)[0]
-               - measure("0" * 10, prop, ismath=False)[0]) / 10.0
-        self.advance = max(math.floor(adv + 0.5), 1)
-        pitch = 2 * self.advance + 4
-        n = len(self.CHARS)
-        w, h = n * pitch, math.ceil(3.0 * fontsize * _DPI / 72.0)
-        base = h // 3  # baseline, pixels from the bottom
-
-        def draw(fig):
-            for i, c in enumerate(self.CHARS):
-                fig.text((i + 0.5) * pitch / w, base / h, c, fontproperties=prop, color=color,
-                         ha="center", va="baseline")
-
-        rgb, trans = _matte(draw, (w, h))
-        self.cells = {
-            c: (rgb[:, i * pitch : (i + 1) * pitch], trans[:, i * pitch : (i + 1) * pitch],
-                h - base, pitch / 2.0)
-            for i, c in enumerate(self.CHARS)
-        }
-
-    def paste(self, frame, text, x, y, ha="left"):
-        """Draw ``text`` with its baseline at display y and its left / right / centre at x."""
-        width = len(text) * self.advance
-        left = x - {"left": 0.0, "right": width, "center": width / 2.0}[ha]
-        left = round(left)
-        for k, c in enumerate(text):
-            cell = self.cells.get(c)
-            if cell is not None:
-                _paste(frame, cell, left + (k + 0.5) * self.advance, y)
 
 
 def _rgb_copy(buffer):
@@ -256,89 +128,6 @@ def _build_axes(fig):
     return ax3, ax_p, ax_a
 
 
-#: the most steps of an episode a :class:`RenderHistory` keeps (then it is decimated)
-MAX_HISTORY_POINTS = 10_000
-
-
-class RenderHistory:
-    """The render history of one episode, bounded in memory (see the module docstring).
-
-    ``append((state (26,), target (7,), position error [m], attitude error [deg]))`` records a
-    step, as on a list; ``len()`` is the number of steps recorded. It keeps the position
-    (``state[layout.P]``) and the errors of every ``stride``-th step (all steps while there
-    are at most ``max_points``; the stride doubles whenever ``max_points`` points are kept) and
-    the newest step's full record (:attr:`last`). :meth:`arrays` gives what a frame draws.
-
-    Args:
-        max_points: the most strided points kept, an even int >= 4 (default
-            :data:`MAX_HISTORY_POINTS`): memory about 48 bytes a point.
-    """
-
-    def __init__(self, max_points: int = MAX_HISTORY_POINTS):
-        if isinstance(max_points, bool) or not isinstance(max_points, int | np.integer) \
-                or max_points < 4 or max_points % 2:
-            raise ValueError(f"max_points must be an even int >= 4, got {max_points!r}")
-        self.max_points = int(max_points)
-        self.stride = 1
-        self._n = 0  # steps recorded
-        self._m = 0  # strided points kept
-        cap = min(256, self.max_points)
-        self._k = np.empty(cap, np.int64)  # their step numbers
-        self._P = np.empty((cap, 3))
-        self._E = np.empty((cap, 2))
-        self.last = None  # the newest record (state, target, position error, attitude error)
-
-    def __len__(self) -> int:
-        return self._n
-
-    def __repr__(self):
-        return (f"RenderHistory({self._n} steps, {self._m} points kept, stride {self.stride}, "
-                f"max_points={self.max_points})")
-
-    def append(self, record) -> None:
-        k = self._n
-        self._n = k + 1
-        self.last = record  # the env's record holds copies
-        if k % self.stride:
-            return
-        if self._m == self.max_points:  # full: every other point (steps on twice the stride)
-            keep = slice(0, self._m, 2)
-            m = len(range(self._m)[keep])
-            self._k[:m], self._P[:m], self._E[:m] = self._k[keep], self._P[keep], self._E[keep]
-            self._m, self.stride = m, 2 * self.stride
-            if k % self.stride:
-                return
-        if self._m == len(self._k):
-            cap = min(2 * len(self._k), self.max_points)
-            for name in ("_k", "_P", "_E"):
-                old = getattr(self, name)
-                grown = np.empty((cap, *old.shape[1:]), old.dtype)
-                grown[: self._m] = old[: self._m]
-                setattr(self, name, grown)
-        self._k[self._m], self._P[self._m], self._E[self._m] = k, *self._point(record)
-        self._m += 1
-
-    @staticmethod
-    def _point(record):
-        x, _, pe, ae = record
-        return np.asarray(x, dtype=float)[L.P], (float(pe), float(ae))
-
-    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(step numbers (m,), positions (m, 3) [m], errors (m, 2)) of the points kept, in step
-        order, the newest step last (views while it is one of them)."""
-        m = self._m
-        if m and self._k[m - 1] == self._n - 1:
-            return self._k[:m], self._P[:m], self._E[:m]
-        p, e = self._point(self.last)
-        return (np.append(self._k[:m], self._n - 1), np.vstack([self._P[:m], p]),
-                np.vstack([self._E[:m], e]))
-
-    @property
-    def nbytes(self) -> int:
-        """The bytes of the arrays held (the bound: about 48 x ``max_points``)."""
-        return self._k.nbytes + self._P.nbytes + self._E.nbytes
-
-
 class FormationRenderer:
     """Draws episode histories into fixed-size RGB frames; ``human=True`` also shows each frame
     in a pyplot window.
@@ -366,7 +155,7 @@ class FormationRenderer:
         from matplotlib.figure import Figure
 
         w, h = self.size
-        fig = Figure(figsize=(w / _DPI, h / _DPI), dpi=_DPI, facecolor="white")
+        fig = Figure(figsize=(w / DPI, h / DPI), dpi=DPI, facecolor="white")
         FigureCanvasAgg(fig)
         ax3, ax_p, ax_a = _build_axes(fig)
         tol_p, tol_a = self._build_static(fig, ax3, ax_p, ax_a)
@@ -420,10 +209,10 @@ class FormationRenderer:
         self._moving = [self._path, self._triads, self._start, self._current, self._err_p,
                         self._err_a]
         # changing numbers: monospace readouts pasted onto the frame (Text is slow to draw)
-        self._readout = _Readout(8)
+        self._readout = Readout(8)
         # axis labels at the triads' tips: desired x_d y_d z_d, then body x_b y_b z_b
         self._labels = [
-            _label_sprite(f"${c}_{s}$", _AXIS_COLORS[k], 8 if s == "b" else 7,
+            label_sprite(f"${c}_{s}$", _AXIS_COLORS[k], 8 if s == "b" else 7,
                          "bold" if s == "b" else "normal")
             for s in "db" for k, c in enumerate("xyz")
         ]
@@ -568,8 +357,25 @@ class FormationRenderer:
         attitude error [deg]), or a :class:`RenderHistory` of them -- and return the frame,
         (height, width, 3) uint8."""
         fig = self._figure()
-        task = self.config.task
-        mode = self.config.scenario.leader_attitude
+        steps, P, E, x, tgt = self._latest(history)
+        n = len(P)
+        t_last = ((n - 1) if steps is None else int(steps[-1])) * dt if n else 0.0
+        key = self._limits(P, E, tgt, t_last, dt)
+        self._background(key)
+        canvas = fig.canvas
+        for region in self._bg:
+            canvas.restore_region(region)
+        tips = self._draw_moving(steps, P, E, x, tgt, dt, 0.12 * key[0][0]) if n else None
+        frame = _rgb_copy(np.asarray(canvas.buffer_rgba()))
+        self._paste_text(frame, tips, t_last, E)
+        if self.human:
+            self._show(frame)
+        return frame
+
+    def _latest(self, history):
+        """(step numbers or None (every step), positions (n, 3), errors (n, 2), the newest
+        state (26,), its target (7,)) of ``history``; before reset (n = 0) no state and the
+        configured target."""
         if isinstance(history, RenderHistory):
             steps, P, E = history.arrays() if len(history) else (None, np.empty((0, 3)),
                                                                   np.empty((0, 2)))
@@ -577,59 +383,52 @@ class FormationRenderer:
         else:
             P, E = self._arrays(history)
             steps, last = None, history[-1] if len(history) else None
-        n = len(P)
-        if n:
-            x = np.asarray(last[0], dtype=float)
-            tgt = np.asarray(last[1], dtype=float)
-        else:  # before reset: the configured target, no follower
-            x = None
-            tgt = np.concatenate([task.target_position, task.target_quaternion]).astype(float)
-        t_last = ((n - 1) if steps is None else int(steps[-1])) * dt if n else 0.0
-        key = self._limits(P, E, tgt, t_last, dt)
-        self._background(key)
-        canvas = fig.canvas
-        for region in self._bg:
-            canvas.restore_region(region)
-        tips = None
-        if n:
-            arm = 0.12 * key[0][0]
-            ends = []
-            # the desired triad is longer, so that both stay visible when they coincide
-            for origin, M, length in ((tgt[:3], desired_axes_in_lvlh(x, tgt, mode), 1.4 * arm),
-                                      (P[-1], body_axes_in_lvlh(x, mode), arm)):
-                ends += [origin, *(origin + length * M.T), *(origin + (length + 0.25 * arm) * M.T)]
-            ends = self._project(np.array(ends))  # per triad: origin, 3 tips, 3 label points
-            d, b = ends[:7], ends[7:]
-            self._triads.set_segments([[d[0], d[1 + k]] for k in range(3)]
-                                      + [[b[0], b[1 + k]] for k in range(3)])
-            tips = np.vstack([d[4:7], b[4:7]])
-            path = self._project(P)
-            self._path.set_data(path[:, 0], path[:, 1])
-            self._start.set_data(path[:1, 0], path[:1, 1])
-            self._current.set_data(path[-1:, 0], path[-1:, 1])
-            t = (np.arange(n) if steps is None else steps) * dt
-            self._err_p.set_data(t, np.maximum(E[:, 0], _MIN_ERROR))
-            self._err_a.set_data(t, np.maximum(E[:, 1], _MIN_ERROR))
-            for artist in self._moving:
-                fig.draw_artist(artist)
-        frame = _rgb_copy(np.asarray(canvas.buffer_rgba()))
+        if len(P):
+            return steps, P, E, np.asarray(last[0], dtype=float), np.asarray(last[1], dtype=float)
+        task = self.config.task
+        tgt = np.concatenate([task.target_position, task.target_quaternion]).astype(float)
+        return steps, P, E, None, tgt
+
+    def _draw_moving(self, steps, P, E, x, tgt, dt, arm):
+        """Set and draw the moving artists onto the restored background (triads of ``arm``
+        metres); returns the (6, 2) data points of the triads' labels (desired, then body)."""
+        mode = self.config.scenario.leader_attitude
+        ends = []
+        # the desired triad is longer, so that both stay visible when they coincide
+        for origin, M, length in ((tgt[:3], desired_axes_in_lvlh(x, tgt, mode), 1.4 * arm),
+                                  (P[-1], body_axes_in_lvlh(x, mode), arm)):
+            ends += [origin, *(origin + length * M.T), *(origin + (length + 0.25 * arm) * M.T)]
+        ends = self._project(np.array(ends))  # per triad: origin, 3 tips, 3 label points
+        d, b = ends[:7], ends[7:]
+        self._triads.set_segments([[d[0], d[1 + k]] for k in range(3)]
+                                  + [[b[0], b[1 + k]] for k in range(3)])
+        path = self._project(P)
+        self._path.set_data(path[:, 0], path[:, 1])
+        self._start.set_data(path[:1, 0], path[:1, 1])
+        self._current.set_data(path[-1:, 0], path[-1:, 1])
+        t = (np.arange(len(P)) if steps is None else steps) * dt
+        self._err_p.set_data(t, np.maximum(E[:, 0], _MIN_ERROR))
+        self._err_a.set_data(t, np.maximum(E[:, 1], _MIN_ERROR))
+        for artist in self._moving:
+            self._fig.draw_artist(artist)
+        return np.vstack([d[4:7], b[4:7]])
+
+    def _paste_text(self, frame, tips, t_last, E):
+        """Paste the triads' labels at ``tips`` (None: no state yet) and the readout."""
         W, H = self.size
-        if n:
-            disp = self._ax3.transData.transform(tips)
-            for sprite, (px, py) in zip(self._labels, disp):
-                _paste(frame, sprite, px, py)
-            self._readout.paste(
-                frame,
-                f"t = {t_last:.0f} s  position error {E[-1, 0]:.3g} m  "
-                f"attitude error {E[-1, 1]:.3g} deg",
-                0.99 * W, 0.975 * H - 12, ha="right",
-            )
-        else:
+        if tips is None:
             self._readout.paste(frame, "no state yet: call reset()", 0.99 * W,
-                                 0.975 * H - 12, ha="right")
-        if self.human:
-            self._show(frame)
-        return frame
+                                0.975 * H - 12, ha="right")
+            return
+        disp = self._ax3.transData.transform(tips)
+        for sprite, (px, py) in zip(self._labels, disp):
+            paste(frame, sprite, px, py)
+        self._readout.paste(
+            frame,
+            f"t = {t_last:.0f} s  position error {E[-1, 0]:.3g} m  "
+            f"attitude error {E[-1, 1]:.3g} deg",
+            0.99 * W, 0.975 * H - 12, ha="right",
+        )
 
     def _show(self, frame):
         """Show ``frame`` in a pyplot window (created on first use or when it was closed)."""
@@ -644,7 +443,7 @@ class FormationRenderer:
             if gui:
                 plt.ion()
             w, h = self.size
-            win = plt.figure(figsize=(w / _DPI, h / _DPI), dpi=_DPI)
+            win = plt.figure(figsize=(w / DPI, h / DPI), dpi=DPI)
             ax = win.add_axes((0, 0, 1, 1))
             ax.set_axis_off()
             self._window = (win, ax.imshow(frame, interpolation="nearest"))
@@ -661,54 +460,3 @@ class FormationRenderer:
         self._fig = None
         self._base = self._bg = self._bg_key = None
         self._hist = None
-
-
-def seed_figures(t, p, v, q, w, title, paths, target_p=None, target_q=None):
-    """Write the seed's Figures 3 and 4 for one trajectory as PNG files.
-
-    Args:
-        t: (m,) times [s]; p, v: (m, 3) relative position [m] and velocity [m/s] (LVLH);
-            q: (m, 4) relative quaternion; w: (m, 3) relative angular velocity [rad/s].
-        title: appended to both figure titles (paths and file names in it are reduced by
-            :func:`clean_title`).
-        paths: the two output files (Figure 3: translation, Figure 4: rotation).
-        target_p, target_q: drawn as dashed lines of the component's colour when given, each in
-            the legend ("x target", ...).
-    Returns:
-        ``paths``.
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    panels = (
-        (
-            (p, "xyz", target_p, "relative position [m]"),
-            (v, [f"d{c}/dt" for c in "xyz"], None, "relative velocity [m/s]"),
-            "Relative position and velocity (cf. seed Fig. 3)",
-        ),
-        (
-            (q, ["eta", "eps1", "eps2", "eps3"], target_q, "relative quaternion [-]"),
-            (w, [f"w_{c}" for c in "xyz"], None, "rel. angular velocity [rad/s]"),
-            "Relative attitude and angular velocity (cf. seed Fig. 4)",
-        ),
-    )
-    title = clean_title(title)
-    for (top, bottom, heading), path in zip(panels, paths):
-        fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-        for a, (data, names, target, label) in zip(ax, (top, bottom)):
-            for k, name in enumerate(names):
-                line = a.plot(t, data[:, k], label=name)[0]
-                if target is not None:
-                    a.axhline(target[k], color=line.get_color(), ls="--", lw=0.8,
-                              label=f"{name} target")
-            a.set_ylabel(label)
-            a.grid(True, alpha=0.3)
-            a.legend(loc="best", ncol=2 if target is not None else 1, fontsize=8)
-        ax[1].set_xlabel("time [s]")
-        fig.suptitle(f"{heading}: {title}" if title else heading)
-        fig.tight_layout()
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-    return list(paths)
