@@ -40,7 +40,7 @@ RECIPES = sorted(p.name for p in (REPO / "configs").glob("*.yml"))
 SEARCH_SPACES = sorted(p.name for p in (REPO / "configs" / "search").glob("*.yml"))
 
 
-def _run(cmd, cwd, env=None, timeout=600):
+def _run(cmd, cwd, env=None, timeout=1800):  # a hang guard only
     out = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
     assert out.returncode == 0, f"{cmd} failed:\n{out.stdout[-4000:]}\n{out.stderr[-4000:]}"
     return out.stdout

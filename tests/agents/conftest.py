@@ -42,7 +42,7 @@ TINY = {
 }
 
 
-def run(cmd, timeout=240):
+def run(cmd, timeout=1800):  # a hang guard only (cold compiles on a busy machine: minutes)
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     return subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True,
                           timeout=timeout)

@@ -231,7 +231,7 @@ def test_ctrl_c_to_the_process_group_spares_subproc_workers(tmp_path):
     cmd = _cmd(250, "group:SIGINT", 1, tmp_path, 1_000_000, "--vec-env", "subproc",
                "--n-envs", "1")
     out = subprocess.run(cmd, cwd=ROOT, env={**os.environ, "OMP_NUM_THREADS": "1"},
-                         capture_output=True, text=True, timeout=240, start_new_session=True)
+                         capture_output=True, text=True, timeout=1800, start_new_session=True)
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
     assert "interrupted at" in out.stdout
     run_dir = tmp_path / "sac" / "Formation6DOF-v0_1"

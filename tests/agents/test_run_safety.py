@@ -38,7 +38,7 @@ def _signal_cmd(algo, step, name, log_folder, n, *extra):
                                          "1", *extra)]
 
 
-def _run_with_closed_stdout(cmd, timeout=240):
+def _run_with_closed_stdout(cmd, timeout=1800):  # a hang guard only
     """Run ``cmd`` with a stdout pipe whose reading end is closed at once (``| tee`` killed,
     ``| head`` done): every write to stdout fails with EPIPE. Returns (exit status, stderr)."""
     proc = subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, "OMP_NUM_THREADS": "1"},
@@ -186,7 +186,7 @@ def test_a_second_resume_of_a_locked_run_is_refused(run_copy):
         assert {p.name: p.stat().st_mtime_ns for p in run_copy.iterdir()} == before
     finally:
         holder.stdin.close()
-        holder.wait(timeout=30)
+        holder.wait(timeout=300)
     assert main(resume_args(run_copy, 500))["timesteps"] >= 500
 
 
@@ -411,5 +411,5 @@ def test_help_imports_no_torch():
             "         if m in sys.modules]\n"
             "print('HEAVY', heavy)\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
-                         timeout=120)
+                         timeout=600)
     assert "usage: train.py" in out.stdout and "HEAVY []" in out.stdout, out.stdout + out.stderr

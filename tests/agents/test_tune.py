@@ -265,7 +265,7 @@ def _two_workers(log_folder, *storage, n_trials=2):
     workers = [subprocess.Popen(sweep_cmd(log_folder, n_trials, *storage), cwd=ROOT, env=env,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
                for _ in range(2)]
-    outs = [w.communicate(timeout=600) for w in workers]
+    outs = [w.communicate(timeout=1800) for w in workers]
     for worker, (stdout, stderr) in zip(workers, outs):
         assert worker.returncode == 0, stdout[-3000:] + stderr[-3000:]
     return outs

@@ -15,7 +15,7 @@ def _run(cache: Path) -> subprocess.CompletedProcess:
     env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
     env.pop("FORMATION_ENV_COMPILE_NOTICE", None)
     out = subprocess.run([sys.executable, "-c", CODE], env=env, capture_output=True, text=True,
-                         timeout=300)
+                         timeout=1800)
     assert out.returncode == 0, out.stderr
     assert "Traceback" not in out.stderr
     return out
@@ -48,5 +48,5 @@ def test_compile_notice_cache_hit_and_damaged_cache_files(tmp_path):
 def test_notice_can_be_silenced(tmp_path):
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path), "FORMATION_ENV_COMPILE_NOTICE": "0"}
     out = subprocess.run([sys.executable, "-c", CODE], env=env, capture_output=True, text=True,
-                         timeout=300)
+                         timeout=1800)
     assert out.returncode == 0 and out.stderr == ""

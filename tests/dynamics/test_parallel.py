@@ -68,7 +68,7 @@ _, status = os.waitpid(pid, 0)
 print(status)
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=300, check=False)
+                         timeout=1800, check=False)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "0", out.stderr
 
