@@ -152,6 +152,28 @@ def summarize(metrics: list[dict]) -> dict:
             out[f"{key}_median"] = float(np.median(finite)) if len(finite) else math.nan
     out["success_rate"] = out.pop("success")
     out["settled_fraction"] = float(np.mean([np.isfinite(m["settling_time"]) for m in metrics]))
+    out.update(_intervals(metrics))
+    return out
+
+
+#: Figures of :func:`summarize` given with a 95 % bootstrap interval over the episodes
+#: (``<key>_low``, ``<key>_high``; NaN with fewer than 2 episodes): (summary key, metric).
+INTERVAL_KEYS = (("success_rate", "success"), ("delta_v", "delta_v"))
+
+
+def _intervals(metrics: list[dict]) -> dict:
+    """The bootstrap intervals of :data:`INTERVAL_KEYS`' means over the episodes
+    (:func:`agents.stats.interval`, seeded: the same episodes give the same bounds)."""
+    from agents import stats  # scipy.stats: not on the path of --help
+
+    out = {}
+    for key, metric in INTERVAL_KEYS:
+        values = np.array([m[metric] for m in metrics], dtype=float)
+        values = values[np.isfinite(values)]
+        if len(values) == 0:
+            continue
+        est = stats.interval(values, "mean")
+        out[f"{key}_low"], out[f"{key}_high"] = est.low, est.high
     return out
 
 
@@ -256,6 +278,14 @@ def floor_ratios(episodes: list[Episode], metrics: list[dict], venv, seed: int,
 
 
 # --- report -----------------------------------------------------------------------------------
+def _bounds(s: dict, key: str, fmt: str) -> str:
+    """``"[lo, hi] "``: the 95 % interval of ``s[key]`` over the episodes, or ``""``."""
+    lo, hi = s.get(f"{key}_low"), s.get(f"{key}_high")
+    if lo is None or hi is None or not (np.isfinite(lo) and np.isfinite(hi)):
+        return ""
+    return f"[{fmt.format(lo)}, {fmt.format(hi)}] "
+
+
 def format_summary(name: str, s: dict, tail: float = 300.0) -> str:
     """A few lines of the main figures (``tail``: the window of the tail averages [s])."""
 
@@ -266,7 +296,8 @@ def format_summary(name: str, s: dict, tail: float = 300.0) -> str:
     return "\n".join(
         [
             f"{name}: {s.get('episodes', 0)} episodes, success {f('success_rate', '{:.0%}')} "
-            f"(the env's is_success), terminated early {f('terminated', '{:.0%}')}",
+            f"{_bounds(s, 'success_rate', '{:.0%}')}(the env's is_success), terminated early "
+            f"{f('terminated', '{:.0%}')}",
             f"  final error   position {f('final_position_error')} m "
             f"(median {f('final_position_error_median')}), attitude "
             f"{f('final_attitude_error')} deg (median {f('final_attitude_error_median')})",
@@ -276,6 +307,7 @@ def format_summary(name: str, s: dict, tail: float = 300.0) -> str:
             f"  settling time {f('settling_time', '{:.0f}')} s (pose held within "
             f"{f('tolerance_position')} m / {f('tolerance_attitude')} deg to the end: "
             f"{f('settled_fraction', '{:.0%}')}), delta-v {f('delta_v')} m/s "
+            f"{_bounds(s, 'delta_v', '{:.3g}')}"
             f"(median {f('delta_v_median')}), return {f('return', '{:.1f}')}",
         ]
         + (

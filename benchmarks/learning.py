@@ -9,15 +9,19 @@ and its final model on ``--episodes`` held-out episodes (env seeds 100000+, disj
 every seed training or its evaluations use), the same episodes as the PD+ and
 sliding-surface controllers.
 
-Printed, and written to ``<log-folder>/results.{csv,md,yml}``: per seed the success rate, the
-medians of the final position and attitude errors, delta-v and its ratio to PD+'s on the same
-episodes, the mean over the episodes of delta-v / the episode's fuel floor (the convex
-fuel-optimal transfer of :mod:`agents.optimal`, solved once per episode and cached on disk;
-needs the ``opt`` extra, else n/a), settling time, steps trained, wall time and the rule that
-stopped the run; per algorithm the min / median success over seeds and how many seeds reached
-95 %. The controllers' rows include the MPC baseline when the ``opt`` extra is installed. The figure
-``<log-folder>/learning_curves.png`` shows each seed's evaluated success rate against wall
-time and against steps (from the runs' ``evaluations.npz``).
+Printed, and written to ``<log-folder>/results.{csv,md,yml}``: per seed the success rate (with
+its 95 % bootstrap interval over the episodes), the medians of the final position and attitude
+errors, delta-v and its ratio to PD+'s on the same episodes, the mean over the episodes of
+delta-v / the episode's fuel floor (the convex fuel-optimal transfer of :mod:`agents.optimal`,
+solved once per episode and cached on disk; needs the ``opt`` extra, else n/a), settling time,
+steps trained, wall time and the rule that stopped the run; per algorithm the interquartile
+mean (IQM) over seeds of the success rate, delta-v / floor and the final errors, each with its
+95 % stratified-bootstrap interval (:mod:`agents.stats`, the statistics of Agarwal et al.
+2021), the min success and how many seeds reached 95 %. The controllers' rows include the MPC
+baseline when the ``opt`` extra is installed. The figure ``<log-folder>/learning_curves.png``
+shows each seed's evaluated success rate against wall time and against steps (from the runs'
+``evaluations.npz``); ``<log-folder>/profiles.png`` the performance profiles (the fraction of
+seeds above each held-out success rate, with bands).
 
 ``--jobs 2`` trains two seeds at a time (on a 2-core machine each then has one core but shares
 the memory bus: wall times are then those of a busy machine, noted in the output).
@@ -56,13 +60,14 @@ from machine import describe  # benchmarks/machine.py, beside this script
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from agents import ALGOS, CONTROLLERS  # noqa: E402
+from agents import ALGOS, CONTROLLERS, stats  # noqa: E402
 from agents.envs import DEFAULT_ENV, make_venv  # noqa: E402
 from agents.evaluate import evaluate, floor_ratios, load_policy, read_run  # noqa: E402
 
 EVAL_SEED = 100_000
 SOLVED = 0.95
-FIELDS = ("policy", "seed", "model", "success_rate", "final_position_error_median",
+FIELDS = ("policy", "seed", "model", "success_rate", "success_rate_low", "success_rate_high",
+          "final_position_error_median",
           "final_attitude_error_median", "delta_v", "dv_ratio_pd", "dv_ratio_floor",
           "settling_time", "timesteps", "wall_s", "stopped_by")
 #: --floor-cache: where the fuel floors are cached (None: agents.optimal's default folder)
@@ -144,6 +149,14 @@ def _row(summary, ratio):
         "dv_ratio_pd": ratio, "dv_ratio_floor": summary.get("delta_v_floor_ratio")}
 
 
+def _success(row):
+    """``"95% [89%, 98%]"``: the success rate and its 95 % interval over the episodes."""
+    lo, hi = row.get("success_rate_low"), row.get("success_rate_high")
+    if lo is None or hi is None or not (np.isfinite(lo) and np.isfinite(hi)):
+        return _fmt(row.get("success_rate"), ".0%")
+    return f"{_fmt(row.get('success_rate'), '.0%')} [{lo:.0%}, {hi:.0%}]"
+
+
 def markdown(rows, aggregates, header_lines):
     cols = ("policy", "seed", "model", "success", "final pos. err. [m]", "final att. err. [deg]",
             "delta-v [m/s]", "/ PD+", "/ floor", "settling [s]", "steps", "wall [s]",
@@ -153,21 +166,32 @@ def markdown(rows, aggregates, header_lines):
     for r in rows:
         lines.append("| " + " | ".join([
             str(r["policy"]), str(r["seed"]), str(r["model"]),
-            _fmt(r.get("success_rate"), ".0%"), _fmt(r.get("final_position_error_median"), ".3g"),
+            _success(r), _fmt(r.get("final_position_error_median"), ".3g"),
             _fmt(r.get("final_attitude_error_median"), ".3g"), _fmt(r.get("delta_v"), ".3f"),
             _fmt(r.get("dv_ratio_pd"), ".2f"), _fmt(r.get("dv_ratio_floor"), ".2f"),
             _fmt(r.get("settling_time"), ".0f"),
             str(r.get("timesteps", "")), str(r.get("wall_s", "")),
             str(r.get("stopped_by", "")).split(":")[0]]) + " |")
-    lines += ["", "| policy | model | seeds | >= 95 % | min success | median success | "
-              "mean delta-v / PD+ | mean delta-v / floor | max wall [s] | mean steps |",
-              "|" + "---|" * 10]
+    lines += ["", "Over seeds: IQM [95 % stratified-bootstrap interval] (agents.stats; an "
+              "interval over 3-5 seeds is wide, and says so).", "",
+              "| policy | model | seeds | >= 95 % | success IQM | delta-v / floor IQM | "
+              "final pos. err. IQM [m] | final att. err. IQM [deg] | min success | "
+              "mean delta-v / PD+ | max wall [s] | mean steps |",
+              "|" + "---|" * 12]
     for a in aggregates:
         lines.append(f"| {a['algo']} | {a['model']} | {a['seeds']} | {a['solved']} | "
-                     f"{a['min_success']:.0%} | {a['median_success']:.0%} | "
-                     f"{a['mean_dv_ratio']:.2f} | {_fmt(a.get('mean_dv_ratio_floor'), '.2f')} | "
-                     f"{a['max_wall_s']:.0f} | {a['mean_steps']:.0f} |")
+                     f"{_ci(a.get('success_iqm'), '.2f')} | {_ci(a.get('dv_floor_iqm'), '.2f')} | "
+                     f"{_ci(a.get('final_position_iqm'), '.2g')} | "
+                     f"{_ci(a.get('final_attitude_iqm'), '.2g')} | {a['min_success']:.0%} | "
+                     f"{a['mean_dv_ratio']:.2f} | {a['max_wall_s']:.0f} | {a['mean_steps']:.0f} |")
     return "\n".join(lines) + "\n"
+
+
+#: Figures aggregated over seeds with the IQM and its 95 % stratified-bootstrap interval
+#: (:mod:`agents.stats`): (aggregate key, row key).
+IQM_FIELDS = (("success", "success_rate"), ("dv_floor", "dv_ratio_floor"),
+              ("final_position", "final_position_error_median"),
+              ("final_attitude", "final_attitude_error_median"))
 
 
 def aggregate(results):
@@ -176,7 +200,7 @@ def aggregate(results):
         runs = [r for r in results["runs"] if r["algo"] == algo]
         for which in ("best", "final"):
             succ = np.array([r[which]["row"]["success_rate"] for r in runs])
-            out.append({
+            entry = {
                 "algo": algo, "model": which, "seeds": len(runs),
                 "solved": int(np.sum(succ >= SOLVED)), "min_success": float(succ.min()),
                 "median_success": float(np.median(succ)),
@@ -185,8 +209,41 @@ def aggregate(results):
                     [r[which]["row"].get("dv_ratio_floor") for r in runs]),
                 "max_wall_s": float(max(r["wall_s"] for r in runs)),
                 "mean_steps": float(np.mean([r["timesteps"] for r in runs])),
-            })
+            }
+            for key, row_key in IQM_FIELDS:
+                entry[f"{key}_iqm"] = _iqm_over_seeds([r[which]["row"].get(row_key)
+                                                       for r in runs])
+            out.append(entry)
     return out
+
+
+def _iqm_over_seeds(values):
+    """[IQM, low, high] over the seeds' values (95 % stratified bootstrap; NaN bounds with
+    one seed), or None where no seed has a finite value."""
+    v = np.array([x for x in values if x is not None], dtype=float)
+    v = v[np.isfinite(v)]
+    return list(stats.interval(v, "iqm")) if len(v) else None
+
+
+def _ci(e, spec):
+    """An ``[IQM, low, high]`` as ``"IQM [low, high]"`` (``"n/a"`` for None)."""
+    if e is None:
+        return "n/a"
+    return stats.Estimate(*e).format(spec)
+
+
+def plot_profiles(results, path):
+    """Performance profiles over the seeds (best models): the fraction of seeds whose
+    held-out success rate exceeds each threshold, with 95 % bootstrap bands."""
+    taus = np.linspace(0.0, 1.0, 101)
+    profiles = {}
+    for algo in dict.fromkeys(r["algo"] for r in results["runs"]):
+        succ = [r["best"]["row"]["success_rate"] for r in results["runs"] if r["algo"] == algo]
+        profiles[algo] = stats.performance_profile(np.asarray(succ, dtype=float), taus)
+    if not profiles:
+        return None
+    return stats.plot_profiles(profiles, taus, path, xlabel=r"held-out success rate $\tau$",
+                               title="performance profiles over training seeds (best models)")
 
 
 def _mean_or_none(values):
@@ -355,7 +412,8 @@ def write(results, header, log_folder):
     with open(log_folder / "results.yml", "w") as f:
         yaml.safe_dump(_plain(results), f, sort_keys=False)
     fig = plot_curves(results, log_folder / "learning_curves.png")
-    print(f"results: {log_folder}/results.{{csv,md,yml}}, {fig}")
+    profiles = plot_profiles(results, log_folder / "profiles.png")
+    print(f"results: {log_folder}/results.{{csv,md,yml}}, {fig}, {profiles}")
     return results
 
 

@@ -44,3 +44,38 @@ def test_controllers_fly_the_scenario(learning, monkeypatch, tmp_path):
         learning.main(["--scenario", "realistic", "--algos", "ppo", "--seeds", "0",
                        "--episodes", "1", "-f", str(tmp_path)])
     assert seen == [{"scenario": "realistic"}]
+
+
+def _results(tmp_path, successes):
+    """Benchmark results of one algorithm whose seeds reached ``successes`` (held-out)."""
+    def row(s):
+        return {"success_rate": s, "success_rate_low": max(0.0, s - 0.05),
+                "success_rate_high": min(1.0, s + 0.05), "final_position_error_median": 0.1,
+                "final_attitude_error_median": 0.01, "delta_v": 1.0, "dv_ratio_pd": 0.8,
+                "dv_ratio_floor": 3.0 + s}
+
+    runs = [{"algo": "sac", "seed": k, "run_dir": str(tmp_path / f"s{k}"), "wall_s": 10.0,
+             "timesteps": 1000, "stopped_by": "budget", "best": {"row": row(s)},
+             "final": {"row": row(s)}} for k, s in enumerate(successes)]
+    return {"machine": "test", "jobs": 1, "episodes": 20, "train_args": [],
+            "baselines": {"pd": {"summary": {}, "row": row(1.0)}}, "runs": runs}
+
+
+def test_the_tables_give_the_iqm_and_its_interval_over_seeds(learning, tmp_path):
+    successes = [0.0, 0.9, 0.95, 1.0, 1.0]
+    out = learning.write(_results(tmp_path, successes), ["header"], tmp_path)
+    best = next(a for a in out["aggregates"] if a["model"] == "best")
+    value, low, high = best["success_iqm"]
+    assert value == pytest.approx(learning.stats.iqm(successes))
+    assert low <= value <= high and low < high  # five seeds that disagree: a real interval
+    assert best["dv_floor_iqm"][0] == pytest.approx(3.0 + value)
+    md = (tmp_path / "results.md").read_text()
+    assert f"{value:.2f} [{low:.2f}, {high:.2f}]" in md
+    assert "90% [85%, 95%]" in md  # a seed's interval over its episodes
+    assert (tmp_path / "profiles.png").stat().st_size > 1000
+
+
+def test_one_seed_has_no_interval_over_seeds(learning, tmp_path):
+    out = learning.write(_results(tmp_path, [0.5]), ["header"], tmp_path)
+    value, low, high = out["aggregates"][0]["success_iqm"]
+    assert value == 0.5 and low != low and high != high  # NaN bounds
