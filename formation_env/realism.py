@@ -3,7 +3,8 @@
 Every option is a field of ``scenario.navigation``, ``scenario.actuators`` or
 ``scenario.dispersion`` (:mod:`formation_env.config`), all off by default; with all of them off
 the adapters never call this module and draw nothing more (the default env is bit for bit the
-one without it). With any of them on, an adapter steps its envs through :class:`Realism`:
+one without it). With any of them on, an adapter steps its envs through
+:class:`formation_env.pipeline.RealisticPipeline`, which composes the stages below:
 
 Spacecraft (per episode, ``scenario.dispersion``): the follower's true mass, inertia, centre of
 pressure and drag coefficient are drawn uniformly around the nominal ``scenario.follower``
@@ -233,76 +234,3 @@ def _measure_rows(m, err):
         e3 = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
         nq = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3)
         m[i, _QR], m[i, _QR + 1], m[i, _QR + 2], m[i, _QR + 3] = e0 / nq, e1 / nq, e2 / nq, e3 / nq
-
-
-class Realism:
-    """The models of this module for n envs of one configuration: each env's generator, its
-    episode's draws and the measurement the observation shows (the adapters' side of it).
-
-    Args:
-        params: the core parameters (nominal model).
-        n: the number of envs.
-
-    Attributes:
-        episode: the current :class:`Episode` of every env (nominal until a reset).
-        measured: (n, 26) the measured states behind the current observations (None before
-            the first reset).
-    """
-
-    def __init__(self, params: core.Params, n: int):
-        self.params = params
-        self.n = n
-        self.delay = params.config.scenario.navigation.delay
-        self.rngs: list[np.random.Generator | None] = [None] * n
-        self.episode = episode(np.zeros((n, EPISODE_SIZE)), params)
-        self.measured: np.ndarray | None = None
-        self._latest: np.ndarray | None = None  # the newest measurement (shown next, delayed)
-
-    def seed(self, i: int, generator: np.random.Generator) -> None:
-        """Env i's models draw from a generator spawned from its env's ``generator``."""
-        self.rngs[i] = spawn(generator)
-
-    def _noise(self, rows) -> np.ndarray:
-        noise = np.zeros((self.n, NOISE_SIZE))
-        for i in rows:
-            noise[i] = self.rngs[i].standard_normal(NOISE_SIZE)
-        return noise
-
-    def reset_rows(self, idx, res: core.Step) -> core.Step:
-        """Start the episodes of envs ``idx`` (whose start Step ``res`` holds, row k env
-        idx[k]): draw their episodes and measure their start states; ``res`` with the measured
-        observation."""
-        idx = list(idx)
-        draws = self.episode.draws.copy()
-        for i in idx:
-            draws[i] = draw_episode(self.rngs[i])
-        self.episode = episode(draws, self.params)
-        noise = self._noise(idx)[idx]
-        m = measure(res.state.x, self.episode.bias[idx], noise, self.params)
-        if self.measured is None:
-            self.measured = np.zeros((self.n, L.STATE_SIZE))
-            self._latest = np.zeros((self.n, L.STATE_SIZE))
-        self.measured[idx] = m
-        self._latest[idx] = m
-        obs = core.observe(m, res.state.target, res.state.t, self.params)
-        return res._replace(observation=obs)
-
-    def step(self, state: core.State, action, skip=None) -> core.Step:
-        """One step of every env (``action`` (n, 6), checked as :func:`core.step` does; rows in
-        the bool mask ``skip`` draw no noise: they are about to be reset)."""
-        p = self.params
-        a = core.check_action(action, self.n)
-        applied, nominal = np.empty((self.n, 6)), np.empty((self.n, 6))
-        if core.prepare_action(a, p.action_scale, p.action_exponent, applied, nominal):
-            raise ValueError(core.nonfinite_action_message(a))
-        rows = range(self.n) if skip is None else np.flatnonzero(~skip)
-        noise = self._noise(rows)
-        cmd, U = actuate(applied, self.episode, noise, p)
-        res = core.step_given_input(state, cmd, U, p, self.episode.model)
-        m = measure(res.state.x, self.episode.bias, noise, p)
-        if self.delay:
-            self.measured, self._latest = self._latest, m
-        else:
-            self.measured = self._latest = m
-        obs = core.observe(self.measured, res.state.target, res.state.t, p)
-        return res._replace(observation=obs)

@@ -23,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from formation_env import core, realism
+from formation_env import core, pipeline
 from formation_env.dynamics import layout as L
 from formation_env.envs import spec as S
 from formation_env.envs.spec import AdapterSpec, generator
@@ -80,7 +80,11 @@ def _copy_out(obs, reward, term, ok, rec, cols, dv, x, target, steps, limit, n_k
 
 
 class FormationBatch:
-    """n envs over the functional core (no Gymnasium or SB3 API here).
+    """n envs over the functional core (no Gymnasium or SB3 API here), stepped through the
+    :mod:`formation_env.pipeline` of their configuration (:attr:`pipeline`: the fused ideal
+    step, or the navigation, actuator and dispersion models of ``scenario="realistic"``, each
+    env's models drawing from a generator spawned from its own generator, so env i still equals
+    a single env seeded alike).
 
     Args:
         spec: the shared description (configuration, time limit, seeding rule).
@@ -94,12 +98,11 @@ class FormationBatch:
         self.params = base._replace(
             model=np.ascontiguousarray(np.broadcast_to(base.model, (n, L.PARAM_SIZE)))
         )
+        self.pipeline = pipeline.make(self.params, n)
         self.rngs: list[np.random.Generator | None] = [None] * n
         self.seeds: list[int | None] = [None] * n
         self.state: core.State | None = None
         self.steps = np.zeros(n, dtype=np.int64)
-        # the outputs of step(), reused: what an adapter hands out of them it copies
-        self._buffers = core.StepBuffers(n, base.obs_dim)
         # per env: start states (x (26,), target (7,)) of its next episodes, drawn ahead
         self._ahead: list[deque] = [deque() for _ in range(n)]
 
@@ -115,6 +118,7 @@ class FormationBatch:
             if s is not None or self.rngs[i] is None:
                 self.rngs[i], self.seeds[i] = generator(s)
                 self._ahead[i].clear()
+            self.pipeline.seed(i, self.rngs[i])
 
     def _draw(self, idx, draw_ahead: int = DRAW_AHEAD) -> core.State:
         """The start states of the next episodes of envs ``idx``: those drawn ahead, else drawn
@@ -139,7 +143,7 @@ class FormationBatch:
         """Start every env's next episode (generators already seeded; one draw for those with
         none drawn ahead: a full reset is rare, an auto-reset is not)."""
         st = self._draw(range(self.num_envs), draw_ahead=1)
-        res = core.evaluate_initial(st, self.params)
+        res = self.pipeline.reset_rows(range(self.num_envs), core.evaluate_initial(st, self.params))
         self.state = res.state
         self.steps[:] = 0
         return res
@@ -147,7 +151,7 @@ class FormationBatch:
     def reset_rows(self, idx: np.ndarray) -> core.Step:
         """Draw start states for envs ``idx`` into the current state; the Step of those rows."""
         sub = self._draw(idx)
-        res = core.evaluate_initial(sub, self.base)
+        res = self.pipeline.reset_rows(idx, core.evaluate_initial(sub, self.base))
         st = self.state
         x, target, held, dv = st.x.copy(), st.target.copy(), st.held.copy(), st.delta_v.copy()
         t = st.t.copy()
@@ -163,16 +167,16 @@ class FormationBatch:
         (they are about to be reset). Returns ``(Step, truncated)``; the state and counters are
         updated.
 
-        The Step is :func:`core.step_into` this batch's :class:`~formation_env.core.StepBuffers`:
-        valid until the next step, so an adapter copies whatever it hands out (observations,
-        rewards, flags, infos) and never keeps a reference to it past the step. The batch's
-        state may live in those buffers too: :meth:`reset_rows` replaces it, never writes it."""
+        The Step is the pipeline's (:meth:`formation_env.pipeline.Pipeline.step`): valid until
+        the next step, so an adapter copies whatever it hands out (observations, rewards,
+        flags, infos) and never keeps a reference to it past the step. The batch's state may
+        live in the pipeline's buffers too: :meth:`reset_rows` replaces it, never writes it."""
         if self.state is None:
             raise RuntimeError("call reset() before step()")
         if skip is not None:
             action = core.check_action(action, self.num_envs).copy()
             action[skip] = 0.0
-        res = self._advance(action, skip)
+        res = self.pipeline.step(self.state, action, skip)
         self.state = res.state
         self.steps += 1
         return res, self.spec.truncated(self.steps)
@@ -186,68 +190,26 @@ class FormationBatch:
         if skip is not None:
             action = core.check_action(action, self.num_envs).copy()
             action[skip] = 0.0
-        res = self._advance(action, skip)
+        res = self.pipeline.step(self.state, action, skip)
         st = self.state = res.state
         limit = self.spec.max_episode_steps
         copies = _copy_out(res.observation, res.reward, res.terminated, res.is_success,
-                           res.record, _RECORD_COLS, st.delta_v, st.x, st.target, self.steps,
+                           res.record, RECORD_COLS, st.delta_v, st.x, st.target, self.steps,
                            _NO_LIMIT if limit is None else limit, len(S.INFO_KEYS))
         return res, Copies(*copies)
 
-    def _advance(self, action, skip: np.ndarray | None = None) -> core.Step:
-        """One step of every env from the current state (the step counters untouched; rows in
-        ``skip`` are about to be reset): the one place a subclass changes how a step is made."""
-        return core.step_into(self.state, action, self.params, self._buffers)
-
     def plant(self):
-        """The :class:`~formation_env.envs.spec.Plant` of the n envs (after a reset)."""
+        """The :class:`~formation_env.envs.spec.Plant` of the n envs (after a reset): the
+        observed states (the measured ones under ``scenario.navigation``) and the nominal
+        model."""
         if self.state is None:
             raise RuntimeError("call reset() before using the environments' state")
-        return self.spec.plant(self.state)
+        return self.spec.plant(self.pipeline.observed(self.state))
 
 
-#: The record's info columns (those of the record keys of :data:`spec.INFO_KEYS`, in order).
-_RECORD_COLS = np.array([col for _, col in S._RECORD_INFO], dtype=np.int64)
-
-
-class RealisticBatch(FormationBatch):
-    """:class:`FormationBatch` with the navigation, actuator and dispersion models of
-    :mod:`formation_env.realism` (each env's models draw from a generator spawned from its own
-    generator, so env i still equals a single env seeded alike)."""
-
-    def __init__(self, spec: AdapterSpec, num_envs: int):
-        super().__init__(spec, num_envs)
-        self.realism = realism.Realism(self.base, self.num_envs)
-
-    def seed_envs(self, seed) -> None:
-        before = list(self.rngs)
-        super().seed_envs(seed)
-        for i, (old, new) in enumerate(zip(before, self.rngs)):
-            if new is not old:
-                self.realism.seed(i, new)
-
-    def reset_all(self) -> core.Step:
-        return self.realism.reset_rows(range(self.num_envs), super().reset_all())
-
-    def reset_rows(self, idx: np.ndarray) -> core.Step:
-        return self.realism.reset_rows(idx, super().reset_rows(idx))
-
-    def _advance(self, action, skip: np.ndarray | None = None) -> core.Step:
-        return self.realism.step(self.state, action, skip)
-
-    def plant(self):
-        """The :class:`~formation_env.envs.spec.Plant` of the n envs: the measured states and
-        the nominal model."""
-        if self.state is None:
-            raise RuntimeError("call reset() before using the environments' state")
-        return self.spec.plant(self.state._replace(x=self.realism.measured))
-
-
-def make_batch(spec: AdapterSpec, num_envs: int) -> FormationBatch:
-    """The batch of ``spec``'s configuration: a :class:`RealisticBatch` when a navigation,
-    actuator or dispersion option is on, else a :class:`FormationBatch`."""
-    cls = RealisticBatch if realism.enabled(spec.config) else FormationBatch
-    return cls(spec, num_envs)
+#: The record's info columns (those of the record keys of :data:`spec.INFO_KEYS`, in order): the
+#: columns of :attr:`Copies.record`.
+RECORD_COLS = np.array([col for _, col in S._RECORD_INFO], dtype=np.int64)
 
 
 def take(res: core.Step, rows) -> core.Step:

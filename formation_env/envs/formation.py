@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.envs.registration import EnvSpec
 
-from formation_env import core, realism
+from formation_env import core, pipeline
 from formation_env.config import EnvConfig, make_config
 from formation_env.dynamics import layout as L
 from formation_env.envs.spec import TERM_KEYS, AdapterSpec, Plant
@@ -288,9 +288,9 @@ class Formation6DOFEnv(gym.Env):
         self._steps = 0
         self._state: core.State | None = None
         self._p1 = self._p._replace(model=np.ascontiguousarray(self._p.model[None, :]))
-        self._buffers = core.StepBuffers(1, self._p1.obs_dim)  # step outputs, reused (copied out)
-        # navigation, actuator and dispersion models (None: perfect, the default path)
-        self._realism = realism.Realism(self._p1, 1) if realism.enabled(self.config) else None
+        # the step (fused, the default; or through the navigation, actuator and dispersion
+        # models): its outputs are reused, what the env hands out it copies
+        self._pipeline = pipeline.make(self._p1, 1)
         self._history = None  # a render.RenderHistory while rendering
         self._renderer = None
         self._ended: str | None = None  # the termination cause once terminated, until reset
@@ -306,10 +306,7 @@ class Formation6DOFEnv(gym.Env):
     def plant(self) -> Plant:
         """The physical model and state, one row (:class:`~formation_env.envs.spec.Plant`; with
         ``scenario.navigation`` its state is the measured one)."""
-        state = self._need_reset()
-        if self._realism is not None:
-            state = state._replace(x=self._realism.measured)
-        return self.adapter_spec.plant(state)
+        return self.adapter_spec.plant(self._pipeline.observed(self._need_reset()))
 
     @property
     def spec(self) -> EnvSpec | None:
@@ -354,11 +351,8 @@ class Formation6DOFEnv(gym.Env):
         st = core.initial(self.np_random, self._p, 1)
         if x0 is not None:
             st = core.from_physical(x0, self._p, st.target)
-        res = core.evaluate_initial(st, self._p1)
-        if self._realism is not None:
-            if seed is not None or self._realism.rngs[0] is None:
-                self._realism.seed(0, self.np_random)
-            res = self._realism.reset_rows([0], res)
+        self._pipeline.seed(0, self.np_random)
+        res = self._pipeline.reset_rows([0], core.evaluate_initial(st, self._p1))
         self._state = res.state
         self._steps = 0
         self._ended = None
@@ -377,10 +371,7 @@ class Formation6DOFEnv(gym.Env):
             action = action.reshape(1, 6)  # valid as it is: skip the checks
         else:
             action = core.check_action(action, 1, single=True)
-        if self._realism is None:
-            res = core.step_into(self._state, action, self._p1, self._buffers)
-        else:
-            res = self._realism.step(self._state, action)
+        res = self._pipeline.step(self._state, action)
         self._state = res.state
         self._steps += 1
         truncated = self._steps >= self._limit

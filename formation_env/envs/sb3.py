@@ -35,7 +35,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 from formation_env import core
 from formation_env.config import make_config
 from formation_env.dynamics import layout as L
-from formation_env.envs.batch import make_batch
+from formation_env.envs.batch import FormationBatch
 from formation_env.envs.goal import TRANSITIONS, GoalSpec, goal_config
 from formation_env.envs.spec import TASK_LIMIT, AdapterSpec, Plant
 
@@ -76,7 +76,7 @@ class FormationSB3VecEnv(VecEnv):
         scenario = env_kwargs.pop("scenario", "default")
         self.config = make_config(scenario, **env_kwargs)
         self.adapter_spec = spec = AdapterSpec(self.config, max_episode_steps)
-        self._batch = make_batch(spec, num_envs)
+        self._batch = FormationBatch(spec, num_envs)
         self.render_mode = None
         super().__init__(self._batch.num_envs, spec.observation_space, spec.action_space)
         vars(self).update(spec.model_attributes())

@@ -11,7 +11,7 @@ from gymnasium.vector.utils import batch_space
 
 from formation_env import core, validation
 from formation_env.config import EnvConfig, make_config
-from formation_env.envs.batch import _RECORD_COLS, make_batch, take
+from formation_env.envs.batch import RECORD_COLS, FormationBatch, take
 from formation_env.envs.spec import TASK_LIMIT, AdapterSpec, Plant
 
 
@@ -80,7 +80,7 @@ class Formation6DOFVectorEnv(VectorEnv):
         self.config = make_config(scenario, **overrides)
         self.render_mode = None
         self.adapter_spec = spec = AdapterSpec(self.config, max_episode_steps)
-        self._batch = make_batch(spec, num_envs)
+        self._batch = FormationBatch(spec, num_envs)
         self.num_envs = self._batch.num_envs
         self.max_episode_steps = spec.max_episode_steps
         self.single_observation_space = spec.observation_space
@@ -228,7 +228,7 @@ def _put_rows(c, idx, sub):
     c.reward[idx] = 0.0
     c.terminated[idx] = False
     c.truncated[idx] = False
-    c.record[:, idx] = sub.record[:, _RECORD_COLS].T
+    c.record[:, idx] = sub.record[:, RECORD_COLS].T
     c.delta_v[idx] = st.delta_v
     c.is_success[idx] = sub.is_success
     c.x[idx] = st.x

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import data_equivalence
 
-from formation_env import core, realism
+from formation_env import core, pipeline, realism
 from formation_env.config import EnvConfig, load_config, make_config
 from formation_env.dynamics import layout as L
 from formation_env.dynamics.frames import quat_conj, quat_mul, quat_to_rotvec
@@ -46,9 +46,14 @@ def _fly(env, steps, seed=0, action=None):
 def test_every_option_is_off_by_default_and_on_in_realistic():
     default = load_config("default")
     assert not realism.enabled(default) and not realism.enabled(EnvConfig())
-    assert _env()._realism is None
+    default_pipeline = _env()._pipeline  # the fused ideal step
+    assert type(default_pipeline) is pipeline.Pipeline
+    assert (default_pipeline.actuators, default_pipeline.sensors) == ("ideal", "ideal")
     sc = load_config("realistic").scenario
     assert realism.enabled(load_config("realistic"))
+    real = _env(scenario="realistic")._pipeline
+    assert type(real) is pipeline.RealisticPipeline
+    assert (real.actuators, real.sensors) == ("realistic", "navigation")
     assert not (sc.navigation.perfect or sc.actuators.perfect or sc.dispersion.perfect)
     assert sc.navigation.delay and sc.actuators.pulse_width > 0
 
@@ -74,7 +79,7 @@ def test_navigation_noise_has_the_episode_bias_as_mean_and_sigma_as_std():
     env = _env(navigation=NAV)
     steps = 3000
     run = _fly(env, steps, seed=3)
-    bias = env._realism.episode.bias[0]
+    bias = env._pipeline.episode.bias[0]
     err = np.array([_errors(m, info["state"]) for _, info, m in run])
     assert np.all(np.abs(bias) > 0)
     # mean ~ bias to within 4 standard errors, std ~ sigma to within 5 %
@@ -82,7 +87,7 @@ def test_navigation_noise_has_the_episode_bias_as_mean_and_sigma_as_std():
     assert np.allclose(err.std(0), SIGMA, rtol=0.05)
     # the bias is drawn again at each reset
     env.reset()
-    assert not np.allclose(env._realism.episode.bias[0], bias)
+    assert not np.allclose(env._pipeline.episode.bias[0], bias)
 
 
 def test_navigation_bias_varies_across_episodes_with_its_sigma():
@@ -90,7 +95,7 @@ def test_navigation_bias_varies_across_episodes_with_its_sigma():
     biases = []
     for seed in range(400):
         env.reset(seed=seed)
-        biases.append(env._realism.episode.bias[0])
+        biases.append(env._pipeline.episode.bias[0])
     sigma_b = np.repeat([0.5, 0.01, 0.1 * DEG, 0.02 * DEG], 3)
     assert np.allclose(np.std(biases, 0), sigma_b, rtol=0.15)
 
@@ -149,7 +154,7 @@ def test_thrust_error_and_misalignment_are_applied_to_the_delivered_force():
     factors = []
     for seed in range(40):
         env.reset(seed=seed)
-        ep = env._realism.episode
+        ep = env._pipeline.episode
         factors.append(ep.thrust[0])
         R = ep.misalignment[0]
         assert np.allclose(R @ R.T, np.eye(3), atol=1e-12)
@@ -160,7 +165,7 @@ def test_thrust_error_and_misalignment_are_applied_to_the_delivered_force():
         assert np.allclose(U[0, :3], R @ (ep.thrust[0] * f * 0.5), rtol=0, atol=1e-15)
         # and the dynamics receive that force: the env's step equals the core's under U
         st = env.unwrapped._state
-        res = env._realism.step(st, np.r_[f, 0.1, 0, 0][None])
+        res = env._pipeline.step(st, np.r_[f, 0.1, 0, 0][None])
         ref = core.step_given_input(st, np.r_[f, 0.1, 0, 0][None],
                                     np.r_[U[0, :3], 1e-5, 0, 0][None], p, ep.model)
         assert np.array_equal(res.state.x, ref.state.x)
@@ -189,7 +194,7 @@ def test_dispersed_parameters_lie_in_their_ranges_vary_and_drive_the_dynamics():
     rows = []
     for seed in range(60):
         env.reset(seed=seed)
-        m = env._realism.episode.model[0]
+        m = env._pipeline.episode.model[0]
         rows.append(m)
         # the controllers' model is the nominal one
         assert np.array_equal(env.unwrapped.plant.packed_model[0], nominal)
@@ -211,10 +216,10 @@ def test_dispersed_parameters_lie_in_their_ranges_vary_and_drive_the_dynamics():
     assert np.array_equal(rows[:, keep], np.broadcast_to(nominal[keep], rows[:, keep].shape))
     # the true parameters drive the dynamics: the step equals the core's with that row
     st = env.unwrapped._state
-    res = env._realism.step(st, np.full((1, 6), 0.2))
+    res = env._pipeline.step(st, np.full((1, 6), 0.2))
     p = env.unwrapped._p
     ref = core.step_given_input(st, np.full((1, 6), 0.2), np.full((1, 6), 0.2) * p.action_scale,
-                                p, env._realism.episode.model)
+                                p, env._pipeline.episode.model)
     nom = core.step(st, np.full((1, 6), 0.2), p)
     assert np.array_equal(res.state.x, ref.state.x)
     assert not np.array_equal(res.state.x, nom.state.x)
