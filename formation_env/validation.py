@@ -10,21 +10,20 @@ a TypeError / ValueError that names the bad part and what is allowed.
 
 Callers: :mod:`formation_env.core` (which re-exports every name, the helpers also under their old
 private names ``core._short``, ``core._first``, ``core._real_array``, ``core._is_int``,
-``core._norms``), :mod:`formation_env.envs` (formation, vector, batch, sb3, spec, goal),
-:mod:`formation_env.multi` (formation, batch, parallel, vec), :mod:`formation_env.realism`.
+``core._norms``), :mod:`formation_env.start`, :mod:`formation_env.envs` (formation, vector,
+batch, sb3, spec, goal), :mod:`formation_env.multi` (formation, batch, parallel, vec),
+:mod:`formation_env.realism`. It imports :class:`~formation_env.params.Params` from
+:mod:`formation_env.params`, which imports nothing of the core: no import cycle.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from formation_env.dynamics import layout as L
-
-if TYPE_CHECKING:
-    from formation_env.core import Params
+from formation_env.params import Params
 
 #: Tolerance of a unit quaternion: | |q| - 1 | <= QUAT_TOL (as ``task.target_quaternion``).
 QUAT_TOL = 1e-6

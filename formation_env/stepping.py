@@ -1,0 +1,252 @@
+"""The compiled step of the functional core: the action map, RK4 and the task's evaluation of
+every env, in one numba call.
+
+* the action map (:func:`prepare_action` inside the compiled step; :func:`input_of_action` and
+  its inverse :func:`action_of_input` for code outside it);
+* :func:`advance` -- one control step of every env (:data:`advance_serial` on the calling
+  thread, :data:`advance_parallel` over all threads for large batches: the same bits);
+* :data:`advance_given_input` -- the same under a given input (an imperfect actuator's);
+* :data:`evaluate` -- the evaluation alone (a reset's start states, a given transition);
+* :data:`observe_rows` -- the observation alone (of a measured state).
+
+The compiled functions take their arrays grouped (:class:`ActionMap`, :class:`Physics`,
+:class:`Episode`, :class:`Outputs`) and read them by field name. From Python, pass the groups
+as plain tuples in field order: numba types a tuple argument from its C fingerprint, but a
+NamedTuple argument through Python code at every call (about 0.5 us per array field, a tenth of
+a single env's step); each entry function names the fields of what it is given (``Outputs(*out)``
+in compiled code costs nothing), so a NamedTuple is accepted too.
+
+The task's per-env evaluation and observation writer are :mod:`formation_env.task.formation`'s,
+inlined here; RK4 is :func:`formation_env.dynamics.kernel._rk4_row`. Numba caches a compiled
+function on its own file only: after editing either, delete ``formation_env/__pycache__`` (or
+touch this file). :mod:`formation_env.core` is the Python API over these.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+from formation_env.dynamics import kernel
+from formation_env.task.formation import RECORD_SIZE, evaluate_one, observe_one
+
+
+class ActionMap(NamedTuple):
+    """The action map ``u = scale * sign(a) |a|^k``: scale (6,) the actuator limits [N, N m],
+    k the exponent."""
+
+    scale: np.ndarray
+    k: float
+
+
+class Physics(NamedTuple):
+    """The physics of a step: P (1 or n, PARAM_SIZE) packed model rows (row 0 shared by every
+    env when there is one), dt the control step [s], substeps the RK4 substeps per step."""
+
+    P: np.ndarray
+    dt: float
+    substeps: int
+
+
+class Episode(NamedTuple):
+    """What a step reads of each env's episode: target (n, 7) [p_d, q_d], and the counters
+    before the step: held (n,) int64 steps inside the tolerances, delta_v (n,) [m/s], t (n,)
+    int64 steps since the reset."""
+
+    target: np.ndarray
+    held: np.ndarray
+    delta_v: np.ndarray
+    t: np.ndarray
+
+
+class Outputs(NamedTuple):
+    """What a step writes, n envs: X (n, 26) the states after it; A (n, 6) the applied command
+    (units of the limits); obs (n, obs_dim) float32; rec (n, RECORD_SIZE); ints (3, n) int64
+    rows reason, held, steps since the reset; flags (2, n) bool rows terminated, success; dv (n,)
+    the delta-v so far [m/s]."""
+
+    X: np.ndarray
+    A: np.ndarray
+    obs: np.ndarray
+    rec: np.ndarray
+    ints: np.ndarray
+    flags: np.ndarray
+    dv: np.ndarray
+
+
+def outputs(x0, obs_dim) -> Outputs:
+    """Fresh :class:`Outputs` of a step of the n states x0 (n, 26)."""
+    n = x0.shape[0]
+    return Outputs(np.empty_like(x0), np.empty((n, 6)), np.empty((n, obs_dim), dtype=np.float32),
+                   np.empty((n, RECORD_SIZE)), np.empty((3, n), dtype=np.int64),
+                   np.empty((2, n), dtype=np.bool_), np.empty(n))
+
+
+# --- the action map -------------------------------------------------------------------------------
+def input_of_action(action, scale, k: float) -> np.ndarray:
+    """The action map: the input U [N, N m] of actions (..., 6) in [-1, 1] (clipped to it),
+    ``U = scale * sign(a) |a|^k`` with ``scale`` (6,) the actuator limits -- what
+    :func:`prepare_action` computes inside the compiled step, for code outside it."""
+    a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+    return scale * (a if k == 1.0 else np.sign(a) * np.abs(a) ** k)
+
+
+def action_of_input(u, scale, k: float) -> np.ndarray:
+    """The inverse of :func:`input_of_action`: the action (..., 6) in [-1, 1] that applies the
+    input u [N, N m] (saturated at the actuator limits ``scale``). Controllers and
+    open-loop replays go through it, so none re-derives the limits or the exponent."""
+    frac = np.clip(np.asarray(u, dtype=float) / scale, -1.0, 1.0)
+    return frac if k == 1.0 else np.sign(frac) * np.abs(frac) ** (1.0 / k)
+
+
+@njit(cache=True)
+def prepare_action(A, scale, k, clipped, U):
+    """Clip A (n, 6) to [-1, 1], map by ``sign(a) |a|^k`` into ``clipped`` (the applied fraction
+    of the limits) and scale into U; return the non-finite count."""
+    bad = 0
+    for i in range(A.shape[0]):
+        for j in range(6):
+            a = A[i, j]
+            if not np.isfinite(a):
+                bad += 1
+                a = 0.0
+            elif a > 1.0:
+                a = 1.0
+            elif a < -1.0:
+                a = -1.0
+            if k != 1.0:
+                a = math.copysign(abs(a) ** k, a)
+            clipped[i, j] = a
+            U[i, j] = a * scale[j]
+    return bad
+
+
+# --- the evaluation -------------------------------------------------------------------------------
+@njit(cache=True, inline="always")
+def _finish_row(X0, ep, c, first, out, i):
+    """Evaluate env i (:func:`formation_env.task.formation.evaluate_one`) into its rows and
+    columns of ``out``."""
+    code, ok, h, dvi, steps = evaluate_one(X0, out.X[i], out.A, ep, i, c, first, out.obs[i],
+                                           out.rec[i])
+    out.ints[0, i] = code
+    out.ints[1, i] = h
+    out.ints[2, i] = steps
+    out.flags[0, i] = code != 0
+    out.flags[1, i] = ok
+    out.dv[i] = dvi
+
+
+@njit(cache=True)
+def evaluate(X0, ep, c, first, out):
+    """Post-step evaluation of each env, in place on the outputs.
+
+    X0 (n, 26) the states before the step; ``out`` (:class:`Outputs`) holds in X the states
+    after it (a non-finite row is replaced by its X0 row) and in A the clipped action, and
+    receives obs, rec, ints, flags and dv; ``ep`` (:class:`Episode`) the targets and the
+    previous counters; c the coefficient vector; ``first`` marks a reset (no termination
+    reward, counters zeroed).
+    """
+    ep, out = Episode(*ep), Outputs(*out)
+    for i in range(X0.shape[0]):
+        _finish_row(X0, ep, c, first, out, i)
+
+
+# --- the step -------------------------------------------------------------------------------------
+#: Work rows of one RK4 row (x, xt, k1, k2, k3, k4 of :func:`kernel._rk4_row`).
+_WORK_ROWS = 6
+#: Rows per parallel chunk (each chunk allocates its work rows once).
+_CHUNK = 16
+
+
+@njit(cache=True)
+def _advance_rows(X0, U, phys, ep, c, out, lo, hi):
+    """RK4 under the inputs U (n, 6) [N, N m], then evaluation, of rows lo..hi-1 (at most
+    :data:`_CHUNK` rows: evaluated while their states are still in cache). Not inlined where it
+    is called in parallel: there numba's parallel lowering drops the writes of inlined code
+    through a NamedTuple's array fields (numba 0.68), and its array analysis trips on the
+    evaluation's tuple code."""
+    w = np.empty((_WORK_ROWS, X0.shape[1]))
+    h = phys.dt / phys.substeps
+    for i in range(lo, hi):
+        kernel._rk4_row(X0, U, phys.P, i, h, phys.substeps, out.X, w[0], w[1], w[2], w[3], w[4],
+                        w[5])
+    for i in range(lo, hi):
+        _finish_row(X0, ep, c, False, out, i)
+
+
+def _advance_of(parallel: bool, name: str):
+    """The compiled step, on the calling thread (``parallel`` False) or with its chunks of rows
+    over all threads (True; rows are independent: the same results bit for bit): one body,
+    compiled twice. Each variant is its own function object with its own name (``name``: the
+    file of its on-disk cache) and closure cell (``chunks``: range or prange, in the cache's
+    index key), so the two never share a cache entry."""
+    chunks = prange if parallel else range
+
+    def advance_(X0, A_in, act, phys, ep, c, out):
+        # one assignment each: numba's parallel lowering finds a NamedTuple's class from the
+        # call that defines it, not through a tuple unpacking
+        act = ActionMap(*act)
+        phys = Physics(*phys)
+        ep = Episode(*ep)
+        out = Outputs(*out)
+        n = X0.shape[0]
+        U = np.empty((n, 6))
+        bad = prepare_action(A_in, act.scale, act.k, out.A, U)
+        if bad:
+            return bad
+        for ch in chunks((n + _CHUNK - 1) // _CHUNK):
+            _advance_rows(X0, U, phys, ep, c, out, ch * _CHUNK, min(n, (ch + 1) * _CHUNK))
+        return 0
+
+    advance_.__name__ = advance_.__qualname__ = name
+    advance_.__doc__ = (
+        "One control step of every env" + (" (chunks of rows over all threads)" if parallel
+                                           else " on the calling thread")
+        + ": the action map (:class:`ActionMap` ``act``) of ``A_in`` (n, 6) into ``out.A`` "
+        "(:func:`prepare_action`), RK4 (:class:`Physics` ``phys``; :func:`kernel.rk4_batch`'s "
+        "rows) from X0 (n, 26) into ``out.X`` and :func:`evaluate`'s rows (:class:`Episode` "
+        "``ep``, coefficients c) into the rest of ``out`` (:class:`Outputs`), in one compiled "
+        "call. Returns the count of non-finite action entries (> 0: nothing stepped, the "
+        "outputs are garbage).")
+    return njit(cache=True, parallel=parallel)(advance_)
+
+
+advance_serial = _advance_of(False, "advance_serial")
+advance_parallel = _advance_of(True, "advance_parallel")
+
+
+def advance(X0, A_in, act, phys, ep, c, out):
+    """The compiled step (one call for all rows; see :data:`advance_serial`): batches of
+    ``kernel.PARALLEL_MIN_ROWS`` rows or more run on all threads, as :func:`kernel.rk4_batch`
+    does."""
+    if X0.shape[0] < kernel.PARALLEL_MIN_ROWS or numba.config.NUMBA_NUM_THREADS < 2:
+        return advance_serial(X0, A_in, act, phys, ep, c, out)
+    with kernel.PARALLEL_LOCK:
+        return advance_parallel(X0, A_in, act, phys, ep, c, out)
+
+
+# --- the realistic step's compiled pieces (formation_env.realism) --------------------------------
+# The default step (advance) is not touched: these run only when a navigation, actuator or
+# dispersion option is on.
+@njit(cache=True)
+def advance_given_input(X0, U, phys, ep, c, out):
+    """RK4 and evaluation of every row (on the calling thread) under a given input U (n, 6)
+    [N, N m] instead of the action map of the command: the delivered force and torque of an
+    imperfect actuator. ``out.A`` (n, 6) holds the applied command in units of the limits
+    (what the reward's effort term and the delta-v count)."""
+    phys, ep, out = Physics(*phys), Episode(*ep), Outputs(*out)
+    n = X0.shape[0]
+    for ch in range((n + _CHUNK - 1) // _CHUNK):
+        _advance_rows(X0, U, phys, ep, c, out, ch * _CHUNK, min(n, (ch + 1) * _CHUNK))
+
+
+@njit(cache=True)
+def observe_rows(X, T, steps, c, obs):
+    """The observation rows obs (n, obs_dim) of the states X (n, 26) with targets T (n, 7) at
+    ``steps`` (n,) steps since the reset (:func:`formation_env.task.formation.observe_one`)."""
+    for i in range(X.shape[0]):
+        observe_one(X[i], T, i, steps[i], c, obs[i])
