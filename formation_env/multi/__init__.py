@@ -66,6 +66,14 @@ def parallel_env(**kwargs):
         scenario: and every other keyword not listed here, as ``gym.make("Formation6DOF-v0",
             ...)`` (``task.randomize_target`` must stay False; ``task.start_position`` and
             ``target_*`` are replaced by the formation, the start noise is kept).
+            ``scenario="realistic"`` (and any ``navigation``, ``actuators`` error or
+            ``dispersion`` option) gives each follower its own navigation errors, actuator
+            errors and dispersed parameters (:mod:`formation_env.realism`; its random numbers
+            from generators spawned from the formation's, follower i's the i-th): what a
+            follower observes (its core row, its neighbours' features, v_a and the guidance
+            errors) comes from the measured states, its reward, the collisions and the episode
+            end from the true ones; ``plant.state`` stays the true state here. (Refused before
+            the rows stepped through :mod:`formation_env.pipeline`.)
         formation: ``"triangle"`` (default), ``"tetrahedron"``, ``"crossing"`` (an n-gon that
             reconfigures to its mirror image: straight paths cross at the centre) or a mapping
             (:func:`formation_env.multi.formation.make_geometry`).

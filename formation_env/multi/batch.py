@@ -3,6 +3,14 @@ the PettingZoo env (m = 1) and the SB3 VecEnv (one row per follower, parameter s
 
 The rules (per formation g, independent of the others): the observation, reward and episode
 end of :func:`formation_env.multi.parallel_env`'s docstring.
+
+The rows step through one :mod:`formation_env.pipeline` (the fused ideal step, or with
+``scenario="realistic"`` each follower's own navigation, actuator and dispersion models); the
+coupling terms are applied to its result. They follow the single env's rule: what a follower
+observes (its neighbours' features, the avoidance field's v_a and the guidance errors it
+changes) comes from the measured states, what it is paid and what ends the episode (the
+separation term, the avoidance correction of the velocity term, the collisions) from the true
+ones.
 """
 
 from __future__ import annotations
@@ -12,7 +20,7 @@ from typing import NamedTuple
 import numpy as np
 from gymnasium import spaces
 
-from formation_env import core, validation
+from formation_env import core, pipeline, validation
 from formation_env.config import make_config
 from formation_env.dynamics import layout as L
 from formation_env.envs.spec import TASK_LIMIT, AdapterSpec
@@ -80,6 +88,7 @@ class MultiBatch:
         self.spec, self.geom, self.coupling, self.m = spec, geom, coupling, m
         self.n = geom.n
         self.params = p = spec.core_params
+        self.pipeline = pipeline.make(p, m * self.n)
         extra = np.full(coupling.neighbours * F.NEIGHBOUR_FEATURES, p.coef[core.K.O_CLIP],
                         dtype=np.float32)
         low, high = spec.observation_space.low, spec.observation_space.high
@@ -99,43 +108,62 @@ class MultiBatch:
         self.steps = np.zeros(m, dtype=np.int64)
 
     def reset(self, groups, rngs) -> MultiStep:
-        """Start formations ``groups`` (indices) anew, formation groups[j] drawn from rngs[j];
-        returns their rows' :class:`MultiStep` (rows in group order)."""
+        """Start formations ``groups`` (indices) anew, formation groups[j] drawn from rngs[j]
+        (its followers' models from generators spawned from it, follower i's the i-th, when it
+        is a new generator); returns their rows' :class:`MultiStep` (rows in group order)."""
+        groups = np.asarray(groups, dtype=np.int64)
+        rows = (groups[:, None] * self.n + np.arange(self.n)).ravel()
+        for formation_rows, rng in zip(rows.reshape(-1, self.n), rngs):
+            for row in formation_rows:
+                self.pipeline.seed(row, rng)
         starts = [F.start_state(g, self.params, self.geom) for g in rngs]
         st = core.State(*(np.concatenate(parts) for parts in zip(*starts)))
-        res = core.evaluate_initial(st, self.params)
-        groups = np.asarray(groups, dtype=np.int64)
+        res = self.pipeline.reset_rows(rows, core.evaluate_initial(st, self.params))
         if self.state is None or len(groups) == self.m:
             assert np.array_equal(groups, np.arange(self.m)), "a full reset starts all in order"
             self.state = res.state
         else:
-            rows = (groups[:, None] * self.n + np.arange(self.n)).ravel()
             for name, new in zip(core.State._fields, res.state):
                 getattr(self.state, name)[rows] = new
         self.steps[groups] = 0
         zeros = np.zeros(len(groups) * self.n, dtype=np.bool_)
-        return self._evaluate(res, res.reward, zeros, zeros, np.zeros(len(groups), np.bool_))
+        return self._evaluate(res, res.reward, zeros, zeros, np.zeros(len(groups), np.bool_),
+                              self._observed(res, rows))
 
     def step(self, actions: np.ndarray) -> MultiStep:
         """One step of every formation; ``actions`` (m n, 6) checked and finite."""
-        res = core.step(self.state, actions, self.params)
+        res = self.pipeline.step(self.state, actions)
         self.state = res.state
         self.steps += 1
-        return self._evaluate(res, res.reward, None, None, None)
+        return self._evaluate(res, res.reward, None, None, None,
+                              self._observed(res, slice(None)))
 
-    def _evaluate(self, res, core_reward, terminated, truncated, ended) -> MultiStep:
+    def _observed(self, res, rows) -> np.ndarray:
+        """The states (rows of ``res``) the observations of rows ``rows`` show, the batch's
+        state just updated: ``res.state.x`` itself with ideal sensors."""
+        seen = self.pipeline.observed(self.state)
+        return res.state.x if seen is self.state else seen.x[rows]
+
+    def _evaluate(self, res, core_reward, terminated, truncated, ended, observed) -> MultiStep:
+        """The :class:`MultiStep` of the core Step ``res`` whose rows' observations show the
+        states ``observed`` (``res.state.x`` itself, or the measured states)."""
         c, m, n = self.coupling, len(res.reward) // self.n, self.n
         x = res.state.x.reshape(m, n, L.STATE_SIZE)
         d = F.pair_distances(x[..., L.P])
+        if observed is res.state.x:
+            xo, do = x, d
+        else:
+            xo = observed.reshape(m, n, L.STATE_SIZE)
+            do = F.pair_distances(xo[..., L.P])
         sep = F.separation_term(d, c.separation_radius, c.separation_weight).ravel()
-        nb = F.neighbour_features(x, d, c.neighbours, c.neighbour_scale,
+        nb = F.neighbour_features(xo, do, c.neighbours, c.neighbour_scale,
                                   float(self.params.coef[core.K.O_VEL]),
                                   float(self.params.coef[core.K.O_CLIP])).reshape(m * n, -1)
         parts = [res.observation, nb]
         avoid = np.zeros(m * n)
         reward = core_reward + sep
         if c.avoidance_speed > 0.0:
-            avoid, va = self._avoidance(res, x, d, parts[0])
+            avoid, va = self._avoidance(res, (x, d), (xo, do), parts[0])
             reward = reward + avoid
             parts.append(np.clip(va / self.params.coef[core.K.O_VEL], -self.params.coef[
                 core.K.O_CLIP], self.params.coef[core.K.O_CLIP]).astype(np.float32))
@@ -156,28 +184,36 @@ class MultiBatch:
         return MultiStep(res, obs, reward, terminated, truncated, ended, sep, min_sep, avoid,
                          hit, hit.reshape(m, n).any(-1))
 
-    def _avoidance(self, res, x, d, obs):
-        """(the velocity term's change (m n,), v_a (m n, 3)): on the rows with v_a != 0, the
-        single env's velocity term ``-w_vel |v - v_c| / s_vel`` becomes
+    def _avoidance(self, res, true, seen, obs):
+        """(the velocity term's change (m n,), the observed v_a (m n, 3)): on the rows with
+        v_a != 0, the single env's velocity term ``-w_vel |v - v_c| / s_vel`` becomes
         ``-w_vel |v - v_c - v_a| / s_vel``, and so do the observed guidance errors in ``obs``
         (coarse and fine, written in place; with ``observation.guidance_features``): the
         policy observes the error the reward prices. The other rows keep the core's values
-        bit for bit."""
+        bit for bit. ``true`` and ``seen``: (states (m, n, 26), distances) of the true and
+        the observed states (the same objects with ideal sensors): the reward's field is the
+        true states', the observed one the observed states'."""
         c, coef = self.coupling, self.params.coef
-        va = F.avoidance_velocity(x[..., L.P], d, c.avoidance_radius, c.avoidance_speed)
-        va = va.reshape(-1, 3)
+        (x, d), (xo, do) = true, seen
+        va = F.avoidance_velocity(x[..., L.P], d, c.avoidance_radius,
+                                  c.avoidance_speed).reshape(-1, 3)
+        vo = va if xo is x else F.avoidance_velocity(xo[..., L.P], do, c.avoidance_radius,
+                                                    c.avoidance_speed).reshape(-1, 3)
         on = (va != 0.0).any(-1)
         change = np.zeros(len(va))
+        target = res.state.target[:, :3]
         if on.any():
-            st = res.state
-            g = F.guidance_error(st.x[on], st.target[on, :3], coef) - va[on]
+            g = F.guidance_error(x.reshape(-1, L.STATE_SIZE)[on], target[on], coef) - va[on]
             term = -coef[core.K.W_VEL] * np.sqrt((g * g).sum(-1)) / coef[core.K.S_VEL]
             change[on] = term - res.terms[on, core.TERM_NAMES.index("velocity")]
-            if self.spec.config.observation.guidance_features:
-                clip = coef[core.K.O_CLIP]
-                obs[on, _V_GUIDE] = np.clip(g / coef[core.K.O_VEL], -clip, clip)
-                obs[on, _V_GUIDE_FINE] = np.tanh(g / coef[core.K.F_VEL])
-        return change, va
+        on_seen = on if vo is va else (vo != 0.0).any(-1)
+        if on_seen.any() and self.spec.config.observation.guidance_features:
+            g = g if vo is va else (F.guidance_error(xo.reshape(-1, L.STATE_SIZE)[on_seen],
+                                                     target[on_seen], coef) - vo[on_seen])
+            clip = coef[core.K.O_CLIP]
+            obs[on_seen, _V_GUIDE] = np.clip(g / coef[core.K.O_VEL], -clip, clip)
+            obs[on_seen, _V_GUIDE_FINE] = np.tanh(g / coef[core.K.F_VEL])
+        return change, vo
 
     def infos(self, out: MultiStep) -> list[dict]:
         """One info dict per row: the single env's keys plus ``reward_separation``,
@@ -211,11 +247,6 @@ def make_batch(m: int = 1, scenario="default", formation="triangle", n_followers
     config = make_config(scenario, **overrides)
     if config.task.randomize_target:
         raise ValueError("task.randomize_target must be False: the formation sets the targets")
-    if config.scenario.realistic:
-        # the multi-follower batch steps through core.step: it would silently ignore them
-        raise ValueError("scenario.navigation, scenario.dispersion and the actuators' error "
-                         "models (scenario='realistic') are not supported by the multi-follower "
-                         "env: leave them at their defaults (off)")
     geom = F.make_geometry(formation, n_followers)
     n = geom.n
     k = min(2, n - 1) if neighbours is None else neighbours

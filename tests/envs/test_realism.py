@@ -271,11 +271,12 @@ def test_sb3_vecenv_equals_dummy_vec_env_of_single_envs():
                 assert np.array_equal(a["terminal_observation"], b["terminal_observation"])
 
 
-def test_the_multi_follower_env_refuses_the_options_it_would_ignore():
+def test_the_multi_follower_env_steps_through_the_realistic_models():
+    # it used to refuse them (it stepped through core.step and would have ignored them); its
+    # rows step through the pipeline now (tests/multi/test_realistic.py: what they do there)
     from formation_env.multi.batch import make_batch
 
-    with pytest.raises(ValueError, match="not supported by the multi-follower env"):
-        make_batch(scenario="realistic")
-    with pytest.raises(ValueError, match="not supported"):
-        make_batch(navigation={"position_noise": 0.1})
-    make_batch()  # the default stays accepted
+    assert type(make_batch(scenario="realistic").pipeline) is pipeline.RealisticPipeline
+    assert type(make_batch(navigation={"position_noise": 0.1}).pipeline) is \
+        pipeline.RealisticPipeline
+    assert type(make_batch().pipeline) is pipeline.Pipeline  # the default: the fused step
