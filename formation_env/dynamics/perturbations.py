@@ -1,8 +1,9 @@
 """Perturbation models as pure functions on arrays (batch-first, SI units, any one set of axes).
 
-These are the readable reference; :mod:`formation_env.dynamics.kernel` has the compiled copies
-that the tests hold equal to them. Every function takes the Earth's pole ``pole`` (unit vector) in
-the same axes as the position, so the same code serves ECI and LVLH components.
+These are the readable reference; :mod:`formation_env.dynamics.accelerations` has the compiled
+copies (on tuples, inlined into :mod:`formation_env.dynamics.kernel`) that the tests hold equal
+to them. Every function takes the Earth's pole ``pole`` (unit vector) in the same axes as the
+position, so the same code serves ECI and LVLH components.
 """
 
 from __future__ import annotations
