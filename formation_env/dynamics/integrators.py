@@ -20,6 +20,7 @@ model itself (and so the RK4 path) is untouched. See docs/model.md, "Validation"
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 import scipy.integrate
@@ -188,118 +189,153 @@ def solve_across_bands(
     number of pieces between crossings. A body that crosses an edge and back within one step is
     not seen (as with solve_ivp's events).
 
-    Why one long function (about 115 lines): its three inner helpers (``record``, ``run_to``,
-    ``result``) write the same output lists and counters of one integration, and the restart
-    loop reads them; as separate functions they would pass that state around by argument,
-    hiding the one algorithm (step, detect the crossing, bridge it, restart) across them.
+    The algorithm: run a solver until a step ends in other bands than it began in
+    (:meth:`_BandedRun.segment`), find the first crossing on that step's interpolant
+    (:func:`_first_crossing`), integrate again up to it and bridge it
+    (:meth:`_BandedRun.bridge`), and restart just past it.
     """
     solver_class = getattr(scipy.integrate, method) if method in _SOLVERS else method
     t0, t1 = float(t_span[0]), float(t_span[1])
-    sign = 1.0 if t1 >= t0 else -1.0
     y0 = np.asarray(y0, dtype=float)
-    if t_eval is not None:
-        t_eval = np.asarray(t_eval, dtype=float)
-        if t_eval.ndim != 1 or np.any(sign * np.diff(t_eval) < 0):
-            raise ValueError("t_eval must be 1-D and sorted in the direction of integration")
-        if np.any(sign * (t_eval - t0) < 0) or np.any(sign * (t_eval - t1) > 0):
-            raise ValueError("t_eval must lie within t_span")
-    ts, ys = ([t0], [y0]) if t_eval is None else ([], [])
-    n_out = 0  # t_eval points written so far
-    stats = {"nfev": 0, "n_segments": 0}
-
-    def record(solver):
-        """Store the output of the solver's last (accepted, single-band) step."""
-        nonlocal n_out
-        if t_eval is None:
-            ts.append(solver.t)
-            ys.append(solver.y.copy())
-            return
-        k = int(np.searchsorted(sign * t_eval, sign * solver.t, side="right"))
-        if k > n_out:
-            ts.extend(t_eval[n_out:k])
-            ys.extend(np.atleast_2d(solver.dense_output()(t_eval[n_out:k]).T))
-            n_out = k
+    run = _BandedRun(fun, solver_class, rtol, atol, (t0, t1), y0, t_eval)
 
     def bands(y):
         return band_index(altitude_of(y))
 
-    def result(status, message):
-        y = np.array(ys).T if ys else np.empty((len(y0), 0))
-        return OptimizeResult(
-            t=np.array(ts),
-            y=y,
-            nfev=stats["nfev"],
-            njev=0,
-            nlu=0,
-            status=status,
-            message=message,
-            success=status >= 0,
-            sol=None,
-            t_events=None,
-            y_events=None,
-            n_segments=stats["n_segments"],
-        )
-
-    def run_to(t, y, t_bound):
-        """Integrate from (t, y) to exactly t_bound, recording every step; new (t, y)."""
-        sub = solver_class(fun, t, y, t_bound, rtol=rtol, atol=atol, first_step=abs(t_bound - t))
-        while sub.status == "running":
-            message = sub.step()
-            if sub.status == "failed":
-                stats["nfev"] += sub.nfev
-                raise _Failed(message)
-            record(sub)
-        stats["nfev"] += sub.nfev
-        return sub.t, sub.y.copy()
-
-    done = "The solver successfully reached the end of the integration interval."
     t, y, first_step = t0, y0, None
     try:
         while True:
             band = bands(y)
-            solver = solver_class(fun, t, y, t1, rtol=rtol, atol=atol, first_step=first_step)
-            stats["n_segments"] += 1
-            crossed = None
-            while solver.status == "running":
-                t_old, y_old = solver.t, solver.y.copy()
-                message = solver.step()
-                if solver.status == "failed":
-                    stats["nfev"] += solver.nfev
-                    raise _Failed(message)
-                new = bands(solver.y)
-                if np.any(new != band):
-                    crossed = (t_old, y_old, solver.t, solver.dense_output(), new)
-                    break
-                record(solver)
-            stats["nfev"] += solver.nfev
+            crossed = run.segment(t, y, first_step, band, bands)
             if crossed is None:
-                return result(0, done)
-            # the step that ended in another band is dropped; the first crossing on its
-            # interpolant is t_x
-            t_old, y_old, t_new, interp, new = crossed
-            t_x = t_new
-            for k in np.flatnonzero(new != band):
-                edge = BAND_EDGES[band[k]] if new[k] > band[k] else BAND_EDGES[band[k] - 1]
-                t_k = _crossing_time(interp, altitude_of, k, edge, t_old, t_new)
-                t_x = min(t_x, t_k, key=lambda s: sign * s)
-            # integrate again up to just before the crossing (every stage in the old bands),
-            # then bridge the crossing with one step of 2 EDGE_MARGIN
-            t, y = t_old, y_old
-            t_before, t_after = t_x - sign * EDGE_MARGIN, t_x + sign * EDGE_MARGIN
-            if sign * (t_before - t) > 0:
-                t, y = run_to(t, y, t_before)
-            t, y = run_to(t, y, t_after if sign * (t_after - t1) < 0 else t1)
+                return run.result(0, _DONE)
+            t, y = run.bridge(crossed, _first_crossing(crossed, band, altitude_of, run.sign))
             if t == t1:
-                return result(0, done)
-            first_step = min(abs(t_new - t_old), abs(t1 - t))
-            if stats["n_segments"] > 100_000:
-                return result(-1, "too many density-band crossings")
+                return run.result(0, _DONE)
+            first_step = min(abs(crossed.t_new - crossed.t_old), abs(t1 - t))
+            if run.n_segments > 100_000:
+                return run.result(-1, "too many density-band crossings")
     except _Failed as exc:
-        return result(-1, str(exc))
+        return run.result(-1, str(exc))
+
+
+_DONE = "The solver successfully reached the end of the integration interval."
 
 
 class _Failed(Exception):
     """An adaptive step failed (the solver's message is the argument)."""
+
+
+class _Crossing(NamedTuple):
+    """The step of a :func:`solve_across_bands` segment that ended in other bands (dropped)."""
+
+    t_old: float  # where it began [s]
+    y_old: np.ndarray
+    t_new: float  # where it ended [s]
+    interp: object  # its dense output
+    bands: np.ndarray  # the bands it ended in (one per body)
+
+
+class _BandedRun:
+    """The output and counters of one :func:`solve_across_bands` integration, which its
+    segments and bridges write: the kept times and states (every accepted step, or the
+    ``t_eval`` points passed so far), the function evaluations and the segment count."""
+
+    def __init__(self, fun, solver_class, rtol, atol, t_span, y0, t_eval):
+        self.fun, self.solver_class, self.rtol, self.atol = fun, solver_class, rtol, atol
+        self.t0, self.t1 = t_span
+        self.sign = 1.0 if self.t1 >= self.t0 else -1.0
+        self.n_y = len(y0)
+        self.t_eval = None if t_eval is None else self._checked(t_eval)
+        self.ts, self.ys = ([self.t0], [y0]) if t_eval is None else ([], [])
+        self.n_out = 0  # t_eval points written so far
+        self.nfev = 0
+        self.n_segments = 0
+
+    def _checked(self, t_eval):
+        t_eval = np.asarray(t_eval, dtype=float)
+        if t_eval.ndim != 1 or np.any(self.sign * np.diff(t_eval) < 0):
+            raise ValueError("t_eval must be 1-D and sorted in the direction of integration")
+        if np.any(self.sign * (t_eval - self.t0) < 0) or np.any(self.sign * (t_eval - self.t1) > 0):
+            raise ValueError("t_eval must lie within t_span")
+        return t_eval
+
+    def record(self, solver):
+        """Store the output of the solver's last (accepted, single-band) step."""
+        if self.t_eval is None:
+            self.ts.append(solver.t)
+            self.ys.append(solver.y.copy())
+            return
+        t_eval, sign = self.t_eval, self.sign
+        k = int(np.searchsorted(sign * t_eval, sign * solver.t, side="right"))
+        if k > self.n_out:
+            self.ts.extend(t_eval[self.n_out:k])
+            self.ys.extend(np.atleast_2d(solver.dense_output()(t_eval[self.n_out:k]).T))
+            self.n_out = k
+
+    def segment(self, t, y, first_step, band, bands):
+        """Integrate from (t, y) towards t1 with a fresh solver, recording each step that stays
+        in ``band`` (``bands(y)``: the bands of a state); the :class:`_Crossing` of the first
+        step that does not, or None when t1 is reached."""
+        solver = self.solver_class(self.fun, t, y, self.t1, rtol=self.rtol, atol=self.atol,
+                                   first_step=first_step)
+        self.n_segments += 1
+        crossed = None
+        while solver.status == "running":
+            t_old, y_old = solver.t, solver.y.copy()
+            message = solver.step()
+            if solver.status == "failed":
+                self.nfev += solver.nfev
+                raise _Failed(message)
+            new = bands(solver.y)
+            if np.any(new != band):
+                crossed = _Crossing(t_old, y_old, solver.t, solver.dense_output(), new)
+                break
+            self.record(solver)
+        self.nfev += solver.nfev  # after the dense output, which may evaluate fun
+        return crossed
+
+    def bridge(self, crossed, t_x):
+        """Integrate again from the start of the dropped step up to just before the crossing
+        t_x (every stage in the old bands), then over it with one step of 2 EDGE_MARGIN (or to
+        t1 if that comes first); the new (t, y)."""
+        sign = self.sign
+        t, y = crossed.t_old, crossed.y_old
+        t_before, t_after = t_x - sign * EDGE_MARGIN, t_x + sign * EDGE_MARGIN
+        if sign * (t_before - t) > 0:
+            t, y = self.run_to(t, y, t_before)
+        return self.run_to(t, y, t_after if sign * (t_after - self.t1) < 0 else self.t1)
+
+    def run_to(self, t, y, t_bound):
+        """Integrate from (t, y) to exactly t_bound, recording every step; new (t, y)."""
+        sub = self.solver_class(self.fun, t, y, t_bound, rtol=self.rtol, atol=self.atol,
+                                first_step=abs(t_bound - t))
+        while sub.status == "running":
+            message = sub.step()
+            if sub.status == "failed":
+                self.nfev += sub.nfev
+                raise _Failed(message)
+            self.record(sub)
+        self.nfev += sub.nfev
+        return sub.t, sub.y.copy()
+
+    def result(self, status, message):
+        """The OdeResult-like result of what is recorded so far."""
+        y = np.array(self.ys).T if self.ys else np.empty((self.n_y, 0))
+        return OptimizeResult(t=np.array(self.ts), y=y, nfev=self.nfev, njev=0, nlu=0,
+                              status=status, message=message, success=status >= 0, sol=None,
+                              t_events=None, y_events=None, n_segments=self.n_segments)
+
+
+def _first_crossing(crossed, band, altitude_of, sign):
+    """The first time (in the direction of integration) on the dropped step's interpolant at
+    which a body leaves its band ``band`` for the one it ended in."""
+    t_x = crossed.t_new
+    for k in np.flatnonzero(crossed.bands != band):
+        edge = BAND_EDGES[band[k]] if crossed.bands[k] > band[k] else BAND_EDGES[band[k] - 1]
+        t_k = _crossing_time(crossed.interp, altitude_of, k, edge, crossed.t_old, crossed.t_new)
+        t_x = min(t_x, t_k, key=lambda s: sign * s)
+    return t_x
 
 
 def _crossing_time(interp, altitude_of, body, edge, t_a, t_b):

@@ -192,62 +192,17 @@ def system_matrices(x, u, prm):
     axes); ``W`` collects the perturbations.
     """
     x, u, prm = _broadcast(x, u, prm)
-    n_env = x.shape[0]
     kin = leader_kinematics(x, prm)
     att = leader_attitude(x, prm, kin)
-    mu, re, j2, we, j3 = (prm[:, i][:, None] for i in (L.MU, L.RE, L.J2, L.WE, L.J3))
-    m_f = prm[:, L.M_F]
-    Jf = prm[:, L.J_F].reshape(n_env, 3, 3)
-    Jl_inv_ = prm[:, L.JINV_L].reshape(n_env, 3, 3)
-    p, v, q_r, w_r = x[:, L.P], x[:, L.V], x[:, L.Q_R], x[:, L.W_R]
-    r = kin["r"]
-    w, w_dot = kin["w"], kin["w_dot"]
-    rho = p + np.stack([r, 0 * r, 0 * r], -1)
-    r_f = np.linalg.norm(rho, axis=-1)
-    I3 = np.eye(3)
-
-    Ct = 2.0 * m_f[:, None, None] * skew(w)
-    Dt = m_f[:, None, None] * (
-        skew(w_dot) + skew(w) @ skew(w) + (mu[:, 0] / r_f**3)[:, None, None] * I3
-    )
-    nt = m_f[:, None] * mu * np.stack([r / r_f**3 - 1.0 / r**2, 0 * r, 0 * r], -1)
-
-    R_r = quat_to_dcm(q_r)  # follower body -> leader body
-    R_l_fb = att["R_l_lb"] @ R_r
-    b = _mv(_mT(R_r), att["w_l"])
-    Cr = Jf @ skew(b) + skew(b) @ Jf - skew(_mv(Jf, w_r + b))
-    nr = _mv(skew(b) @ Jf, b) + _mv(Jf @ _mT(R_r), att["alpha_0"])
-
-    # perturbations on the follower (LVLH) and the differential ones
-    pole = kin["pole"]
-    v_f = np.stack([kin["r_dot"], kin["h"] / r, 0 * r], -1) + v + np.cross(w, p)
-    a_f = pert.j2_acceleration(rho, pole, mu, j2, re) * _flag(prm, L.USE_J2)
-    a_f = a_f + j3_acceleration(rho, pole, mu, j3, re) * _flag(prm, L.USE_J3)
-    a_df = pert.drag_acceleration(rho, v_f, pole, prm[:, L.CDA_F], m_f, we, re)
-    a_df = a_df * _flag(prm, L.USE_DRAG)
-    sun_l = _mv(_mT(kin["R_il"]), prm[:, L.SUN])  # LVLH
-    a_srp = -(prm[:, L.P_SUN] * prm[:, L.CRA_F] / m_f)[:, None] * sun_l * _flag(prm, L.USE_SRP)
-    Ft = m_f[:, None] * (a_f + a_df + a_srp - kin["a_l"])
-    rho_b = _mv(_mT(R_l_fb), rho)
-    tq = pert.gravity_gradient_torque(rho_b, Jf, mu) * _flag(prm, L.USE_GG)
-    dtq = pert.drag_torque(prm[:, L.CP_F], _mv(_mT(R_l_fb), m_f[:, None] * a_df))
-    tq = tq + dtq * (_flag(prm, L.USE_DRAG_TORQUE) & _flag(prm, L.USE_DRAG))
-    Wr = tq - _mv(Jf @ _mT(R_r) @ Jl_inv_, att["tau_l"])
+    Jf = prm[:, L.J_F].reshape(x.shape[0], 3, 3)
+    Ct, Dt, nt, rho = _translation_terms(x, prm, kin)
+    Cr, nr, b, R_r, R_l_fb = _rotation_terms(x, Jf, att)
+    Ft, Wr = _disturbances(x, prm, kin, att, rho, R_r, R_l_fb)
 
     force = u[:, :3]
     body = _flag(prm, L.FORCE_FRAME, L.FRAME_BODY)
     force = np.where(body, _mv(R_l_fb, force), force)
-
-    M = np.zeros((n_env, 6, 6))
-    M[:, :3, :3] = m_f[:, None, None] * I3
-    M[:, 3:, 3:] = Jf
-    C = np.zeros((n_env, 6, 6))
-    C[:, :3, :3], C[:, 3:, 3:] = Ct, Cr
-    D = np.zeros((n_env, 6, 6))
-    D[:, :3, :3] = Dt
-    Lam = np.zeros((n_env, 7, 6))
-    Lam[:, :3, :3] = I3
-    Lam[:, 3:, 3:] = quat_T(q_r)
+    M, C, D, Lam = _assembled(prm[:, L.M_F], Jf, Ct, Dt, Cr, x[:, L.Q_R])
     return {
         "M": M,
         "C": C,
@@ -263,6 +218,81 @@ def system_matrices(x, u, prm):
         "kin": kin,
         "att": att,
     }
+
+
+def _translation_terms(x, prm, kin):
+    """The relative translation's Ct, Dt (n, 3, 3) and nt (n, 3), and the follower's position
+    from the Earth's centre rho (n, 3) [m, LVLH axes] (see the module docstring)."""
+    mu = prm[:, L.MU][:, None]
+    m_f = prm[:, L.M_F]
+    r = kin["r"]
+    w, w_dot = kin["w"], kin["w_dot"]
+    rho = x[:, L.P] + np.stack([r, 0 * r, 0 * r], -1)
+    r_f = np.linalg.norm(rho, axis=-1)
+    Ct = 2.0 * m_f[:, None, None] * skew(w)
+    Dt = m_f[:, None, None] * (
+        skew(w_dot) + skew(w) @ skew(w) + (mu[:, 0] / r_f**3)[:, None, None] * np.eye(3)
+    )
+    nt = m_f[:, None] * mu * np.stack([r / r_f**3 - 1.0 / r**2, 0 * r, 0 * r], -1)
+    return Ct, Dt, nt, rho
+
+
+def _rotation_terms(x, Jf, att):
+    """The relative rotation's Cr (n, 3, 3), nr and b = R_r^T w_l (n, 3), with R_r (follower
+    body -> leader body) and R^l_fb (follower body -> LVLH), (n, 3, 3); ``Jf`` the follower's
+    inertia (n, 3, 3), ``att`` :func:`leader_attitude`'s dict."""
+    q_r, w_r = x[:, L.Q_R], x[:, L.W_R]
+    R_r = quat_to_dcm(q_r)  # follower body -> leader body
+    R_l_fb = att["R_l_lb"] @ R_r
+    b = _mv(_mT(R_r), att["w_l"])
+    Cr = Jf @ skew(b) + skew(b) @ Jf - skew(_mv(Jf, w_r + b))
+    nr = _mv(skew(b) @ Jf, b) + _mv(Jf @ _mT(R_r), att["alpha_0"])
+    return Cr, nr, b, R_r, R_l_fb
+
+
+def _disturbances(x, prm, kin, att, rho, R_r, R_l_fb):
+    """W's two halves: Ft (n, 3) [N, LVLH axes], the perturbing force on the follower less m_f
+    times the leader's perturbing acceleration, and Wr (n, 3) [N m, follower body axes], the
+    follower's disturbance torques less the leader's as they enter the relative rotation."""
+    mu, re, j2, we, j3 = (prm[:, i][:, None] for i in (L.MU, L.RE, L.J2, L.WE, L.J3))
+    m_f = prm[:, L.M_F]
+    n_env = x.shape[0]
+    Jf = prm[:, L.J_F].reshape(n_env, 3, 3)
+    Jl_inv_ = prm[:, L.JINV_L].reshape(n_env, 3, 3)
+    p, v, r = x[:, L.P], x[:, L.V], kin["r"]
+    pole = kin["pole"]
+    v_f = np.stack([kin["r_dot"], kin["h"] / r, 0 * r], -1) + v + np.cross(kin["w"], p)
+    a_f = pert.j2_acceleration(rho, pole, mu, j2, re) * _flag(prm, L.USE_J2)
+    a_f = a_f + j3_acceleration(rho, pole, mu, j3, re) * _flag(prm, L.USE_J3)
+    a_df = pert.drag_acceleration(rho, v_f, pole, prm[:, L.CDA_F], m_f, we, re)
+    a_df = a_df * _flag(prm, L.USE_DRAG)
+    sun_l = _mv(_mT(kin["R_il"]), prm[:, L.SUN])  # LVLH
+    a_srp = -(prm[:, L.P_SUN] * prm[:, L.CRA_F] / m_f)[:, None] * sun_l * _flag(prm, L.USE_SRP)
+    Ft = m_f[:, None] * (a_f + a_df + a_srp - kin["a_l"])
+    rho_b = _mv(_mT(R_l_fb), rho)
+    tq = pert.gravity_gradient_torque(rho_b, Jf, mu) * _flag(prm, L.USE_GG)
+    dtq = pert.drag_torque(prm[:, L.CP_F], _mv(_mT(R_l_fb), m_f[:, None] * a_df))
+    tq = tq + dtq * (_flag(prm, L.USE_DRAG_TORQUE) & _flag(prm, L.USE_DRAG))
+    Wr = tq - _mv(Jf @ _mT(R_r) @ Jl_inv_, att["tau_l"])
+    return Ft, Wr
+
+
+def _assembled(m_f, Jf, Ct, Dt, Cr, q_r):
+    """M, C, D (n, 6, 6) and Lambda (n, 7, 6) from their 3x3 blocks (m_f (n,), Jf (n, 3, 3),
+    q_r (n, 4))."""
+    n_env = m_f.shape[0]
+    I3 = np.eye(3)
+    M = np.zeros((n_env, 6, 6))
+    M[:, :3, :3] = m_f[:, None, None] * I3
+    M[:, 3:, 3:] = Jf
+    C = np.zeros((n_env, 6, 6))
+    C[:, :3, :3], C[:, 3:, 3:] = Ct, Cr
+    D = np.zeros((n_env, 6, 6))
+    D[:, :3, :3] = Dt
+    Lam = np.zeros((n_env, 7, 6))
+    Lam[:, :3, :3] = I3
+    Lam[:, 3:, 3:] = quat_T(q_r)
+    return M, C, D, Lam
 
 
 def derivative_reference(x, u, prm):
