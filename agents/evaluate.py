@@ -20,10 +20,15 @@ floor (``delta_v_floor_ratio``; ``--no-floor`` skips it). Figures (PNG, in ``<ou
 
 ``--prefix P`` puts ``P`` before each file name (e.g. ``-o docs/figures --prefix sac_``).
 
+3-D replays (the ``replay`` extra, :mod:`agents.replay`): ``--rerun FILE.rrd`` writes every
+episode to a Rerun recording (open it with ``rerun FILE.rrd``), ``--video FILE.mp4`` the first
+episode as a video of the ``rgb_array`` render (one frame per state: reset and each step).
+
 Examples (``formation-evaluate`` is the same command, installed with the package)::
 
     python -m agents.evaluate logs/sac/Formation6DOF-v0_1 --episodes 20
     python -m agents.evaluate pd --episodes 50 --no-plots
+    python -m agents.evaluate pd --episodes 5 --rerun pd.rrd --video pd.mp4
 
 Only load run folders you trust: loading a run unpickles the files in it (the SB3 model zips,
 ``vecnormalize.pkl``), and a pickle can run any code.
@@ -46,6 +51,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from agents import replay
 from agents.env_ids import DEFAULT_ENV, VEC_ENVS
 from agents.plots import (  # noqa: F401  (re-exported)
     plot_errors,
@@ -93,6 +99,7 @@ _EPILOG = """\
 examples:
   {prog} logs/sac/Formation6DOF-v0_1 --episodes 20
   {prog} pd --episodes 50 --no-plots
+  {prog} pd --episodes 5 --rerun pd.rrd --video pd.mp4   (then: rerun pd.rrd)
 
 Only load run folders you trust: loading a run unpickles the files in it (the SB3 model
 zips, vecnormalize.pkl), and a pickle can run any code.
@@ -161,6 +168,12 @@ def _add_output_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", type=int, default=0, metavar="K",
                    help=f"save K rgb_array render frames of one episode, K in [0, {MAX_FRAMES}] "
                         "(default: %(default)s, none)")
+    p.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd",
+                   help="write every episode to a Rerun recording (open it with: rerun "
+                        "FILE.rrd; needs the replay extra; default: none)")
+    p.add_argument("--video", type=Path, default=None, metavar="FILE.mp4",
+                   help="write the first episode as an mp4 of the rgb_array render, one frame "
+                        "per state (needs the replay extra; default: none)")
     p.add_argument("--device", default="cpu",
                    help="torch device of a run's model: cpu, cuda, cuda:N, mps or auto "
                         "(default: %(default)s)")
@@ -202,6 +215,9 @@ def check_args(args: argparse.Namespace) -> None:
         _fail(f"-o/--out must be a folder, {str(args.out)!r} is a file")
     if args.floor_cache is not None and not _is_folder_or_absent(args.floor_cache):
         _fail(f"--floor-cache must be a folder, {str(args.floor_cache)!r} is a file")
+    for flag, path in (("--rerun", args.rerun), ("--video", args.video)):
+        if problem := replay.file_problem(flag, path):
+            _fail(problem)
     _check_device(args.device)
 
 
@@ -429,9 +445,12 @@ def main(argv=None, prog: str | None = None) -> dict:
         target.venv.close()
         _fail(f"-o/--out: cannot create the folder {str(target.out)!r}: "
               f"{err.strerror or type(err).__name__}")
+    replays = args.rerun is not None or args.video is not None
+    spec = replay.spec_of(target.venv) if replays else None
     try:
         summary, episodes, metrics = evaluate(
-            target.policy, target.venv, deterministic=not args.stochastic, tail=args.tail
+            target.policy, target.venv, deterministic=not args.stochastic, tail=args.tail,
+            record=replays,
         )
         if not args.no_floor:
             summary.update(floor_ratios(episodes, metrics, target.venv, args.seed,
@@ -451,7 +470,9 @@ def main(argv=None, prog: str | None = None) -> dict:
             f,
             sort_keys=False,
         )
-    written = [path, *_write_figures(args, target, summary, episodes, metrics)]
+    written = [path, *_write_figures(args, target, summary, episodes, metrics),
+               *replay.write_replays(episodes, spec, args.rerun, args.video,
+                                     f"{target.name} on {target.env_id}")]
     print(
         "  wrote "
         + ", ".join(str(p) for p in written[:4])

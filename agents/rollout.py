@@ -49,21 +49,46 @@ class Episode:
     target_p: np.ndarray | None = None
     target_q: np.ndarray | None = None
     final_info: dict = field(default_factory=dict)
+    # recorded only by run_episodes(..., record=True) (the 3-D replays of agents.replay), else
+    # None; rows as in ``states``: the start, then the end of each step
+    targets: np.ndarray | None = None  # (T + 1, 7) target pose (p_d [m] LVLH, q_d) per state
+    start_errors: np.ndarray | None = None  # (2,) position [m], attitude [deg] errors at start
+    delta_v_path: np.ndarray | None = None  # (T,) [m/s] delta-v spent by the end of each step
+    inputs: np.ndarray | None = None  # (T, 6) commanded force [N], torque [N m] of each step
+    #                                   (actuator axes, before actuator errors; None for a
+    #                                   residual run, whose env gets more than ``actions``)
 
 
-def run_episodes(policy, venv, deterministic: bool = True, dt: float = 1.0) -> list[Episode]:
-    """Play one episode in each env of the SB3 VecEnv ``venv`` with ``policy.predict``."""
+def _applied_input(venv, plant):
+    """The map of the actions given to ``venv`` to the input [N, N m] its Formation envs apply
+    (the plant's action map), or None where the envs get other actions (a residual run's
+    controller adds its command) or there is no plant."""
+    from agents.residual import ResidualVecEnv
+
+    v = venv
+    while v is not None:
+        if isinstance(v, ResidualVecEnv):
+            return None
+        v = getattr(v, "venv", None)
+    return None if plant is None else plant.input_of
+
+
+def run_episodes(policy, venv, deterministic: bool = True, dt: float = 1.0,
+                 record: bool = False) -> list[Episode]:
+    """Play one episode in each env of the SB3 VecEnv ``venv`` with ``policy.predict``.
+
+    ``record``: also record each step's target, delta-v so far and commanded input (the
+    Episode's ``targets``, ``start_errors``, ``delta_v_path``, ``inputs``), what a replay
+    draws; off by default, since it costs a copy per env and step."""
     n = venv.num_envs
     obs = venv.reset()
     # the innermost VecEnv's reset infos (a wrapper's own ``reset_infos`` are empty dicts)
     reset_infos = list(getattr(venv.unwrapped, "reset_infos", None) or [{} for _ in range(n)])
     source = _source(venv)
     plant = source() if source is not None else None
-    rec = [{"s": [], "pe": [], "ae": [], "a": [], "r": []} for _ in range(n)]
-    for i in range(n):
-        s = reset_infos[i].get("state") if i < len(reset_infos) else None
-        if s is not None:
-            rec[i]["s"].append(np.asarray(s, dtype=float))
+    input_of = _applied_input(venv, plant) if record else None
+    rec = [_start_record(reset_infos[i] if i < len(reset_infos) else {}, record)
+           for i in range(n)]
     done_info: list[dict | None] = [None] * n
     active = np.ones(n, dtype=bool)
     lstm_state, episode_start = None, np.ones(n, dtype=bool)
@@ -74,39 +99,70 @@ def run_episodes(policy, venv, deterministic: bool = True, dt: float = 1.0) -> l
         obs, rewards, dones, infos = venv.step(actions)
         episode_start = dones
         for i in np.flatnonzero(active):
-            info = infos[i]
-            r = rec[i]
-            if "state" in info:
-                r["s"].append(np.asarray(info["state"], dtype=float))
-            r["pe"].append(_scalar(info, "position_error"))
-            r["ae"].append(_scalar(info, "attitude_error"))
-            r["a"].append(np.asarray(actions[i], dtype=float))
-            r["r"].append(float(rewards[i]))
+            _record_step(rec[i], infos[i], actions[i], rewards[i], record)
             if dones[i]:
                 active[i] = False
-                done_info[i] = info
-    episodes = []
-    for i in range(n):
-        r, info = rec[i], done_info[i] or {}
-        steps = len(r["r"])
-        terminated = not info.get("TimeLimit.truncated", False)
-        episodes.append(
-            Episode(
-                t=dt * np.arange(1, steps + 1),
-                states=np.array(r["s"]) if r["s"] else np.zeros((0, 26)),
-                position_error=np.array(r["pe"]),
-                attitude_error=np.array(r["ae"]),
-                actions=np.array(r["a"]),
-                rewards=np.array(r["r"]),
-                success=bool(info.get("is_success", False)),
-                terminated=terminated,
-                delta_v=_scalar(info, "delta_v"),
-                target_p=None if plant is None else plant.target_p[i],
-                target_q=None if plant is None else plant.target_q[i],
-                final_info={k: v for k, v in info.items() if np.ndim(v) == 0},
-            )
-        )
-    return episodes
+                done_info[i] = infos[i]
+    return [_episode(rec[i], done_info[i] or {}, dt, plant, i, record, input_of)
+            for i in range(n)]
+
+
+def _start_record(info: dict, record: bool) -> dict:
+    """One env's record of its episode, begun with its reset ``info``: the start state (where
+    the info has it) and, with ``record``, the start's target and errors."""
+    r = {"s": [], "pe": [], "ae": [], "a": [], "r": [], "tg": [], "dv": [], "e0": None}
+    if info.get("state") is not None:
+        r["s"].append(np.asarray(info["state"], dtype=float))
+    if record and "target" in info:
+        r["tg"].append(np.array(info["target"], dtype=float))
+        r["e0"] = np.array([_scalar(info, "position_error"), _scalar(info, "attitude_error")])
+    return r
+
+
+def _record_step(r: dict, info: dict, action, reward, record: bool) -> None:
+    """Append one step (its ``info``, the policy's ``action`` and the ``reward``) to ``r``."""
+    if "state" in info:
+        r["s"].append(np.asarray(info["state"], dtype=float))
+    r["pe"].append(_scalar(info, "position_error"))
+    r["ae"].append(_scalar(info, "attitude_error"))
+    r["a"].append(np.asarray(action, dtype=float))
+    r["r"].append(float(reward))
+    if record and "target" in info:
+        r["tg"].append(np.array(info["target"], dtype=float))
+        r["dv"].append(_scalar(info, "delta_v"))
+
+
+def _episode(r: dict, info: dict, dt: float, plant, i: int, record: bool, input_of) -> Episode:
+    """The Episode of env ``i``'s record ``r`` and its last ``info``."""
+    steps = len(r["r"])
+    return Episode(
+        t=dt * np.arange(1, steps + 1),
+        states=np.array(r["s"]) if r["s"] else np.zeros((0, 26)),
+        position_error=np.array(r["pe"]),
+        attitude_error=np.array(r["ae"]),
+        actions=np.array(r["a"]),
+        rewards=np.array(r["r"]),
+        success=bool(info.get("is_success", False)),
+        terminated=not info.get("TimeLimit.truncated", False),
+        delta_v=_scalar(info, "delta_v"),
+        target_p=None if plant is None else plant.target_p[i],
+        target_q=None if plant is None else plant.target_q[i],
+        final_info={k: v for k, v in info.items() if np.ndim(v) == 0},
+        **(_recorded(r, input_of) if record else {}),
+    )
+
+
+def _recorded(r: dict, input_of) -> dict:
+    """The Episode fields of ``run_episodes(record=True)`` from one env's record ``r`` (None
+    where the env did not give them: no target in its infos, no reset info, no action map)."""
+    steps = len(r["r"])
+    whole = len(r["tg"]) == steps + 1
+    return {
+        "targets": np.array(r["tg"]) if whole else None,
+        "start_errors": r["e0"] if whole else None,
+        "delta_v_path": np.array(r["dv"]) if whole else None,
+        "inputs": input_of(np.array(r["a"])) if input_of is not None and steps else None,
+    }
 
 
 def settling_time(ep: Episode, tol_position: float, tol_attitude: float) -> float:
@@ -186,12 +242,13 @@ def success_tolerances(venv) -> tuple[float, float]:
     return float(task.success_position), float(task.success_attitude_deg)
 
 
-def evaluate(policy, venv, deterministic=True, tail=300.0):
-    """Run one episode per env of ``venv``; return (summary dict, episodes, per-episode list)."""
+def evaluate(policy, venv, deterministic=True, tail=300.0, record=False):
+    """Run one episode per env of ``venv``; return (summary dict, episodes, per-episode list).
+    ``record``: the episodes also hold what a replay draws (:func:`run_episodes`)."""
     source = _source(venv)
     dt = 1.0 if source is None else float(source.spec.dt)
     t0 = time.perf_counter()
-    episodes = run_episodes(policy, venv, deterministic=deterministic, dt=dt)
+    episodes = run_episodes(policy, venv, deterministic=deterministic, dt=dt, record=record)
     wall = time.perf_counter() - t0
     tol_p, tol_a = success_tolerances(venv)
     metrics = [episode_metrics(ep, tol_p, tol_a, tail) for ep in episodes]

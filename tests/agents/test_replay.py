@@ -1,0 +1,160 @@
+"""The 3-D replays of formation-evaluate (issue 25): ``--rerun FILE.rrd`` (read back with
+rerun's own chunk reader: the entities and their rows) and ``--video FILE.mp4`` (its frames,
+read back with imageio), the recording of ``run_episodes(record=True)``, and the flags' errors.
+The file tests need the replay extra (they skip without it); PD on 20-step episodes."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+import pytest
+import yaml
+
+from agents import replay
+from agents.evaluate import main
+
+STEPS = 20
+SHORT = ["--no-plots", "--no-floor", "--env-kwargs", f"max_episode_steps:{STEPS}"]
+
+
+def _rows(path):
+    """(rows per entity path of the temporal chunks, the entity paths with static data, the
+    timelines) of the recording at ``path``."""
+    import rerun as rr
+
+    rows, static, timelines = Counter(), set(), set()
+    for chunk in rr.chunk.RrdReader(path).stream().to_chunks():
+        if chunk.is_static:
+            static.add(chunk.entity_path)
+        else:
+            rows[chunk.entity_path] += chunk.num_rows
+            timelines.update(chunk.timeline_names)
+    return rows, static, timelines
+
+
+def test_rerun_recording_holds_every_episode(tmp_path):
+    pytest.importorskip("rerun")
+    path = tmp_path / "replays" / "pd.rrd"  # the folder is made
+    main(["pd", "-n", "2", "-o", str(tmp_path), *SHORT, "--rerun", str(path)])
+    lengths = [int(e["length"]) for e in
+               yaml.safe_load((tmp_path / "evaluation.yml").read_text())["episodes"]]
+    assert lengths == [STEPS, STEPS]
+    rows, static, timelines = _rows(path)
+    assert timelines == {"sim_time"}
+    for i, steps in enumerate(lengths):
+        root = f"/episode_{i}"
+        # the start and the end of each step
+        for name in ("follower", "target", "position_error", "attitude_error", "speed",
+                     "delta_v"):
+            assert rows[f"{root}/{name}"] == steps + 1, name
+        # the input held over each step
+        for name in ("force", "torque", "force_norm", "torque_norm"):
+            assert rows[f"{root}/{name}"] == steps, name
+        assert {f"{root}/{name}" for name in ("leader", "leader/box", "follower/box",
+                                              "target/box", "keep_out", "trajectory")} <= static
+        assert f"{root}/leader" not in rows  # the default scenario holds the leader on LVLH
+    assert not [p for p in rows if not p.startswith(("/episode_0/", "/episode_1/"))]
+
+
+def test_rerun_times_are_seconds(tmp_path):
+    rr = pytest.importorskip("rerun")
+    path = tmp_path / "pd.rrd"
+    main(["pd", "-n", "1", "-o", str(tmp_path), *SHORT, "--rerun", str(path)])
+    for chunk in rr.chunk.RrdReader(path).stream().to_chunks():
+        if chunk.entity_path == "/episode_0/follower" and not chunk.is_static:
+            ns = chunk.to_record_batch().column("sim_time").cast("int64").to_numpy()
+            np.testing.assert_array_equal(ns, 1e9 * np.arange(STEPS + 1))  # dt = 1 s
+
+
+def test_video_has_a_frame_per_state(tmp_path):
+    pytest.importorskip("imageio")
+    pytest.importorskip("imageio_ffmpeg")
+    import imageio.v2 as imageio
+
+    path = tmp_path / "pd.mp4"
+    main(["pd", "-n", "2", "-o", str(tmp_path), *SHORT, "--video", str(path)])
+    reader = imageio.get_reader(path)
+    try:
+        assert reader.count_frames() == STEPS + 1  # the reset frame and one per step
+        assert reader.get_data(0).shape == (480, 960, 3)
+    finally:
+        reader.close()
+
+
+def test_recording_leaves_the_results_alone():
+    """record=True adds the replay fields and changes no metric; without it they are None."""
+    from agents import CONTROLLERS
+    from agents.envs import make_venv
+    from agents.rollout import evaluate
+
+    results = {}
+    for record in (False, True):
+        venv = make_venv("Formation6DOF-v0", 2, "auto", 7, {"max_episode_steps": STEPS})
+        try:
+            _, episodes, metrics = evaluate(CONTROLLERS["pd"](venv), venv, record=record)
+        finally:
+            venv.close()
+        results[record] = episodes, metrics
+    (plain, m_plain), (rec, m_rec) = results[False], results[True]
+    assert m_plain == m_rec
+    assert all(ep.targets is None and ep.inputs is None for ep in plain)
+    for ep in rec:
+        assert ep.targets.shape == (STEPS + 1, 7) and ep.inputs.shape == (STEPS, 6)
+        assert ep.start_errors.shape == (2,) and ep.delta_v_path.shape == (STEPS,)
+        assert ep.delta_v_path[-1] == pytest.approx(ep.delta_v)
+        np.testing.assert_array_equal(ep.targets[-1, :3], ep.target_p)
+
+
+@pytest.mark.parametrize("mode", ["lvlh", "inertial"])
+def test_attitudes_are_the_renderers(mode):
+    from formation_env.dynamics import layout as L
+    from formation_env.render import body_axes_in_lvlh, leader_body_in_lvlh
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(5, L.STATE_SIZE))
+    x[:, L.R_L] *= 7e6
+    x[:, L.V_L] *= 7e3
+    for q in (L.Q_L, L.Q_R):
+        x[:, q] /= np.linalg.norm(x[:, q], axis=1, keepdims=True)
+    leader, follower = replay.attitudes(x, mode)
+    for k in range(len(x)):
+        np.testing.assert_allclose(leader[k], leader_body_in_lvlh(x[k], mode), atol=1e-12)
+        np.testing.assert_allclose(follower[k], body_axes_in_lvlh(x[k], mode), atol=1e-12)
+
+
+def test_box_has_the_inertias_proportions():
+    half = replay.box_half_sizes((0.06, 0.06, 0.003), 2.0)
+    assert half.max() == pytest.approx(1.0)  # the largest edge: 2 m
+    J = 100.0 / 12.0 * np.array([half[1] ** 2 + half[2] ** 2, half[0] ** 2 + half[2] ** 2,
+                                 half[0] ** 2 + half[1] ** 2])  # a uniform box's (any mass)
+    np.testing.assert_allclose(J / J[0], np.array([0.06, 0.06, 0.003]) / 0.06, rtol=1e-12)
+
+
+def _one_line_error(capsys, argv) -> str:
+    with pytest.raises(SystemExit) as err:
+        main(argv)
+    text = str(err.value)
+    assert text.startswith("error: ") and "\n" not in text
+    assert capsys.readouterr().out == ""
+    return text
+
+
+@pytest.mark.parametrize("flag", ["--rerun", "--video"])
+def test_replay_file_flags(capsys, tmp_path, flag):
+    suffix = ".rrd" if flag == "--rerun" else ".mp4"
+    folder = tmp_path / f"a{suffix}"
+    folder.mkdir()
+    text = _one_line_error(capsys, ["pd", flag, str(folder)])
+    assert flag in text and "folder" in text
+    text = _one_line_error(capsys, ["pd", flag, str(tmp_path / "x.txt")])
+    assert flag in text and suffix in text
+
+
+@pytest.mark.parametrize("flag, kind", [("--rerun", "rerun"), ("--video", "video")])
+def test_replay_without_the_extra(capsys, tmp_path, monkeypatch, flag, kind):
+    monkeypatch.setattr(replay, "missing", lambda k: list(replay.NEEDS[k]))
+    suffix = ".rrd" if kind == "rerun" else ".mp4"
+    text = _one_line_error(capsys, ["pd", flag, str(tmp_path / f"x{suffix}")])
+    assert flag in text and 'pip install "formation-env[replay]"' in text
+    assert not (tmp_path / f"x{suffix}").exists()
