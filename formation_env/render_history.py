@@ -1,6 +1,6 @@
-"""The bounded render history of an episode (:class:`RenderHistory`): what the env records
-for its frames (:mod:`formation_env.render`), kept apart so that an env records without
-loading the renderer.
+"""The bounded render history of an episode (:class:`RenderHistory`): what the env records at
+every step for its frames, plain numpy; the renderer (:mod:`formation_env.render`, which
+re-exports it) only reads it.
 
 Memory: a plain list history holds every step's full state (about 660 bytes a step: 332 MiB
 over a 500 k-step episode). :class:`RenderHistory` is the bounded history the env records into:
