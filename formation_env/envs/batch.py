@@ -61,10 +61,14 @@ class Copies(NamedTuple):
 
 
 @njit(cache=True)
-def _copy_out(obs, reward, term, ok, rec, cols, dv, x, target, steps, limit, n_keys):
+def _copy_out(step, cols, steps, limit, n_keys):
     """Count the step (``steps`` += 1 in place; truncated where it reaches ``limit``) and copy
     the outputs of a step into :class:`Copies`' fields (``cols`` the record's info columns), in
-    one compiled call: after the kernel, each Python-level numpy call pays for cold caches."""
+    one compiled call: after the kernel, each Python-level numpy call pays for cold caches.
+    ``step``: the step's arrays, a plain tuple (numba types it from its C fingerprint, a
+    NamedTuple through Python code) in the order observation, reward, terminated, is_success,
+    record, delta_v, x, target."""
+    obs, reward, term, ok, rec, dv, x, target = step
     n = x.shape[0]
     trunc = np.empty(n, dtype=np.bool_)
     rec_t = np.empty((cols.size, n))
@@ -193,9 +197,10 @@ class FormationBatch:
         res = self.pipeline.step(self.state, action, skip)
         st = self.state = res.state
         limit = self.spec.max_episode_steps
-        copies = _copy_out(res.observation, res.reward, res.terminated, res.is_success,
-                           res.record, RECORD_COLS, st.delta_v, st.x, st.target, self.steps,
-                           _NO_LIMIT if limit is None else limit, len(S.INFO_KEYS))
+        arrays = (res.observation, res.reward, res.terminated, res.is_success, res.record,
+                  st.delta_v, st.x, st.target)
+        copies = _copy_out(arrays, RECORD_COLS, self.steps, _NO_LIMIT if limit is None else limit,
+                           len(S.INFO_KEYS))
         return res, Copies(*copies)
 
     def plant(self):
