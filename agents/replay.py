@@ -244,7 +244,7 @@ def _log_episode(rec, root: str, ep: Episode, config, dt: float, box_size: float
         translation=p, quaternion=_xyzw(follower)))
     rec.log(f"{root}/follower/box", rr.Boxes3D(
         half_sizes=[box_half_sizes(scenario.follower.inertia, box_size)],
-        colors=[_FOLLOWER_COLOR], fill_mode="solid"), static=True)
+        colors=[_FOLLOWER_COLOR], fill_mode="solid", labels=["follower"]), static=True)
     rec.log(f"{root}/trajectory", rr.LineStrips3D([p], colors=[_FOLLOWER_COLOR]), static=True)
 
     rec.log(f"{root}/target", axes, static=True)
@@ -252,7 +252,8 @@ def _log_episode(rec, root: str, ep: Episode, config, dt: float, box_size: float
         translation=targets[:, :3], quaternion=_xyzw(leader @ _dcm(targets[:, 3:7]))))
     rec.log(f"{root}/target/box", rr.Boxes3D(
         half_sizes=[box_half_sizes(scenario.follower.inertia, box_size)],
-        colors=[_TARGET_COLOR], fill_mode="transparentfillmajorwireframe"), static=True)
+        colors=[_TARGET_COLOR], fill_mode="transparentfillmajorwireframe", labels=["target"]),
+        static=True)
 
     errors = np.vstack([ep.start_errors, np.c_[ep.position_error, ep.attitude_error]])
     series = {"position_error": errors[:, 0], "attitude_error": errors[:, 1],
