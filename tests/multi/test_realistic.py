@@ -11,7 +11,7 @@ from formation_env import core, pipeline, realism
 from formation_env.dynamics import layout as L
 from formation_env.dynamics.frames import quat_conj, quat_mul, quat_to_rotvec
 from formation_env.multi import formation as F
-from formation_env.multi.batch import _V_GUIDE, make_batch
+from formation_env.multi.batch import make_batch
 from formation_env.multi.vec import FormationMultiVecEnv
 
 DEG = math.pi / 180.0
@@ -19,6 +19,8 @@ DEG = math.pi / 180.0
 NAV = {"position_noise": 0.05, "velocity_noise": 0.002, "attitude_noise_deg": 0.02,
        "rate_noise_deg": 0.004}
 SIGMA = np.repeat([0.05, 0.002, 0.02 * DEG, 0.004 * DEG], 3)
+#: the velocity guidance errors' columns of a follower's observation (no randomised target)
+V_GUIDE = slice(core.O_V_GUIDE.start - core.OBS_TARGET, core.O_V_GUIDE.stop - core.OBS_TARGET)
 
 
 def _errors(measured, true):
@@ -121,7 +123,7 @@ def test_the_avoidance_field_is_paid_on_the_true_states_and_observed_on_the_meas
         assert np.array_equal(o_n.observation[:, -3:],
                               np.clip(va / scale, -clip, clip).astype(np.float32))
         g = F.guidance_error(m, st.target[:, :3], coef) - va
-        assert np.array_equal(o_n.observation[on][:, _V_GUIDE],
+        assert np.array_equal(o_n.observation[on][:, V_GUIDE],
                               np.clip(g[on] / scale, -clip, clip).astype(np.float32))
         assert not np.array_equal(o_n.observation[:, -3:], o_i.observation[:, -3:])
 
