@@ -13,6 +13,40 @@ PettingZoo's module convention: :func:`parallel_env` (the native ``ParallelEnv``
 before its default wrappers -- ``parallel_to_aec`` already adds ``OrderEnforcingWrapper``, and
 the env clips finite out-of-range actions itself). All three take the same keywords, with
 ``render_mode=None``, ``"rgb_array"`` or ``"human"`` (``metadata["render_modes"]``).
+
+The agents of the env (:func:`parallel_env`'s, the AEC env's the same): ``follower_0 ..
+follower_{n-1}``, each one row of one core batch; all share the leader. Per agent:
+
+* action: ``Box(-1, 1, (6,))``, force and torque in units of the actuator limits, the
+  single env's action map (Formation6DOF-v0's Action Space);
+* observation: its Formation6DOF-v0 observation row (for its own target), then 6 features
+  per each of its k nearest followers, nearest first: relative position / neighbour_scale and
+  relative velocity / ``observation.velocity_scale``, clipped to +-``observation.clip``;
+  with ``agent_indicator``, last (after v_a, below), the follower's index one-hot (n
+  features, 1 at i): the standard way to let one shared policy give the followers
+  different roles (without it the followers of a symmetric formation see the same
+  situation and must agree on a handedness to pass each other);
+* reward: its Formation6DOF-v0 reward (pose error, fuel, terminal term) plus the separation
+  term ``-separation_weight * sum_j max(0, 1 - d_ij / separation_radius)`` (``info``
+  ``reward_separation``); with ``avoidance_speed`` > 0, the velocity term prices the
+  match to ``v_c + v_a`` instead of the single env's guidance command v_c, v_a a
+  roundabout avoidance field (``speed * sum_j max(0, 1 - d_ij / avoidance_radius)
+  (u_ij + x_hat x u_ij)``, u_ij the unit vector from follower j to i, x_hat the LVLH radial
+  axis: apart, and turned to pass on the same side), ``info["reward_avoidance"]`` the
+  change of the velocity term, and ``clip(v_a / observation.velocity_scale)`` (3 features)
+  follows the neighbours' features in the observation;
+* info: the single env's keys, plus ``reward_separation``, ``min_separation`` [m],
+  ``follower_collision`` (True on the step two followers came within collision_radius) and
+  ``formation_success`` (the formation's success: every follower's ``is_success`` and no
+  follower collision; the same value for every agent; what train.py's evaluation and
+  stopping rule read for this env).
+
+Episode end (for all agents at once): two followers within ``collision_radius``, or any
+follower's single-env termination (leader collision, escape, tumbling, non-finite). The
+followers whose own state ended it are ``terminated`` (a follower collision pays the
+single env's terminal penalty; ``info["termination"]`` names the cause, e.g.
+``"follower_collision"``); the others are ``truncated``. Every agent is truncated at
+``task.max_episode_steps``. Same seed, same trajectory.
 """
 
 from __future__ import annotations
@@ -25,39 +59,7 @@ __all__ = ["FORMATIONS", "Geometry", "env", "make_geometry", "parallel_env", "ra
 def parallel_env(**kwargs):
     """The FormationMulti6DOF ``ParallelEnv``, as PettingZoo's own ``parallel_env()``.
 
-    Agents ``follower_0 .. follower_{n-1}``, each one row of one core batch; all share the
-    leader. Per agent:
-
-    * action: ``Box(-1, 1, (6,))``, force and torque in units of the actuator limits, the
-      single env's action map (Formation6DOF-v0's Action Space);
-    * observation: its Formation6DOF-v0 observation row (for its own target), then 6 features
-      per each of its k nearest followers, nearest first: relative position / neighbour_scale and
-      relative velocity / ``observation.velocity_scale``, clipped to +-``observation.clip``;
-      with ``agent_indicator``, last (after v_a, below), the follower's index one-hot (n
-      features, 1 at i): the standard way to let one shared policy give the followers
-      different roles (without it the followers of a symmetric formation see the same
-      situation and must agree on a handedness to pass each other);
-    * reward: its Formation6DOF-v0 reward (pose error, fuel, terminal term) plus the separation
-      term ``-separation_weight * sum_j max(0, 1 - d_ij / separation_radius)`` (``info``
-      ``reward_separation``); with ``avoidance_speed`` > 0, the velocity term prices the
-      match to ``v_c + v_a`` instead of the single env's guidance command v_c, v_a a
-      roundabout avoidance field (``speed * sum_j max(0, 1 - d_ij / avoidance_radius)
-      (u_ij + x_hat x u_ij)``, u_ij the unit vector from follower j to i, x_hat the LVLH radial
-      axis: apart, and turned to pass on the same side), ``info["reward_avoidance"]`` the
-      change of the velocity term, and ``clip(v_a / observation.velocity_scale)`` (3 features)
-      follows the neighbours' features in the observation;
-    * info: the single env's keys, plus ``reward_separation``, ``min_separation`` [m],
-      ``follower_collision`` (True on the step two followers came within collision_radius) and
-      ``formation_success`` (the formation's success: every follower's ``is_success`` and no
-      follower collision; the same value for every agent; what train.py's evaluation and
-      stopping rule read for this env).
-
-    Episode end (for all agents at once): two followers within ``collision_radius``, or any
-    follower's single-env termination (leader collision, escape, tumbling, non-finite). The
-    followers whose own state ended it are ``terminated`` (a follower collision pays the
-    single env's terminal penalty; ``info["termination"]`` names the cause, e.g.
-    ``"follower_collision"``); the others are ``truncated``. Every agent is truncated at
-    ``task.max_episode_steps``. Same seed, same trajectory.
+    Its agents, their spaces, rewards and infos and the episode end: the module docstring.
 
     Args (keywords):
         render_mode: None (default), ``"rgb_array"`` (``render()`` returns a frame with one
