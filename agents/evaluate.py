@@ -330,7 +330,7 @@ def _controller_target(args, cli_kwargs) -> _Target:
             make = make.load() if hasattr(make, "load") else make
             from agents import optimal
 
-            optimal._require_cvxpy()
+            optimal.require_cvxpy()
         except ImportError:
             _fail(f"the mpc controller needs the opt extra (cvxpy, clarabel): {OPT_HINT}")
     try:

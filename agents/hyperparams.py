@@ -349,11 +349,11 @@ def split(hyperparams: dict[str, Any], n_actions: int | None = None):
         hp["policy_kwargs"] = build_policy_kwargs(hp["policy_kwargs"])
     if "replay_buffer_class" in hp:
         hp["replay_buffer_class"] = named_class("replay_buffer_class", hp["replay_buffer_class"])
-        _n_step_her(hp)
+        n_step_her(hp)
     return settings, hp
 
 
-def _n_step_her(hp: dict) -> None:
+def n_step_her(hp: dict) -> None:
     """``n_steps`` with ``replay_buffer_class: FormationHerReplayBuffer``: SB3 ignores the
     algorithm's ``n_steps`` beside a custom buffer class (and has no n-step Dict buffer), so
     it goes into the buffer's kwargs with the algorithm's ``gamma`` (the buffer discounts the

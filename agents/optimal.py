@@ -67,7 +67,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.fuel_clarabel import solve_clarabel
-from agents.fuel_program import (
+from agents.fuel_program import (  # noqa: F401  (require_cvxpy re-exported: callers check the extra with it)
     BlockProgram,
     Solution,
     Transfer,
@@ -91,8 +91,6 @@ from formation_env.task.hold import hold_steps
 
 #: Bump when the formulation or the model changes: it is part of the cache key.
 FLOOR_VERSION = 1
-#: The name agents.rollout and agents.evaluate call (and their tests patch) to check the extra.
-_require_cvxpy = require_cvxpy
 #: The program's backends (:func:`solve_blocks`).
 _BACKENDS = {"cvxpy": solve_cvxpy, "clarabel": solve_clarabel}
 

@@ -290,7 +290,7 @@ def floor_ratios(episodes: list[Episode], metrics: list[dict], venv, seed: int,
     try:
         from agents import optimal
 
-        optimal._require_cvxpy()
+        optimal.require_cvxpy()
         if source is None:
             raise TypeError(f"{type(venv.unwrapped).__name__} is not a Formation env")
     except ImportError:

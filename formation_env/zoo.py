@@ -100,7 +100,7 @@ def project_hyperparams(hyperparams: dict) -> dict:
             hp["policy_kwargs"] = H.build_policy_kwargs(policy_kwargs)
         if isinstance(buffer, str) and buffer in H.NAMED_CLASSES.get("replay_buffer_class", ()):
             hp["replay_buffer_class"] = H.named_class("replay_buffer_class", buffer)
-            H._n_step_her(hp)
+            H.n_step_her(hp)
     return hp
 
 

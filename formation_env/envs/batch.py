@@ -214,7 +214,7 @@ class FormationBatch:
 
 #: The record's info columns (those of the record keys of :data:`spec.INFO_KEYS`, in order): the
 #: columns of :attr:`Copies.record`.
-RECORD_COLS = np.array([col for _, col in S._RECORD_INFO], dtype=np.int64)
+RECORD_COLS = np.array([col for _, col in S.RECORD_INFO], dtype=np.int64)
 
 
 def take(res: core.Step, rows) -> core.Step:

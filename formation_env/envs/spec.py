@@ -40,7 +40,7 @@ from formation_env.dynamics import layout as L
 TASK_LIMIT = "task"
 
 #: The info keys taken from the columns of :attr:`core.Step.record`, and those columns.
-_RECORD_INFO = (
+RECORD_INFO = (
     *(("reward_" + name, core.R_TERMS0 + j) for j, name in enumerate(core.TERM_NAMES)),
     ("position_error", core.R_POS_ERR),
     ("velocity_error", core.R_VEL_ERR),
@@ -48,8 +48,8 @@ _RECORD_INFO = (
     ("rate_error", core.R_RATE_ERR),
     ("distance_to_leader", core.R_DIST_LEADER),
 )
-_RECORD_KEYS = tuple(key for key, _ in _RECORD_INFO)
-_RECORD_COLS = np.array([col for _, col in _RECORD_INFO])
+_RECORD_KEYS = tuple(key for key, _ in RECORD_INFO)
+_RECORD_COLS = np.array([col for _, col in RECORD_INFO])
 if np.array_equal(_RECORD_COLS, np.arange(_RECORD_COLS[0], _RECORD_COLS[0] + len(_RECORD_COLS))):
     _RECORD_COLS = slice(int(_RECORD_COLS[0]), int(_RECORD_COLS[0]) + len(_RECORD_COLS))  # a view
 #: The info values of one record row given as a list.

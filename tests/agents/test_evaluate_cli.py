@@ -252,7 +252,7 @@ def test_missing_opt_extra_hints_the_wheel_install(tmp_path, monkeypatch, capsys
     def missing():
         raise ImportError("no cvxpy")
 
-    monkeypatch.setattr(optimal, "_require_cvxpy", missing)
+    monkeypatch.setattr(optimal, "require_cvxpy", missing)
     text = _one_line_error(capsys, ["mpc", "-n", "1", "-o", str(tmp_path / "m")])
     assert "mpc controller needs the opt extra" in text
     assert 'pip install "formation-env[opt]"' in text
