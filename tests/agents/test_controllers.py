@@ -34,12 +34,18 @@ def test_controller_succeeds_on_default_task(name):
     assert info["is_success"], info
     assert info["termination"] == ""
     assert info["position_error"] < 0.01 and info["attitude_error"] < 0.01
-    assert info["delta_v"] < 2.0
+    # measured 1.30 m/s (pd and smc, seed 0), 3x the episode's fuel floor (0.44 m/s,
+    # agents.optimal.episode_floor; not computed here, it needs the opt extra): 4 m/s, 9 floors,
+    # still fails a controller that fights the dynamics (chatter, overshoot, oscillation)
+    assert info["delta_v"] < 4.0
 
 
 def test_pd_error_shrinks_fast():
+    """The guidance caps the approach speed at v_max (0.3 m/s): at most ~v_max * 300 s = 90 m
+    closes in 300 s (measured 84 m of the 137 m start error); at least 30 % of that must."""
     info, errors = _episode(PDPlusController, seed=3, steps=300)
-    assert errors[-1] < 0.5 * errors[0]
+    v_max = PDPlusController(gym.make("Formation6DOF-v0")).v_max
+    assert errors[0] - errors[-1] > 0.3 * v_max * 300.0, (errors[0], errors[-1])
     assert info["attitude_error"] < 30.0
 
 

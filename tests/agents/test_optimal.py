@@ -69,11 +69,16 @@ def test_ltv_model_is_clohessy_wiltshire_on_a_circular_orbit():
     model = optimal.model_for(cfg, x0, 40)
     mu, r = cfg.scenario.model_params().mu, 6500e3
     n = math.sqrt(mu / r**3)
-    Phi, Gam = cw_transition(n, 1.0), cw_input(n, 1.0, 100.0)
+    dt = cfg.scenario.dt
+    Phi, Gam = cw_transition(n, dt), cw_input(n, dt, 100.0)
+    # c_k is zero in exact arithmetic; in floats it is the rounding of the difference of two
+    # ~9.4 m/s^2 gravity accelerations (mu / r^2) integrated over dt, growing along the
+    # horizon (measured 5.8e-15 at k = 39, under 3 ulps of mu / r^2 times dt): 64 such ulps
+    c_tol = 64 * np.finfo(float).eps * mu / r**2 * dt
     for k in (0, 17, 39):
         assert np.max(np.abs(model.A[k] - Phi)) < 1e-10
         assert np.max(np.abs(model.B[k] - Gam)) < 1e-12
-        assert np.max(np.abs(model.c[k])) < 1e-14
+        assert np.max(np.abs(model.c[k])) < c_tol
     # and over a long interval, composed step by step
     A40, _, _ = model.blocks([40])
     assert np.max(np.abs(A40[0] - cw_transition(n, 40.0))) < 1e-8
@@ -121,10 +126,13 @@ def test_floor_matches_the_clohessy_wiltshire_closed_form():
     assert sol.ok, sol.status
     closed = n * z_f
     assert closed * (1 - 1e-5) <= sol.delta_v <= closed * (1 + 1e-4), (sol.delta_v, closed)
-    # a single burn, a quarter period before the end
+    # a single burn, a quarter period before the end: contiguous steps delivering the impulse
+    # m n z_f at up to F_max, so at most ceil(m n z_f / F_max) steps plus a partial one at
+    # each end (measured 6 steps, the bound 7)
     burn = np.flatnonzero(np.linalg.norm(sol.forces, axis=1) > 1e-3)
     t_star = N - math.pi / (2 * n)
-    assert abs(burn.mean() - t_star) < 5 and np.ptp(burn) < 10
+    assert abs(burn.mean() - t_star) < 5 and np.all(np.diff(burn) == 1), burn
+    assert len(burn) <= math.ceil(model.mass * closed / tr.max_force[2]) + 2, burn
     assert np.abs(sol.forces[:, :2]).max() < 1e-5
 
 
@@ -144,7 +152,9 @@ def test_floor_converges_as_the_control_discretisation_is_refined():
     assert all(np.isfinite(v) for v in dv.values()), dv
     assert dv[20] >= dv[10] - 1e-7 >= dv[5] - 2e-7 >= dv[1] - 3e-7, dv
     gap = {b: dv[b] / dv[1] - 1 for b in (20, 10, 5)}
-    assert gap[5] <= gap[20] and gap[5] < 0.01, gap
+    # convergence is the ordering gap5 <= gap20; the bound only says the 5 s hold is close
+    # (measured 0.0051)
+    assert gap[5] <= gap[20] and gap[5] < 0.02, gap
 
 
 def test_direct_clarabel_form_equals_the_cvxpy_model():

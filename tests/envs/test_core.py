@@ -46,13 +46,16 @@ def test_initial_follows_the_config():
     rng = np.random.default_rng(3)
     s = core.initial(rng, PARAMS_RT, 50)
     p = s.x[:, L.P]
-    assert np.all(np.abs(p - [0.0, -10.0, 0.0]) <= 1.0)
-    assert np.all(np.abs(s.target[:, :3] - [100.0, 70.0, 50.0]) <= 50.0)
+    slack = 1e-12  # the ranges' edges recomputed here in another order of rounding
+    assert np.all(np.abs(p - [0.0, -10.0, 0.0]) <= 1.0 + slack)
+    assert np.all(np.abs(s.target[:, :3] - [100.0, 70.0, 50.0]) <= 50.0 + slack)
     np.testing.assert_allclose(np.linalg.norm(s.target[:, 3:], axis=1), 1.0)
     np.testing.assert_allclose(np.linalg.norm(s.x[:, L.Q_R], axis=1), 1.0)
-    assert np.all(np.abs(s.x[:, L.W_R]) <= np.deg2rad(0.3))
+    assert np.all(np.abs(s.x[:, L.W_R]) <= np.deg2rad(0.3) + slack)
+    # the start true anomaly is spread over the orbit: all four quadrants (9 to 16 of the 50)
     nu = np.arctan2(*core.observation(s, PARAMS_RT)[:, [14, 13]].T)
-    assert np.ptp(nu) > 3.0  # the start true anomaly is spread over the orbit
+    quadrants = np.floor(nu / (np.pi / 2)).astype(int) % 4
+    assert np.all(np.bincount(quadrants, minlength=4) > 0), nu
 
 
 @st.composite

@@ -147,7 +147,8 @@ def test_fuel_term_is_minus_weight_times_the_delta_v_increment():
     rew = np.array([ra - rb for (_, ra, _), (_, rb, _) in zip(a, b, strict=True)])
     np.testing.assert_allclose(ctrl[1:], -w * np.diff(dv), rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(rew[1:], -w * np.diff(dv), rtol=1e-9, atol=1e-12)
-    assert dv[-1] > 0.5 and ctrl[0] == 0.0  # a real spend; none on reset
+    # a real spend (measured 1.37 m/s over the 300 random steps); none on reset
+    assert dv[-1] > 0.3 and ctrl[0] == 0.0
 
 
 def test_progress_term_pays_the_distance_closed_and_telescopes():

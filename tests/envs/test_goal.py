@@ -129,16 +129,18 @@ def test_truncation_and_reset_info():
 def test_targets_in_the_shell_and_uniform_attitude():
     p = core.make_params(make_config(task={"randomize_target": True,
                                            "target_distribution": "shell"}))
-    st = core.initial(np.random.default_rng(0), p, 4000)
+    st = core.initial(np.random.default_rng(0), p, 40_000)
     r = np.linalg.norm(st.target[:, :3], axis=1)
     assert r.min() >= 20.0 and r.max() <= 200.0
-    # uniform in the volume: r^3 uniform between 20^3 and 200^3
+    # uniform in the volume: r^3 uniform between 20^3 and 200^3 (standard errors at n = 40 000:
+    # 0.0014 for the mean, 0.0022 for the quartile fraction; the bounds are 7 of them)
     frac = (r ** 3 - 20.0 ** 3) / (200.0 ** 3 - 20.0 ** 3)
-    assert abs(np.mean(frac) - 0.5) < 0.02 and abs(np.mean(frac < 0.25) - 0.25) < 0.03
+    assert abs(np.mean(frac) - 0.5) < 0.01 and abs(np.mean(frac < 0.25) - 0.25) < 0.015
     q = st.target[:, 3:]
     assert np.allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
-    # uniform on SO(3) = uniform on S^3: E|q_i| = 4 / (3 pi) for every component
-    assert np.allclose(np.mean(np.abs(q), axis=0), 4.0 / (3.0 * np.pi), atol=0.015)
+    # uniform on SO(3) = uniform on S^3: E|q_i| = 4 / (3 pi) for every component (std of |q_i|
+    # sqrt(1/4 - (4 / (3 pi))^2) = 0.26, standard error 0.0013: the bound is 6 of them)
+    assert np.allclose(np.mean(np.abs(q), axis=0), 4.0 / (3.0 * np.pi), rtol=0, atol=0.008)
     # through the env: the goal is the target, eta >= 0, outside the keep-out radius
     env = gym.make(GOAL, task={"target_radius_range": [30.0, 40.0]})
     for seed in range(20):

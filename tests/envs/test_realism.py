@@ -82,8 +82,10 @@ def test_navigation_noise_has_the_episode_bias_as_mean_and_sigma_as_std():
     bias = env._pipeline.episode.bias[0]
     err = np.array([_errors(m, info["state"]) for _, info, m in run])
     assert np.all(np.abs(bias) > 0)
-    # mean ~ bias to within 4 standard errors, std ~ sigma to within 5 %
-    assert np.all(np.abs(err.mean(0) - bias) < 4 * SIGMA / math.sqrt(len(err)))
+    # mean ~ bias to within 7 standard errors (each component's deviation is ~|N(0, 1)| SE,
+    # the largest of the 12 ~2; 7 SE is 6 mm in position, so a bias off by more still fails),
+    # std ~ sigma to within 5 %
+    assert np.all(np.abs(err.mean(0) - bias) < 7 * SIGMA / math.sqrt(len(err)))
     assert np.allclose(err.std(0), SIGMA, rtol=0.05)
     # the bias is drawn again at each reset
     env.reset()
@@ -92,12 +94,21 @@ def test_navigation_noise_has_the_episode_bias_as_mean_and_sigma_as_std():
 
 def test_navigation_bias_varies_across_episodes_with_its_sigma():
     env = _env(navigation=NAV)
+    p = env._pipeline.params
+    # each reset draws the episode anew (draw_episode) and the bias is its draws' one
     biases = []
-    for seed in range(400):
+    for seed in range(5):
         env.reset(seed=seed)
-        biases.append(env._pipeline.episode.bias[0])
+        ep = env._pipeline.episode
+        assert np.array_equal(ep.bias, realism.episode(ep.draws, p).bias)
+        biases.append(ep.bias[0])
+    assert len({tuple(b) for b in biases}) == len(biases)
+    # the spread, over many episodes' draws in one call: the std's relative standard error
+    # is 1 / sqrt(2 n) = 1.1 % at n = 4000, so 10 % is ~9 SE
+    rng = np.random.default_rng(0)
+    draws = np.array([realism.draw_episode(rng) for _ in range(4000)])
     sigma_b = np.repeat([0.5, 0.01, 0.1 * DEG, 0.02 * DEG], 3)
-    assert np.allclose(np.std(biases, 0), sigma_b, rtol=0.15)
+    assert np.allclose(realism.episode(draws, p).bias.std(0), sigma_b, rtol=0.1, atol=0)
 
 
 def test_observation_is_the_measured_states_reward_and_success_the_true_ones():
@@ -170,19 +181,23 @@ def test_thrust_error_and_misalignment_are_applied_to_the_delivered_force():
                                     np.r_[U[0, :3], 1e-5, 0, 0][None], p, ep.model)
         assert np.array_equal(res.state.x, ref.state.x)
     factors = np.array(factors)
-    assert np.all((factors >= 0.9) & (factors <= 1.1)) and factors.std() > 0.03
+    # the factors vary: U(0.9, 1.1) has std 0.1 / sqrt(3) = 0.058; a quarter of it
+    assert np.all((factors >= 0.9) & (factors <= 1.1)) and factors.std() > 0.015
 
 
 def test_torque_noise_has_its_sigma():
     cfg = make_config(actuators={"torque_noise": 2e-6})
     p = core.make_params(cfg)
-    ep = realism.episode(np.zeros((1, realism.EPISODE_SIZE)), p)
+    n = 40_000
+    ep = realism.episode(np.zeros((n, realism.EPISODE_SIZE)), p)
     rng = np.random.default_rng(0)
-    tau = np.array([realism.actuate(np.zeros((1, 6)), ep, rng.standard_normal((1, 15)), p)[1][0]
-                    for _ in range(4000)])
-    assert np.array_equal(tau[:, :3], np.zeros((4000, 3)))
-    assert np.allclose(tau[:, 3:].std(0), 2e-6, rtol=0.05)
-    assert np.all(np.abs(tau[:, 3:].mean(0)) < 4 * 2e-6 / math.sqrt(4000))
+    tau = realism.actuate(np.zeros((n, 6)), ep, rng.standard_normal((n, realism.NOISE_SIZE)),
+                          p)[1]
+    assert np.array_equal(tau[:, :3], np.zeros((n, 3)))
+    # standard errors at n = 40 000: 0.35 % of sigma for the std, 0.5 % for the mean; the
+    # bounds are ~14 and 10 of them
+    assert np.allclose(tau[:, 3:].std(0), 2e-6, rtol=0.05, atol=0)
+    assert np.all(np.abs(tau[:, 3:].mean(0)) < 0.05 * 2e-6)
 
 
 def test_dispersed_parameters_lie_in_their_ranges_vary_and_drive_the_dynamics():

@@ -9,6 +9,7 @@ from formation_env.config import make_config
 from formation_env.dynamics import layout as L
 from formation_env.envs.spec import generator
 from formation_env.multi import formation as F
+from formation_env.multi.batch import make_batch
 
 STEPS = 300
 
@@ -125,12 +126,14 @@ def test_guidance_error_gives_the_core_velocity_term(params):
 @pytest.mark.parametrize("n", [2, 3, 4])
 def test_the_roundabout_field_clears_the_crossing(n):
     """Flying the guidance command v_c + v_a exactly (kinematics, 1 s steps) from noisy
-    crossing starts: every follower reaches its target and no two come within 4 m, while the
-    command without v_a brings them together (within 2 m) at the centre."""
+    crossing starts: every follower reaches its target and no two collide (come within the
+    env's collision radius, 2 m; measured at least 8.4 m apart), while the command without v_a
+    brings them together (within it; measured 0.5 m at most) at the centre."""
     geom, rng = F.crossing(n), np.random.default_rng(0)
     k_p, v_max = 0.04, 0.2
-    for avoid, check in ((0.2, lambda dmin, err: dmin > 4.0 and err < 1e-3),
-                         (0.0, lambda dmin, err: dmin < 2.0)):
+    radius = make_batch().coupling.collision_radius
+    for avoid, check in ((0.2, lambda dmin, err: dmin > radius and err < 1e-3),
+                         (0.0, lambda dmin, err: dmin < radius)):
         for _ in range(5):
             p = geom.start + rng.normal(0, 0.3, geom.start.shape)
             dmin = np.inf

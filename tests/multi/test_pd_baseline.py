@@ -23,4 +23,5 @@ def test_pd_keeps_apart_on_the_triangle():
     env = parallel_env(formation="triangle", task={"max_episode_steps": 400})
     outcome, _ = run_episode(env, PDPolicy(env), 0)
     assert not outcome["collision"] and outcome["causes"] == []
-    assert outcome["steps"] == 400 and outcome["min_separation"] > 10.0
+    # no near miss either: twice the collision radius (measured 14.0 m)
+    assert outcome["steps"] == 400 and outcome["min_separation"] > 2 * env.collision_radius

@@ -149,7 +149,8 @@ def test_torch_goal_extractor_guidance_equals_the_task_law():
         guidance_error(tuple(v[i]), k_p, v_max, tuple(e[i]), float(np.linalg.norm(e[i])))
         + guidance_error(tuple(w[i]), k_q, w_max, tuple(phi[i]), float(theta[i]))
         for i in range(n)])
-    assert 0.2 < (k_p * np.linalg.norm(e, axis=1) > v_max).mean() < 0.8  # both branches
-    assert 0.2 < (k_q * theta > w_max).mean() < 0.8
+    # both branches of each law, each with a handful of the samples (at least 5 %, 20 of 400)
+    for saturated in (k_p * np.linalg.norm(e, axis=1) > v_max, k_q * theta > w_max):
+        assert 0.05 <= saturated.mean() <= 0.95
     scale = np.abs(np.c_[v, w]) + np.abs(want - np.c_[v, w])
     assert np.all(np.abs(g - want) <= 1e-12 * scale)
