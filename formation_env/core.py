@@ -240,35 +240,35 @@ class StepBuffers:
         self.out = tuple(stepping.outputs(self.x[0], obs_dim))[1:]  # A, obs, rec, ints, flags, dv
         self.steps = [_result(None, xb, *self.out) for xb in self.x]
         # per output buffer: the last (state, params, compiled step, its arguments after the
-        # action) of step_into into it -- the state alternates between two Step objects, so
-        # both are reused step after step and only a reset or a new target rebuilds them
+        # action, the action's shape) of step_into into it -- the state alternates between two
+        # Step objects, so both are reused step after step and only a reset or a new target
+        # rebuilds them
         self.calls: list[tuple | None] = [None, None]
 
     def call(self, state: State, params: Params, b: int) -> tuple:
-        """``(compiled step, its arguments after the action)`` of a step from ``state`` into
-        buffer ``b`` (built once per state and params object, then reused): a small batch
-        calls :data:`formation_env.stepping.advance_serial` with its grouped arguments as
-        plain tuples; a large one :func:`advance` (read here, at call time) with the flat
-        ones."""
-        c = self.calls[b]
-        if c is None or c[0] is not state or c[1] is not params:
-            x0 = state.x
-            act = (params.action_scale, params.action_exponent)
-            phys = (_model_rows(params, x0), params.dt, params.substeps)
-            out = (self.x[b], *self.out)
-            if x0.shape[0] < kernel.PARALLEL_MIN_ROWS:
-                fn, rest = stepping.advance_serial, (act, phys, _episode(state), params.coef, out)
-            else:
-                fn, rest = advance, (*act, *phys, *_episode(state), params.coef, *out)
-            c = self.calls[b] = (state, params, fn, rest)
-        return c[2], c[3]
+        """``(state, params, compiled step, its arguments after the action, the action's
+        shape)`` of a step from ``state`` into buffer ``b``, built for this state and params
+        object (:func:`step_into` reuses it while they stay the same): a small batch calls
+        :data:`formation_env.stepping.advance_serial` with its grouped arguments as plain
+        tuples; a large one :func:`advance` (read here, at call time) with the flat ones."""
+        x0 = state.x
+        act = (params.action_scale, params.action_exponent)
+        phys = (_model_rows(params, x0), params.dt, params.substeps)
+        out = (self.x[b], *self.out)
+        if x0.shape[0] < kernel.PARALLEL_MIN_ROWS:
+            fn, rest = stepping.advance_serial, (act, phys, _episode(state), params.coef, out)
+        else:
+            fn, rest = advance, (*act, *phys, *_episode(state), params.coef, *out)
+        c = self.calls[b] = (state, params, fn, rest, (x0.shape[0], 6))
+        return c
 
     def __reduce__(self):
         return StepBuffers, self.shape
 
 
-#: Action dtypes the compiled step reads as they are (float32 converts to float64 exactly).
-_STEP_DTYPES = (np.dtype(np.float64), np.dtype(np.float32))
+#: Action dtypes the compiled step reads as they are (float32 converts to float64 exactly);
+#: float32 first: the action spaces' dtype (``in`` tries identity before equality).
+_STEP_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 
 
 def step_into(state: State, action, params: Params, buffers: StepBuffers) -> Step:
@@ -277,11 +277,15 @@ def step_into(state: State, action, params: Params, buffers: StepBuffers) -> Ste
     float32 or float64 (n, 6) array is read as it is (float32 values convert exactly), anything
     else goes through :func:`check_action`."""
     x0 = state.x
-    a = action
-    if not (type(a) is np.ndarray and a.dtype in _STEP_DTYPES and a.shape == (x0.shape[0], 6)):
-        a = check_action(a, x0.shape[0])
     b = 1 if x0 is buffers.x[0] else 0
-    fn, rest = buffers.call(state, params, b)
+    # the hot path of every adapter: its per-call Python is kept to lookups
+    c = buffers.calls[b]
+    if c is None or c[0] is not state or c[1] is not params:
+        c = buffers.call(state, params, b)
+    _, _, fn, rest, shape = c
+    a = action
+    if not (type(a) is np.ndarray and a.shape == shape and a.dtype in _STEP_DTYPES):
+        a = check_action(a, x0.shape[0])
     if fn(x0, a, *rest):
         raise ValueError(nonfinite_action_message(a))
     res = buffers.steps[b]

@@ -17,7 +17,7 @@ a single env's step); each entry function names the fields of what it is given (
 in compiled code costs nothing), so a NamedTuple is accepted too.
 
 The task's per-env evaluation and observation writer are :mod:`formation_env.task.formation`'s,
-inlined here; RK4 is :func:`formation_env.dynamics.kernel._rk4_row`. Numba caches a compiled
+inlined here; RK4 is :func:`formation_env.dynamics.kernel.rk4_row`. Numba caches a compiled
 function on its own file only: after editing either, delete ``formation_env/__pycache__`` (or
 touch this file). :mod:`formation_env.core` is the Python API over these.
 """
@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit, prange
 
 from formation_env.dynamics import kernel
-from formation_env.task.formation import RECORD_SIZE, evaluate_one, observe_one
+from formation_env.task.formation import RECORD_SIZE, Counters, evaluate_one, observe_one
 
 
 class ActionMap(NamedTuple):
@@ -127,17 +127,22 @@ def prepare_action(A, scale, k, clipped, U):
 
 # --- the evaluation -------------------------------------------------------------------------------
 @njit(cache=True, inline="always")
-def _finish_row(X0, ep, c, first, out, i):
-    """Evaluate env i (:func:`formation_env.task.formation.evaluate_one`) into its rows and
-    columns of ``out``."""
-    code, ok, h, dvi, steps = evaluate_one(X0, out.X[i], out.A, ep, i, c, first, out.obs[i],
-                                           out.rec[i])
-    out.ints[0, i] = code
-    out.ints[1, i] = h
-    out.ints[2, i] = steps
-    out.flags[0, i] = code != 0
-    out.flags[1, i] = ok
-    out.dv[i] = dvi
+def _finish_rows(X0, ep, c, first, out, lo, hi):
+    """Evaluate envs lo..hi-1 (:func:`formation_env.task.formation.evaluate_one`) into their
+    rows and columns of ``out``. The fields are read once here, not per row: reading an array
+    field of a NamedTuple costs numba a reference count."""
+    T, held, delta_v, t = ep
+    X, A, obs, rec, ints, flags, dv = out
+    for i in range(lo, hi):
+        code, ok, h, dvi, steps = evaluate_one(X0, X[i], A, T, i,
+                                               Counters(held[i], delta_v[i], t[i]), c, first,
+                                               obs[i], rec[i])
+        ints[0, i] = code
+        ints[1, i] = h
+        ints[2, i] = steps
+        flags[0, i] = code != 0
+        flags[1, i] = ok
+        dv[i] = dvi
 
 
 @njit(cache=True)
@@ -150,32 +155,31 @@ def evaluate(X0, ep, c, first, out):
     previous counters; c the coefficient vector; ``first`` marks a reset (no termination
     reward, counters zeroed).
     """
-    ep, out = Episode(*ep), Outputs(*out)
-    for i in range(X0.shape[0]):
-        _finish_row(X0, ep, c, first, out, i)
+    _finish_rows(X0, Episode(*ep), c, first, Outputs(*out), 0, X0.shape[0])
 
 
 # --- the step -------------------------------------------------------------------------------------
-#: Work rows of one RK4 row (x, xt, k1, k2, k3, k4 of :func:`kernel._rk4_row`).
-_WORK_ROWS = 6
 #: Rows per parallel chunk (each chunk allocates its work rows once).
 _CHUNK = 16
 
 
+@njit(cache=True, inline="always")
+def _rk4_rows(X0, U, P, h, substeps, X, lo, hi):
+    """RK4 of rows lo..hi-1 from X0 into X under the inputs U (n, 6) [N, N m], P the model
+    rows, h the substep [s] (:func:`kernel.rk4_row`; its work array allocated once)."""
+    w = np.empty((kernel.WORK_ROWS, X0.shape[1]))
+    for i in range(lo, hi):
+        kernel.rk4_row(X0, U, P, i, h, substeps, X, w)
+
+
 @njit(cache=True)
-def _advance_rows(X0, U, phys, ep, c, out, lo, hi):
-    """RK4 under the inputs U (n, 6) [N, N m], then evaluation, of rows lo..hi-1 (at most
-    :data:`_CHUNK` rows: evaluated while their states are still in cache). Not inlined where it
-    is called in parallel: there numba's parallel lowering drops the writes of inlined code
-    through a NamedTuple's array fields (numba 0.68), and its array analysis trips on the
-    evaluation's tuple code."""
-    w = np.empty((_WORK_ROWS, X0.shape[1]))
-    h = phys.dt / phys.substeps
-    for i in range(lo, hi):
-        kernel._rk4_row(X0, U, phys.P, i, h, phys.substeps, out.X, w[0], w[1], w[2], w[3], w[4],
-                        w[5])
-    for i in range(lo, hi):
-        _finish_row(X0, ep, c, False, out, i)
+def _finish_chunk(X0, ep, c, first, out, lo, hi):
+    """:func:`_finish_rows` of rows lo..hi-1 after their RK4 (at most :data:`_CHUNK` rows:
+    evaluated while their states are still in cache). Not inlined where it is called in
+    parallel: there numba's parallel lowering drops the writes of inlined code through a
+    NamedTuple's array fields (numba 0.68), and its array analysis trips on the evaluation's
+    tuple code; the RK4 before it takes plain arrays and is inlined."""
+    _finish_rows(X0, ep, c, first, out, lo, hi)
 
 
 def _advance_of(parallel: bool, name: str):
@@ -198,8 +202,12 @@ def _advance_of(parallel: bool, name: str):
         bad = prepare_action(A_in, act.scale, act.k, out.A, U)
         if bad:
             return bad
+        P, X, substeps = phys.P, out.X, phys.substeps
+        h = phys.dt / substeps
         for ch in chunks((n + _CHUNK - 1) // _CHUNK):
-            _advance_rows(X0, U, phys, ep, c, out, ch * _CHUNK, min(n, (ch + 1) * _CHUNK))
+            lo, hi = ch * _CHUNK, min(n, (ch + 1) * _CHUNK)
+            _rk4_rows(X0, U, P, h, substeps, X, lo, hi)
+            _finish_chunk(X0, ep, c, False, out, lo, hi)
         return 0
 
     advance_.__name__ = advance_.__qualname__ = name
@@ -240,8 +248,12 @@ def advance_given_input(X0, U, phys, ep, c, out):
     (what the reward's effort term and the delta-v count)."""
     phys, ep, out = Physics(*phys), Episode(*ep), Outputs(*out)
     n = X0.shape[0]
+    P, X, substeps = phys.P, out.X, phys.substeps
+    h = phys.dt / substeps
     for ch in range((n + _CHUNK - 1) // _CHUNK):
-        _advance_rows(X0, U, phys, ep, c, out, ch * _CHUNK, min(n, (ch + 1) * _CHUNK))
+        lo, hi = ch * _CHUNK, min(n, (ch + 1) * _CHUNK)
+        _rk4_rows(X0, U, P, h, substeps, X, lo, hi)
+        _finish_chunk(X0, ep, c, False, out, lo, hi)
 
 
 @njit(cache=True)

@@ -310,7 +310,6 @@ def check_bool(value, name: str) -> bool:
     return bool(value)
 
 
-
 def check_action(action, n, *, single=False):
     """The action as a float64 (n, 6) array, or ValueError for a wrong type, dtype or shape.
 
@@ -345,5 +344,3 @@ def nonfinite_action_message(a) -> str:
         f"action must be finite: action rows {first(rows)} contain NaN/inf (at columns "
         f"{cols}, row by row)"
     )
-
-

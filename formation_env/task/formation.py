@@ -15,10 +15,12 @@ Everything the step needs to know about the task, defined once:
   :mod:`formation_env.stepping` inline.
 
 The formulas shared with other code (the guidance law, the hold and arrival step counts, the
-termination reward) live beside this module in :mod:`formation_env.task`; a new task is a new
-module here with the same pieces. Numba caches a compiled function on its own file only: the
-functions here are compiled into :mod:`formation_env.stepping`'s, so after editing this module
-delete ``formation_env/__pycache__`` (or touch ``stepping.py``).
+termination reward) and the compiled building blocks of any task's evaluation (the attitude
+error, the feature writers: :mod:`formation_env.task.features`) live beside this module in
+:mod:`formation_env.task`; a new task is a new module here with the same pieces. Numba caches a
+compiled function on its own file only: the functions here are compiled into
+:mod:`formation_env.stepping`'s, so after editing this module or those it inlines delete
+``formation_env/__pycache__`` (or touch ``stepping.py``).
 
 Units are SI (angles in rad) except where a name says ``_deg``.
 """
@@ -33,7 +35,18 @@ import numpy as np
 from numba import njit
 
 from formation_env.dynamics import layout as L
-from formation_env.dynamics.orbit import orbital_phase
+from formation_env.task.features import (
+    attitude_error,
+    canonical,
+    clamp,
+    leader_phase,
+    norm3,
+    put4,
+    put_clipped,
+    put_tanh,
+    restore_nonfinite,
+    target_row,
+)
 from formation_env.task.guidance import guidance_error
 from formation_env.task.hold import arrival_steps, hold_steps
 from formation_env.task.terminal import terminal_penalty
@@ -241,14 +254,12 @@ def observation_bounds(params):
 
 
 # --- the compiled evaluation of one env -----------------------------------------------------------
-_NX = L.STATE_SIZE
 # int offsets of the observation features for the compiled pass
 (_O_E_P, _O_V, _O_Q_E, _O_W_R, _O_PHASE, _O_E_P_FINE, _O_V_FINE, _O_PHI_FINE, _O_W_R_FINE,
  _O_TARGET_P, _O_TARGET_Q, _O_V_GUIDE, _O_W_GUIDE, _O_V_GUIDE_FINE,
  _O_W_GUIDE_FINE, _O_TIME) = (b.start for b in OBSERVATION.blocks)
 _OBS_TARGET, _OBS_GUIDANCE = OBS_TARGET, OBS_GUIDANCE
-_RL, _VL = L.R_L.start, L.V_L.start
-_P, _V, _QR, _WR = L.P.start, L.V.start, L.Q_R.start, L.W_R.start
+_P, _V, _WR = L.P.start, L.V.start, L.W_R.start
 
 
 class Errors(NamedTuple):
@@ -272,63 +283,6 @@ class Errors(NamedTuple):
 
 
 @njit(cache=True, inline="always")
-def _clip(v, c):
-    return c if v > c else (-c if v < -c else v)
-
-
-@njit(cache=True, inline="always")
-def _restore_nonfinite(x, X0, i):
-    """Replace a state x with a non-finite entry by X0[i] (in place); return whether x was
-    finite."""
-    for j in range(_NX):
-        if not np.isfinite(x[j]):
-            for k in range(_NX):
-                x[k] = X0[i, k]
-            return False
-    return True
-
-
-@njit(cache=True, inline="always")
-def _canonical(e0, e1, e2, e3):
-    """q ~ -q: the scalar part made non-negative, ties (eta = 0) broken on the vector part."""
-    if e0 < 0.0 or (e0 == 0.0 and (e1 < 0.0 or (e1 == 0.0 and (
-            e2 < 0.0 or (e2 == 0.0 and e3 < 0.0))))):
-        return -e0, -e1, -e2, -e3
-    return e0, e1, e2, e3
-
-
-@njit(cache=True, inline="always")
-def _attitude_error(x, t):
-    """q_e = conj(q_d) (x) q_r (follower body relative to the desired body, canonical, unit),
-    its angle theta [rad] and rotation vector phi [rad]."""
-    a0, a1, a2, a3 = t[3], -t[4], -t[5], -t[6]
-    b0, b1, b2, b3 = x[_QR], x[_QR + 1], x[_QR + 2], x[_QR + 3]
-    e0 = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
-    e1 = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
-    e2 = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
-    e3 = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
-    e0, e1, e2, e3 = _canonical(e0, e1, e2, e3)
-    nq = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3)
-    e0, e1, e2, e3 = e0 / nq, e1 / nq, e2 / nq, e3 / nq
-    s = math.sqrt(e1 * e1 + e2 * e2 + e3 * e3)
-    theta = 2.0 * math.atan2(s, e0)
-    k = theta / s if s > 1e-12 else 2.0 / e0
-    return (e0, e1, e2, e3), theta, (k * e1, k * e2, k * e3)
-
-
-@njit(cache=True, inline="always")
-def _norm3(m):
-    return math.sqrt(m[0] * m[0] + m[1] * m[1] + m[2] * m[2])
-
-
-@njit(cache=True, inline="always")
-def _target(T, i):
-    """Row i of the targets T (n, 7) as a 7-tuple (read in place: a view per row costs numba a
-    reference count)."""
-    return (T[i, 0], T[i, 1], T[i, 2], T[i, 3], T[i, 4], T[i, 5], T[i, 6])
-
-
-@njit(cache=True, inline="always")
 def errors(x, t, c):
     """The :class:`Errors` of the state x (26,) from the target t (7-tuple), c the coefficient
     vector (the guidance gains and limits)."""
@@ -336,7 +290,7 @@ def errors(x, t, c):
     d = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
     vel = (x[_V], x[_V + 1], x[_V + 2])
     speed = math.sqrt(vel[0] * vel[0] + vel[1] * vel[1] + vel[2] * vel[2])
-    q_e, theta, phi = _attitude_error(x, t)
+    q_e, theta, phi = attitude_error(x, t)
     w = (x[_WR], x[_WR + 1], x[_WR + 2])
     rate = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
     gv = guidance_error(vel, c[K.K_P], c[K.V_MAX], e, d)
@@ -389,33 +343,6 @@ def end_code(c, dl, d, rate, finite):
 
 
 @njit(cache=True, inline="always")
-def _orbital_phase(x, mu):
-    """:func:`formation_env.dynamics.orbit.orbital_phase` of the leader's state in x."""
-    return orbital_phase(x[_RL], x[_RL + 1], x[_RL + 2], x[_VL], x[_VL + 1], x[_VL + 2], mu)
-
-
-@njit(cache=True, inline="always")
-def _put_clipped(o, off, v, scale, clip):
-    """o[off:off+3] = v / scale, clipped to +-clip (a coarse feature)."""
-    o[off] = _clip(v[0] / scale, clip)
-    o[off + 1] = _clip(v[1] / scale, clip)
-    o[off + 2] = _clip(v[2] / scale, clip)
-
-
-@njit(cache=True, inline="always")
-def _put_tanh(o, off, v, scale):
-    """o[off:off+3] = tanh(v / scale) (a fine feature)."""
-    o[off] = math.tanh(v[0] / scale)
-    o[off + 1] = math.tanh(v[1] / scale)
-    o[off + 2] = math.tanh(v[2] / scale)
-
-
-@njit(cache=True, inline="always")
-def _put4(o, off, q):
-    o[off], o[off + 1], o[off + 2], o[off + 3] = q
-
-
-@njit(cache=True, inline="always")
 def _write_time_to_go(o, c, steps):
     """The time-to-go features at ``steps`` steps since the reset, after the groups before
     them that are present."""
@@ -434,27 +361,27 @@ def write_observation(o, c, err, x, steps):
     ``steps`` steps since the reset, laid out as :data:`OBSERVATION` (the optional groups
     present in c only)."""
     clip = c[K.O_CLIP]
-    _put_clipped(o, _O_E_P, err.e, c[K.O_POS], clip)
-    _put_clipped(o, _O_V, err.vel, c[K.O_VEL], clip)
-    _put4(o, _O_Q_E, err.q_e)
-    _put_clipped(o, _O_W_R, err.w, c[K.O_RATE], clip)
-    phase = _orbital_phase(x, c[K.MU])
-    o[_O_PHASE] = _clip(phase[0], 1.0)
-    o[_O_PHASE + 1] = _clip(phase[1], 1.0)
-    _put_tanh(o, _O_E_P_FINE, err.e, c[K.F_POS])
-    _put_tanh(o, _O_V_FINE, err.vel, c[K.F_VEL])
-    _put_tanh(o, _O_PHI_FINE, err.phi, c[K.F_ANG])
-    _put_tanh(o, _O_W_R_FINE, err.w, c[K.F_RATE])
+    put_clipped(o, _O_E_P, err.e, c[K.O_POS], clip)
+    put_clipped(o, _O_V, err.vel, c[K.O_VEL], clip)
+    put4(o, _O_Q_E, err.q_e)
+    put_clipped(o, _O_W_R, err.w, c[K.O_RATE], clip)
+    phase = leader_phase(x, c[K.MU])
+    o[_O_PHASE] = clamp(phase[0], 1.0)
+    o[_O_PHASE + 1] = clamp(phase[1], 1.0)
+    put_tanh(o, _O_E_P_FINE, err.e, c[K.F_POS])
+    put_tanh(o, _O_V_FINE, err.vel, c[K.F_VEL])
+    put_tanh(o, _O_PHI_FINE, err.phi, c[K.F_ANG])
+    put_tanh(o, _O_W_R_FINE, err.w, c[K.F_RATE])
     t = err.t
     if c[K.RANDOMIZE] != 0.0:
-        _put_clipped(o, _O_TARGET_P, (t[0], t[1], t[2]), c[K.O_TARGET], clip)
-        _put4(o, _O_TARGET_Q, _canonical(t[3], t[4], t[5], t[6]))
+        put_clipped(o, _O_TARGET_P, (t[0], t[1], t[2]), c[K.O_TARGET], clip)
+        put4(o, _O_TARGET_Q, canonical(t[3], t[4], t[5], t[6]))
     if c[K.GUIDANCE_OBS] != 0.0:
         shift = 0 if c[K.RANDOMIZE] != 0.0 else _OBS_TARGET
-        _put_clipped(o, _O_V_GUIDE - shift, err.gv, c[K.O_VEL], clip)
-        _put_clipped(o, _O_W_GUIDE - shift, err.gw, c[K.O_RATE], clip)
-        _put_tanh(o, _O_V_GUIDE_FINE - shift, err.gv, c[K.F_VEL])
-        _put_tanh(o, _O_W_GUIDE_FINE - shift, err.gw, c[K.F_RATE])
+        put_clipped(o, _O_V_GUIDE - shift, err.gv, c[K.O_VEL], clip)
+        put_clipped(o, _O_W_GUIDE - shift, err.gw, c[K.O_RATE], clip)
+        put_tanh(o, _O_V_GUIDE_FINE - shift, err.gv, c[K.F_VEL])
+        put_tanh(o, _O_W_GUIDE_FINE - shift, err.gw, c[K.F_RATE])
     if c[K.TIME_OBS] != 0.0:
         _write_time_to_go(o, c, steps)
 
@@ -474,20 +401,29 @@ def _write_record(r, terms, dense, t_term, err, dl):
     r[R_DIST_LEADER] = dl
 
 
+class Counters(NamedTuple):
+    """One env's counters before a step (scalars): held the consecutive steps inside the
+    success tolerances, delta_v [m/s] used so far, t the steps since the reset."""
+
+    held: int
+    delta_v: float
+    t: int
+
+
 @njit(cache=True, inline="always")
-def evaluate_one(X0, x, A, ep, i, c, first, o, r):
+def evaluate_one(X0, x, A, T, i, prev, c, first, o, r):
     """Env i after a step: x (26,) its state after it (a non-finite x is replaced by X0[i], the
-    state before it, and terminates), A (n, 6) the applied commands, ``ep`` the episode inputs
-    (``target`` (n, 7), the counters ``held``, ``delta_v``, ``t`` (n,) before the step: a
-    :class:`formation_env.stepping.Episode`), c the coefficient vector; ``first`` marks a reset
-    (no termination reward, counters zeroed). Writes the observation row o and the record row
-    r; returns (reason, success, held, delta_v, steps since the reset). Rows of X0, A and the
-    targets are read in place (a view per row costs numba a reference count)."""
-    finite = _restore_nonfinite(x, X0, i)
-    t = _target(ep.target, i)
+    state before it, and terminates), A (n, 6) the applied commands, T (n, 7) the targets,
+    ``prev`` its :class:`Counters`, c the coefficient vector; ``first`` marks a reset (no
+    termination reward, counters zeroed). Writes the observation row o and the record row r;
+    returns (reason, success, held, delta_v, steps since the reset). Rows of X0, A and T are
+    read in place (a view per row costs numba a reference count, as does reading an array
+    field of a NamedTuple: the caller reads those once per batch)."""
+    finite = restore_nonfinite(x, X0, i)
+    t = target_row(T, i)
     err = errors(x, t, c)
     a = (A[i, 0], A[i, 1], A[i, 2], A[i, 3], A[i, 4], A[i, 5])
-    steps = 0 if first else ep.t[i] + 1
+    steps = 0 if first else prev.t + 1
     d = err.d
     within = (d <= c[K.TOL_P] and err.speed <= c[K.TOL_V] and err.theta <= c[K.TOL_A]
               and err.rate <= c[K.TOL_W])
@@ -495,7 +431,7 @@ def evaluate_one(X0, x, A, ep, i, c, first, o, r):
     if c[K.PROGRESS] != 0.0:
         closing = math.sqrt((X0[i, _P] - t[0]) ** 2 + (X0[i, _P + 1] - t[1]) ** 2
                             + (X0[i, _P + 2] - t[2]) ** 2) - d
-    terms, ddv = dense_terms(c, a, d, err.theta, _norm3(err.gv), _norm3(err.gw),
+    terms, ddv = dense_terms(c, a, d, err.theta, norm3(err.gv), norm3(err.gw),
                              steps >= c[K.ARRIVAL], within, closing)
     dense = terms[0] + terms[1] + terms[2] + terms[3] + terms[4] + terms[5] + terms[6]
     dl = math.sqrt(x[_P] * x[_P] + x[_P + 1] * x[_P + 1] + x[_P + 2] * x[_P + 2])
@@ -508,8 +444,8 @@ def evaluate_one(X0, x, A, ep, i, c, first, o, r):
         h = 0
         dvi = 0.0
     else:
-        h = ep.held[i] + 1 if within else 0
-        dvi = ep.delta_v[i] + ddv
+        h = prev.held + 1 if within else 0
+        dvi = prev.delta_v + ddv
     _write_record(r, terms, dense, t_term, err, dl)
     write_observation(o, c, err, x, steps)
     return code, h >= c[K.HOLD_STEPS] and code == 0, h, dvi, steps
@@ -519,4 +455,4 @@ def evaluate_one(X0, x, A, ep, i, c, first, o, r):
 def observe_one(x, T, i, steps, c, o):
     """The observation row o of the state x (26,) with the target T[i] (T (n, 7)) at ``steps``
     steps since the reset: :func:`evaluate_one`'s features, without reward or termination."""
-    write_observation(o, c, errors(x, _target(T, i), c), x, steps)
+    write_observation(o, c, errors(x, target_row(T, i), c), x, steps)
