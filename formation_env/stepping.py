@@ -12,9 +12,12 @@ every env, in one numba call.
 The compiled functions take their arrays grouped (:class:`ActionMap`, :class:`Physics`,
 :class:`Episode`, :class:`Outputs`) and read them by field name. From Python, pass the groups
 as plain tuples in field order: numba types a tuple argument from its C fingerprint, but a
-NamedTuple argument through Python code at every call (about 0.5 us per array field, a tenth of
-a single env's step); each entry function names the fields of what it is given (``Outputs(*out)``
-in compiled code costs nothing), so a NamedTuple is accepted too.
+NamedTuple argument through Python code at every call (measured: about 0.5 us per array field,
+several us for the step's 13 grouped arrays; as plain tuples they cost about 0.4 us per call
+more than flat arguments). Each entry function names the fields of what it is given
+(``Outputs(*out)`` in compiled code costs nothing), so a NamedTuple is accepted too. Per row,
+compiled code reads no NamedTuple array field (each read costs numba a reference count): the
+batch loops unpack the groups once.
 
 The task's per-env evaluation and observation writer are :mod:`formation_env.task.formation`'s,
 inlined here; RK4 is :func:`formation_env.dynamics.kernel.rk4_row`. Numba caches a compiled
