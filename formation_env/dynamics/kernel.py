@@ -433,13 +433,6 @@ def rk4_row(X0, U, P, i, h, substeps, X, w):
     _rk4_into(X0, U, P, i, h, substeps, X, (w[0], w[1], w[2], w[3], w[4], w[5]))
 
 
-@njit(cache=_CACHE, inline="always")
-def _rk4_row(X0, U, P, i, h, substeps, X, w0, w1, w2, w3, w4, w5):
-    """:func:`rk4_row` with the six work rows passed one by one (the form ``core.py`` calls
-    until it moves to :func:`rk4_row`)."""
-    _rk4_into(X0, U, P, i, h, substeps, X, (w0, w1, w2, w3, w4, w5))
-
-
 @njit(cache=_CACHE)
 def _rk4_serial(X, U, P, dt, substeps, out):
     w = np.empty((WORK_ROWS, X.shape[1]))

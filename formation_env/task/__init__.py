@@ -1,13 +1,15 @@
-"""The task's formulas, each defined once (issue 23): the guidance law (:mod:`.guidance`), the
-step counts of the success hold and the arrival time (:mod:`.hold`) and the termination reward
-(:mod:`.terminal`).
+"""The task layer: a task is a module here. :mod:`.formation` is the default task (reward terms,
+observation and record layouts, coefficients, the compiled per-env evaluation), built from the
+features any task reuses (:mod:`.features`) and the formulas each defined once: the guidance
+law (:mod:`.guidance`), the step counts of the success hold and the arrival time (:mod:`.hold`)
+and the termination reward (:mod:`.terminal`).
 
 Each formula is a numba ``@njit(cache=True, inline="always")`` function of scalars (or tuples)
-that the compiled pass of :mod:`formation_env.core` inlines and that Python calls as it is (a
+that the compiled step (:mod:`formation_env.stepping`) inlines and that Python calls as it is (a
 numba dispatcher); where array code needs it elementwise, a numba ufunc built on the same scalar
 function stands beside it in the same module (never a second copy of the formula).
 
-Callers: :mod:`formation_env.core` (the compiled step and observation, the packed coefficients),
+Callers: :mod:`.formation` and :mod:`formation_env.stepping` (the compiled step and observation),
 :mod:`formation_env.multi.formation` (the multi env's guidance error and termination penalty),
 :mod:`agents.controllers` (the PD+ controller's velocity and rate commands),
 :mod:`agents.optimal` (the hold window). :mod:`agents.goal`'s torch feature extractor keeps a

@@ -12,7 +12,8 @@ effective gain: ``v_c = -g' e`` with ``g' = k`` where ``k |e| <= m``, else ``m /
 The default gains and limits are ``reward.guidance_*`` of :mod:`formation_env.config` (read by
 :mod:`agents.controllers` and :mod:`agents.goal` as their defaults).
 
-Callers: :mod:`formation_env.core` (``_evaluate_one``, ``_observe``: :func:`guidance_error`),
+Callers: :mod:`formation_env.task.formation` (``evaluate_one``, ``observe_one``:
+:func:`guidance_error`),
 :mod:`formation_env.multi.formation` (``guidance_error``: :func:`guidance_gains`),
 :mod:`agents.controllers` (``PDPlusController``: :func:`guidance_command`); the torch copy in
 :class:`agents.goal.GoalFeaturesExtractor` is tested equal to it (``tests/task``).

@@ -6,7 +6,8 @@ forever, so ending never pays.
 * :func:`terminal_penalty` -- of scalars (compiled code inlines it);
 * :func:`terminal_penalties` -- its numba ufunc for arrays.
 
-Callers: :mod:`formation_env.core` (``_evaluate_one``), :mod:`formation_env.multi.formation`
+Callers: :mod:`formation_env.task.formation` (``evaluate_one``),
+:mod:`formation_env.multi.formation`
 (``terminal_penalty``).
 """
 
