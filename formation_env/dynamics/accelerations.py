@@ -5,9 +5,8 @@ The same models as the readable numpy ones in :mod:`formation_env.dynamics.pertu
 :func:`formation_env.dynamics.model.j3_acceleration`), which the tests hold the kernel equal
 to, written on 3-tuples (:mod:`formation_env.dynamics.vec3`) for any one set of axes: the pole
 ``k`` (unit) is given in the axes of the position, so the same code serves ECI and LVLH. Each is
-inlined into :mod:`formation_env.dynamics.kernel`; after editing this module, also touch
-``kernel.py`` and ``core.py`` (or delete their ``__pycache__``) so that they recompile (numba's
-cache is keyed on each function's own file).
+inlined into :mod:`formation_env.dynamics.kernel` (an edit here recompiles it:
+:mod:`.compile_cache` keys the cache entries on all the package's numba sources).
 """
 
 from __future__ import annotations

@@ -17,16 +17,26 @@ a few seconds. Two things here make that first run behave:
   such a file of this package's is removed, reported once, and treated as a miss: the kernel
   is recompiled and the cache rewritten. Files of other packages are left to numba as they are.
 
-Neither touches the hot path: both act only when numba looks up or builds a compiled version.
+* A stale entry: numba keys a function's cache entry on its own source file only, so a change
+  to a function it inlines from another module (the task's features into the compiled step,
+  ``vec3`` into the kernel, the state layout everywhere) left the old machine code in use,
+  silently, until the caller's file was touched. Every cache entry of this package is keyed
+  on the package's numba sources too (:func:`sources_digest`: the SHA-256 of every module of
+  the package that uses numba): any change to one of them recompiles them all, once.
+
+None of this touches the hot path: it acts only when numba looks up or builds a compiled
+version.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 import pickle
 import sys
 import threading
 import time
+from pathlib import Path
 
 from numba.core import event
 
@@ -54,7 +64,9 @@ def _say(text: str) -> None:
 
 
 def _is_ours(dispatcher) -> bool:
-    module = getattr(getattr(dispatcher, "py_func", None), "__module__", "") or ""
+    """Whether a dispatcher (or a numba Cache: its ``_py_func``) is of this package."""
+    func = getattr(dispatcher, "py_func", None) or getattr(dispatcher, "_py_func", None)
+    module = getattr(func, "__module__", "") or ""
     return module.split(".")[0] == _OURS
 
 
@@ -99,6 +111,56 @@ class _CompileNotice(event.Listener):
             _say(f"compiled {name} in {took:.0f} s (cached)")
 
 
+#: The package folder whose numba sources key the cache entries.
+_PACKAGE_DIR = Path(__file__).resolve().parents[1]
+
+
+def sources_digest(root: Path = _PACKAGE_DIR) -> bytes:
+    """SHA-256 of the relative paths and contents of every ``.py`` file under ``root`` that
+    mentions numba (the modules whose functions are compiled or inlined into compiled ones),
+    in path order. Reading and hashing them takes a few milliseconds, once per process."""
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        data = path.read_bytes()
+        if b"numba" in data:
+            h.update(path.relative_to(root).as_posix().encode())
+            h.update(len(data).to_bytes(8, "little"))
+            h.update(data)
+    return h.digest()
+
+
+_digest: bytes | None = None
+
+
+def _keyed(cache) -> None:
+    """Key ``cache``'s index on :func:`sources_digest` as well as numba's own stamp (the
+    function's file), once per cache object of this package's functions."""
+    global _digest
+    if getattr(cache, "_formation_env_keyed", False) or not _is_ours(cache):
+        return
+    if _digest is None:
+        _digest = sources_digest()
+    cache_file = cache._cache_file
+    cache_file._source_stamp = (cache_file._source_stamp, _digest)
+    cache._formation_env_keyed = True
+
+
+def _key_entries(cls) -> None:
+    """Wrap ``Cache.load_overload`` and ``Cache.save_overload`` so that every index of this
+    package's functions is read and written under :func:`_keyed`'s stamp."""
+    load_overload, save_overload = cls.load_overload, cls.save_overload
+
+    def load(self, sig, target_context):
+        _keyed(self)
+        return load_overload(self, sig, target_context)
+
+    def save(self, sig, data):
+        _keyed(self)
+        return save_overload(self, sig, data)
+
+    cls.load_overload, cls.save_overload = load, save
+
+
 def _guard_loader(cls) -> None:
     """Wrap ``Cache.load_overload`` (see the module docstring): removing the index of a damaged
     entry is enough, as numba then recompiles and rewrites the index and data file 1."""
@@ -138,3 +200,5 @@ def install() -> None:
         return
     if hasattr(Cache, "load_overload"):
         _guard_loader(Cache)
+    if hasattr(Cache, "save_overload") and hasattr(Cache, "load_overload"):
+        _key_entries(Cache)

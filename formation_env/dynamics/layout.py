@@ -7,9 +7,9 @@ The compiled kernel reads these names, never bare numbers. The state is declared
 parameter vector in :mod:`formation_env.dynamics.params`, each block next to the fields it is
 packed from, and its names are re-exported here (``L.MU``, ``L.USE_J2``, ``L.PARAM_SIZE``).
 
-Numba freezes these constants into the compiled code, and its on-disk cache (``cache=True``) is
-keyed on the compiled function's own file only: after editing a layout (here or in params.py),
-also touch ``kernel.py`` and ``core.py`` (or delete their ``__pycache__``) so that they recompile.
+Numba freezes these constants into the compiled code; its on-disk cache (``cache=True``) keys
+an entry on the compiled function's own file only, so :mod:`.compile_cache` keys every entry of
+the package on all its numba sources as well: an edit here recompiles what uses it.
 
 Action / input ``u`` (n, 6): follower force [N] (LVLH axes, or follower body axes when
 ``force_frame == "body"``) and follower torque [N m] (follower body axes).

@@ -5,9 +5,8 @@ quaternions four scalars (scalar first). Every function is compiled with ``inlin
 numba inlines it into the calling kernel, where the tuples live in registers and nothing is
 allocated (see :mod:`formation_env.dynamics.kernel`).
 
-Numba's on-disk cache is keyed on each compiled function's own file only: after editing this
-module, also touch ``kernel.py`` and ``core.py`` (or delete their ``__pycache__``) so that the
-functions that inline these recompile.
+An edit here recompiles the functions that inline these (:mod:`.compile_cache` keys the cache
+entries on all the package's numba sources).
 """
 
 from __future__ import annotations

@@ -17,6 +17,7 @@ torch copy of the guidance law, held equal to :func:`.guidance.guidance_error` b
 ``tests/task``; the guidance defaults are ``reward.guidance_*`` of :mod:`formation_env.config`.
 """
 
+from formation_env.dynamics import compile_cache
 from formation_env.task.guidance import (
     guidance_command,
     guidance_error,
@@ -25,6 +26,10 @@ from formation_env.task.guidance import (
 )
 from formation_env.task.hold import arrival_steps, hold_steps, step_count
 from formation_env.task.terminal import terminal_penalties, terminal_penalty
+
+# the task's compiled functions are cached like the kernels (keyed on the package's numba
+# sources), also where no kernel is imported
+compile_cache.install()
 
 __all__ = [
     "arrival_steps",
