@@ -138,26 +138,14 @@ _prepare_action = prepare_action
 _outputs = stepping.outputs
 
 
-# --- the compiled step under its flat argument list ----------------------------------------------
-def _flat(fn, name: str):
-    """``fn`` (a compiled step of :mod:`formation_env.stepping`, grouped arguments) called with
-    the flat argument list ``(X0, A_in, scale, k, P, dt, substeps, T, held0, dv0, t0, c, X, A,
-    obs, rec, ints, flags, dv)`` (benchmarks and tests call the step so)."""
-
-    def call(X0, A_in, scale, k, P, dt, substeps, T, held0, dv0, t0, c, *out):
-        return fn(X0, A_in, (scale, k), (P, dt, substeps), (T, held0, dv0, t0), c, out)
-
-    call.__name__ = call.__qualname__ = name
-    call.__doc__ = f":func:`formation_env.stepping.{fn.__name__}` of the flat arguments."
-    return call
-
-
+# --- the compiled step ---------------------------------------------------------------------------
 #: The compiled step (:func:`formation_env.stepping.advance`: all threads for batches of
-#: ``kernel.PARALLEL_MIN_ROWS`` rows or more) of the flat arguments; what :func:`step` and
+#: ``kernel.PARALLEL_MIN_ROWS`` rows or more), arguments ``(X0, A_in, scale, k, P, dt,
+#: substeps, T, held0, dv0, t0, c, X, A, obs, rec, ints, flags, dv)``; what :func:`step` and
 #: :func:`step_into` call for large batches, looked up here at call time.
-advance = _flat(stepping.advance, "advance")
-_advance_serial = _flat(stepping.advance_serial, "_advance_serial")
-_advance_parallel = _flat(stepping.advance_parallel, "_advance_parallel")
+advance = stepping.advance
+_advance_serial = stepping.advance_serial
+_advance_parallel = stepping.advance_parallel
 
 
 # --- results ------------------------------------------------------------------------------------
@@ -249,16 +237,12 @@ class StepBuffers:
         """``(state, params, compiled step, its arguments after the action, the action's
         shape)`` of a step from ``state`` into buffer ``b``, built for this state and params
         object (:func:`step_into` reuses it while they stay the same): a small batch calls
-        :data:`formation_env.stepping.advance_serial` with its grouped arguments as plain
-        tuples; a large one :func:`advance` (read here, at call time) with the flat ones."""
+        :data:`formation_env.stepping.advance_serial`, a large one :func:`advance` (read here,
+        at call time)."""
         x0 = state.x
-        act = (params.action_scale, params.action_exponent)
-        phys = (_model_rows(params, x0), params.dt, params.substeps)
-        out = (self.x[b], *self.out)
-        if x0.shape[0] < kernel.PARALLEL_MIN_ROWS:
-            fn, rest = stepping.advance_serial, (act, phys, _episode(state), params.coef, out)
-        else:
-            fn, rest = advance, (*act, *phys, *_episode(state), params.coef, *out)
+        rest = (params.action_scale, params.action_exponent, _model_rows(params, x0), params.dt,
+                params.substeps, *_episode(state), params.coef, self.x[b], *self.out)
+        fn = stepping.advance_serial if x0.shape[0] < kernel.PARALLEL_MIN_ROWS else advance
         c = self.calls[b] = (state, params, fn, rest, (x0.shape[0], 6))
         return c
 

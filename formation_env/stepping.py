@@ -14,15 +14,17 @@ The compiled functions take their arrays grouped (:class:`ActionMap`, :class:`Ph
 as plain tuples in field order: numba types a tuple argument from its C fingerprint, but a
 NamedTuple argument through Python code at every call (measured: about 0.5 us per array field,
 several us for the step's 13 grouped arrays; as plain tuples they cost about 0.4 us per call
-more than flat arguments). Each entry function names the fields of what it is given
-(``Outputs(*out)`` in compiled code costs nothing), so a NamedTuple is accepted too. Per row,
+more than flat arguments, so the step itself, :data:`advance_serial` and
+:data:`advance_parallel`, the hot path's one entry, takes its arrays flat and builds the
+records inside). Each entry function names the fields of what it is given (``Outputs(*out)``
+in compiled code costs nothing), so a NamedTuple is accepted too. Per row,
 compiled code reads no NamedTuple array field (each read costs numba a reference count): the
 batch loops unpack the groups once.
 
 The task's per-env evaluation and observation writer are :mod:`formation_env.task.formation`'s,
-inlined here; RK4 is :func:`formation_env.dynamics.kernel.rk4_row`. Numba caches a compiled
-function on its own file only: after editing either, delete ``formation_env/__pycache__`` (or
-touch this file). :mod:`formation_env.core` is the Python API over these.
+inlined here; RK4 is :func:`formation_env.dynamics.kernel.rk4_row` (an edit of either
+recompiles the step: :mod:`formation_env.dynamics.compile_cache` keys the cache entries on all
+the package's numba sources). :mod:`formation_env.core` is the Python API over these.
 """
 
 from __future__ import annotations
@@ -193,13 +195,17 @@ def _advance_of(parallel: bool, name: str):
     index key), so the two never share a cache entry."""
     chunks = prange if parallel else range
 
-    def advance_(X0, A_in, act, phys, ep, c, out):
-        # one assignment each: numba's parallel lowering finds a NamedTuple's class from the
-        # call that defines it, not through a tuple unpacking
-        act = ActionMap(*act)
-        phys = Physics(*phys)
-        ep = Episode(*ep)
-        out = Outputs(*out)
+    def advance_(X0, A_in, scale, k, P, dt, substeps, T, held0, dv0, t0, c, X, A, obs, rec,
+                 ints, flags, dv):
+        # The one compiled function with a flat argument list: the Python boundary of the hot
+        # path, where numba types every argument at every call and a tuple argument costs
+        # more than its fields passed flat (about 0.35 us per step, 7 % of a one-env step);
+        # the records are built here, for free. One assignment each: numba's parallel
+        # lowering finds a NamedTuple's class from the call that defines it.
+        act = ActionMap(scale, k)
+        phys = Physics(P, dt, substeps)
+        ep = Episode(T, held0, dv0, t0)
+        out = Outputs(X, A, obs, rec, ints, flags, dv)
         n = X0.shape[0]
         U = np.empty((n, 6))
         bad = prepare_action(A_in, act.scale, act.k, out.A, U)
@@ -217,12 +223,13 @@ def _advance_of(parallel: bool, name: str):
     advance_.__doc__ = (
         "One control step of every env" + (" (chunks of rows over all threads)" if parallel
                                            else " on the calling thread")
-        + ": the action map (:class:`ActionMap` ``act``) of ``A_in`` (n, 6) into ``out.A`` "
-        "(:func:`prepare_action`), RK4 (:class:`Physics` ``phys``; :func:`kernel.rk4_batch`'s "
-        "rows) from X0 (n, 26) into ``out.X`` and :func:`evaluate`'s rows (:class:`Episode` "
-        "``ep``, coefficients c) into the rest of ``out`` (:class:`Outputs`), in one compiled "
-        "call. Returns the count of non-finite action entries (> 0: nothing stepped, the "
-        "outputs are garbage).")
+        + ": the action map (:class:`ActionMap` scale, k) of ``A_in`` (n, 6) into A "
+        "(:func:`prepare_action`), RK4 (:class:`Physics` P, dt, substeps; "
+        ":func:`kernel.rk4_batch`'s rows) from X0 (n, 26) into X and :func:`evaluate`'s rows "
+        "(:class:`Episode` T, held0, dv0, t0; coefficients c) into the rest of the "
+        ":class:`Outputs` (X, A, obs, rec, ints, flags, dv), in one compiled call, its "
+        "arguments flat (the records are built inside). Returns the count of non-finite "
+        "action entries (> 0: nothing stepped, the outputs are garbage).")
     return njit(cache=True, parallel=parallel)(advance_)
 
 
@@ -230,14 +237,14 @@ advance_serial = _advance_of(False, "advance_serial")
 advance_parallel = _advance_of(True, "advance_parallel")
 
 
-def advance(X0, A_in, act, phys, ep, c, out):
-    """The compiled step (one call for all rows; see :data:`advance_serial`): batches of
-    ``kernel.PARALLEL_MIN_ROWS`` rows or more run on all threads, as :func:`kernel.rk4_batch`
-    does."""
+def advance(X0, A_in, *args):
+    """The compiled step (one call for all rows; the arguments of :data:`advance_serial`):
+    batches of ``kernel.PARALLEL_MIN_ROWS`` rows or more run on all threads, as
+    :func:`kernel.rk4_batch` does."""
     if X0.shape[0] < kernel.PARALLEL_MIN_ROWS or numba.config.NUMBA_NUM_THREADS < 2:
-        return advance_serial(X0, A_in, act, phys, ep, c, out)
+        return advance_serial(X0, A_in, *args)
     with kernel.PARALLEL_LOCK:
-        return advance_parallel(X0, A_in, act, phys, ep, c, out)
+        return advance_parallel(X0, A_in, *args)
 
 
 # --- the realistic step's compiled pieces (formation_env.realism) --------------------------------

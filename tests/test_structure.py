@@ -30,6 +30,13 @@ MAX_FUNCTION_LINES = 60
 LONG_FUNCTIONS: dict[str, int] = {}
 #: Most arguments a compiled function (``@njit``, ``@jit``, ``@vectorize``) may take.
 MAX_COMPILED_ARGS = 10
+#: Compiled functions allowed more ("module:function": arguments), each with its reason.
+MANY_ARGS: dict[str, int] = {
+    # the hot path's Python boundary (advance_serial / advance_parallel): numba types each
+    # argument at every call, and grouped tuples cost 0.35 us more per step than the same
+    # arrays passed flat (7 % of a one-env step); it builds its records inside
+    "formation_env.stepping:_advance_of.advance_": 19,
+}
 #: ``(module, imported module, name)`` of underscore names imported across modules today, to
 #: remove (each is a name to make public or a helper to move).
 KNOWN_PRIVATE_IMPORTS: set[tuple[str, str, str]] = set()
@@ -255,9 +262,12 @@ def test_no_long_function(package):
 @pytest.mark.parametrize("package", PACKAGES)
 def test_compiled_functions_take_few_arguments(package):
     """Compiled functions take named records (NamedTuples), not long lists of arrays."""
-    many = {name: n for name, _, compiled, n in functions(package)
-            if compiled and n > MAX_COMPILED_ARGS}
+    found = {name: n for name, _, compiled, n in functions(package) if compiled}
+    many = {f: n for f, n in found.items() if n > MANY_ARGS.get(f, MAX_COMPILED_ARGS)}
     assert many == {}, f"compiled functions over {MAX_COMPILED_ARGS} arguments: {many}"
+    stale = {f: found[f] for f in MANY_ARGS
+             if f.startswith(package + ".") and found.get(f, 0) <= MAX_COMPILED_ARGS}
+    assert stale == {}, f"shrink MANY_ARGS: {stale}"
 
 
 def test_the_scan_finds_cycles_and_private_names(tmp_path, monkeypatch):
