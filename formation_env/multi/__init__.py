@@ -74,7 +74,7 @@ def parallel_env(**kwargs):
             from generators spawned from the formation's, follower i's the i-th): what a
             follower observes (its core row, its neighbours' features, v_a and the guidance
             errors) comes from the measured states, its reward, the collisions and the episode
-            end from the true ones; ``plant.state`` stays the true state here. (Refused before
+            end from the true ones; ``plant.state`` is the measured one. (Refused before
             the rows stepped through :mod:`formation_env.pipeline`.)
         formation: ``"triangle"`` (default), ``"tetrahedron"``, ``"crossing"`` (an n-gon that
             reconfigures to its mirror image: straight paths cross at the centre) or a mapping

@@ -67,10 +67,11 @@ class FormationMultiEnv(ParallelEnv):
     @property
     def plant(self) -> Plant:
         """The followers' physical model and state, one row per follower in
-        ``possible_agents`` order (:class:`~formation_env.envs.spec.Plant`)."""
+        ``possible_agents`` order (:class:`~formation_env.envs.spec.Plant`; with
+        ``scenario.navigation`` the measured states, as the single env's)."""
         if not self._started:
             raise RuntimeError("call reset() before using the environment's state")
-        return self.adapter_spec.plant(self._batch.state)
+        return self.adapter_spec.plant(self._batch.pipeline.observed(self._batch.state))
 
     # --- PettingZoo API ----------------------------------------------------------------------
     def reset(self, seed=None, options=None):

@@ -116,8 +116,9 @@ class FormationMultiVecEnv(VecEnv):
 
     @property
     def plant(self) -> Plant:
-        """Every follower's physical model and state, one row per follower."""
-        return self.adapter_spec.plant(self._batch.state)
+        """Every follower's physical model and state, one row per follower (with
+        ``scenario.navigation`` the measured states, as the single env's)."""
+        return self.adapter_spec.plant(self._batch.pipeline.observed(self._batch.state))
 
     def close(self) -> None:
         pass

@@ -169,3 +169,15 @@ def test_the_leader_columns_stay_equal_and_known_in_the_realistic_scenario():
     assert batch.spec.config.scenario.navigation.delay
     assert np.array_equal(batch.pipeline.measured[:, F.LEADER], before[:, F.LEADER])
     assert not np.array_equal(batch.pipeline.measured[:, L.P], before[:, L.P])
+
+
+def test_the_plant_shows_the_measured_states_as_the_single_envs_does():
+    """What a controller reads (plant.state) is what the followers observe: the measured
+    states under navigation errors, the true ones without."""
+    real = FormationMultiVecEnv(1, seed=3, navigation=NAV)
+    ideal = FormationMultiVecEnv(1, seed=3)
+    real.reset()
+    ideal.reset()
+    assert np.array_equal(real.plant.state, real._batch.pipeline.measured)
+    assert not np.array_equal(real.plant.state, real._batch.state.x)
+    assert np.array_equal(ideal.plant.state, ideal._batch.state.x)
