@@ -224,37 +224,33 @@ def check_target(target, n: int, name: str = "target") -> np.ndarray:
     t = np.array(a, dtype=np.float64, ndmin=2)
     if t.shape != (n, 7):
         raise ValueError(f"{name} must have shape ({n}, 7), got {a.shape}")
-    bad = ~np.isfinite(t)
+    check_pose_rows(t, name, ("target position p_d", "target quaternion q_d"), ":")
+    return t
+
+
+def check_pose_rows(rows, name: str, parts=("position p", "quaternion q"), index: str = ":",
+                    where: str = "", index_note: str = "") -> None:
+    """Check the (m, 7) pose rows ``rows`` [p (m), q (scalar first)]: finite, |p| <=
+    :data:`MAX_POSITION` and q unit (:data:`QUAT_TOL`), else one ValueError naming
+    ``name[index, part]``, the bound, the bad values and rows; ``parts`` names p and q,
+    ``where`` and ``index_note`` add context after the rows and the bad index."""
+    bad = ~np.isfinite(rows)
     if bad.any():
-        rows, cols = np.nonzero(bad)
-        raise ValueError(
-            f"{name} must be finite, got NaN/inf at index "
-            f"{first(sorted(set(cols.tolist())))} in rows "
-            f"{first(sorted(set(rows.tolist())))}"
-        )
-    pos, quat = norms(t[:, :3]), norms(t[:, 3:])
+        r, cols = np.nonzero(bad)
+        raise ValueError(f"{name} must be finite, got NaN/inf at index "
+                         f"{first(sorted(set(cols.tolist())))}{index_note} in rows "
+                         f"{first(sorted(set(r.tolist())))}{where}")
+    pos, quat = norms(rows[:, :3]), norms(rows[:, 3:])
     for ok, part, requirement, values in (
-        (
-            pos <= MAX_POSITION,
-            "0:3] (target position p_d)",
-            f"have norm <= {MAX_POSITION:g} m",
-            pos,
-        ),
-        (
-            np.abs(quat - 1.0) <= QUAT_TOL,
-            "3:7] (target quaternion q_d)",
-            f"be a unit quaternion, scalar first (| |q| - 1 | <= {QUAT_TOL:g})",
-            quat,
-        ),
+        (pos <= MAX_POSITION, f"0:3] ({parts[0]})", f"have norm <= {MAX_POSITION:g} m", pos),
+        (np.abs(quat - 1.0) <= QUAT_TOL, f"3:7] ({parts[1]})",
+         f"be a unit quaternion, scalar first (| |q| - 1 | <= {QUAT_TOL:g})", quat),
     ):
         if not ok.all():
-            rows = np.flatnonzero(~ok)
-            got = first(f"{v:.6g}" for v in values[rows]).replace("'", "")
-            raise ValueError(
-                f"{name}[:, {part} must {requirement}, got norm {got} in rows "
-                f"{first(rows.tolist())}"
-            )
-    return t
+            r = np.flatnonzero(~ok)
+            got = first(f"{v:.6g}" for v in values[r]).replace("'", "")
+            raise ValueError(f"{name}[{index}, {part} must {requirement}, got norm {got} in rows "
+                             f"{first(r.tolist())}{where}")
 
 
 def check_options(options, allowed) -> dict:

@@ -180,27 +180,10 @@ def _goals(goal, name: str) -> np.ndarray:
         raise ValueError(f"{name} must have shape (..., {GOAL_SIZE}) (p [m], q), got {a.shape}")
     g = np.asarray(a, dtype=np.float64)
     flat = g.reshape(-1, GOAL_SIZE)
-    bad = ~np.isfinite(flat)
-    if bad.any():
-        rows, cols = np.nonzero(bad)
-        raise ValueError(
-            f"{name} must be finite, got NaN/inf at index "
-            f"{validation.first(sorted(set(cols.tolist())))}"
-            f" (of p [m] 0:3, q 3:7) in rows {validation.first(sorted(set(rows.tolist())))} "
-            f"(of its {flat.shape[0]} goal(s), shape {g.shape})")
-    pos, quat = validation.norms(flat[:, :3]), validation.norms(flat[:, 3:])
-    for ok, part, requirement, values in (
-        (pos <= core.MAX_POSITION, "0:3] (position p)", f"have norm <= {core.MAX_POSITION:g} m",
-         pos),
-        (np.abs(quat - 1.0) <= core.QUAT_TOL, "3:7] (attitude quaternion q)",
-         f"be a unit quaternion, scalar first (| |q| - 1 | <= {core.QUAT_TOL:g})", quat),
-    ):
-        if not ok.all():
-            rows = np.flatnonzero(~ok)
-            got = validation.first(f"{v:.6g}" for v in values[rows]).replace("'", "")
-            raise ValueError(f"{name}[..., {part} must {requirement}, got norm {got} in rows "
-                             f"{validation.first(rows.tolist())} (of its {flat.shape[0]} goal(s), "
-                             f"shape {g.shape})")
+    validation.check_pose_rows(
+        flat, name, ("position p", "attitude quaternion q"), "...",
+        where=f" (of its {flat.shape[0]} goal(s), shape {g.shape})",
+        index_note=" (of p [m] 0:3, q 3:7)")
     return g
 
 
