@@ -26,6 +26,8 @@ import sys
 ENV_ID = "Formation6DOF-v0"
 #: The goal-conditioned variant (Gymnasium-Robotics' convention, for HER).
 GOAL_ENV_ID = "FormationGoal6DOF-v0"
+#: The docking task (:mod:`formation_env.dock`).
+DOCK_ENV_ID = "FormationDock6DOF-v0"
 #: The default time limit [steps] (2000 steps of 1 s): the default of ``task.max_episode_steps``,
 #: at which the env truncates its episodes itself (the registration adds no ``TimeLimit``).
 MAX_EPISODE_STEPS = 2000
@@ -40,6 +42,12 @@ def _register():
             id=ENV_ID,
             entry_point="formation_env.envs.formation:Formation6DOFEnv",
             vector_entry_point="formation_env.envs.vector:Formation6DOFVectorEnv",
+        )
+    if DOCK_ENV_ID not in registry:
+        register(
+            id=DOCK_ENV_ID,
+            entry_point="formation_env.dock.envs:FormationDock6DOFEnv",
+            vector_entry_point="formation_env.dock.envs:FormationDock6DOFVectorEnv",
         )
     if GOAL_ENV_ID not in registry:
         register(
