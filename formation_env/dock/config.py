@@ -126,7 +126,7 @@ class DockingConfig(Section):
     gate_rate_deg: float = _positive(0.2, 100.0, "deg/s", "contact gate: |w_r|")
     escape_range: float = _positive(400.0, 1e5, "m", "the episode ends beyond this range")
     max_rate: float = _positive(0.5, 10.0, "rad/s", "tumbling limit on |w_r|")
-    max_episode_steps: int = schema.integer(1200, 1, 10**9, unit="steps", doc="time limit")
+    max_episode_steps: int = schema.integer(2000, 1, 10**9, unit="steps", doc="time limit")
     shield: bool = schema.flag(False, doc="run-time assurance: filter every action (the batch "
                                           "core's; the DockShield wrapper is the same filter)")
     shield_braking: float = schema.number(
@@ -179,11 +179,10 @@ def _weight(default, doc):
 class DockRewardConfig(Section):
     """The guidance field along the corridor and the reward weights.
 
-    Guidance, in port-relative coordinates (target body axes): the lateral velocity
-    -sat(lateral_gain * lateral, lateral_max_speed) toward the axis, the axial velocity
-    -min(dock_speed + approach_gain * s, speed_fraction * limit(range)) times an alignment
-    factor that stops the approach while the chaser is outside the inner half of the
-    corridor within 1.5 corridor ranges; the commanded rate -sat(attitude_gain phi,
+    Guidance (:mod:`formation_env.task.docking_terms`): on spheres about the port, slide
+    toward the port axis at -sat(lateral_gain * arc, lateral_max_speed), hold at 1.2 corridor
+    ranges until inside the inner half of the corridor, then fly in at min(dock_speed +
+    approach_gain * s, speed_fraction * limit(range)); the commanded rate -sat(attitude_gain phi,
     max_rate). Terms: -w_vel |v - v_c| / velocity_scale, -w_rate |w_r - w_c| / rate_scale,
     -w_att theta / pi, range kernels sum_k w_k exp(-range / s_k), attitude kernels, the effort
     -(w_F |a_F| + w_T |a_T|); on a failure (min(r, 0) - r_max) / (1 - terminal_gamma), on

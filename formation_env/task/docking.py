@@ -190,6 +190,13 @@ def lvlh_rate(x, model, r, e_r, h, e_h):
     return np.stack([rn / hn * dot(a_p, e_h), z, hn / (rn * rn)], -1)
 
 
+def lvlh_rate_of(x, model):
+    """:func:`lvlh_rate` of states x (n, 26)."""
+    r, v = x[:, L.R_L], x[:, L.V_L]
+    h = cross(r, v)
+    return lvlh_rate(x, model, r, r / norm(r)[:, None], h, h / norm(h)[:, None])
+
+
 def target_frame(x, model, lvlh: bool):
     """(R_lb (n, 3, 3), w_bl (n, 3)): the target body's attitude and angular velocity relative
     to LVLH, of states x (n, 26) with model rows ``model`` (n, PARAM_SIZE)."""

@@ -2,16 +2,18 @@
 (:mod:`formation_env.task.docking` has the geometry, the constraints and the contact).
 
 Guidance (what the reward's velocity and rate terms price, and what the classical baseline
-flies), in port-relative coordinates (target body axes): toward the axis at
-``-sat(lateral_gain * lateral, lateral_max_speed)``; along it at ``-min(dock_speed +
-approach_gain * s, speed_fraction * limit(range))`` times an alignment factor (1 inside the inner
-half of the corridor, 0 at its wall, and 1 again beyond 1.5 corridor ranges, where the corridor
-does not bind yet); behind the port face, straight out along the axis. The velocity it is
-compared with is the port offset's rate seen from a frame turning with ``sigma`` times the
-target's rotation: sigma = 1 within 1.25 corridor ranges (the chaser flies with the port's
-motion), 0 beyond 2.5 (it ignores a distant target's tumbling). The commanded rate is
-``w_c = -sat(attitude_gain * phi, max_rate)`` (phi the attitude error's rotation vector, chaser
-body axes).
+flies), in port-relative coordinates (target body axes), on spheres about the port: along the
+sphere toward the port axis at ``min(lateral_gain * range * alpha, lateral_max_speed)`` (alpha
+the angle off the axis: this never closes the range), and radially in at ``c f``: ``c =
+min(dock_speed + approach_gain * s, speed_fraction * limit(range))``, f the larger of the
+corridor factor (1 inside the inner half of the corridor, 0 at its wall, -1 at 1.5 times its
+width: backing out) and the hold factor ``(range - 1.2 R) / (0.3 R)`` clipped to [-1, 1] (R the
+corridor range): a chaser off the axis holds at 1.2 R and slides around to the axis, then flies
+in along it. The velocity it is compared with is the port offset's rate seen from a frame
+turning with ``sigma`` times the target's rotation: sigma = 1 within 1.25 R (the chaser flies
+with the port's motion), 0 beyond 2.5 R (it ignores a distant target's tumbling). The commanded
+rate is ``w_c = -sat(attitude_gain * phi, max_rate)`` (phi the attitude error's rotation
+vector, chaser body axes).
 
 Observation (:data:`OBSERVATION`, float32, vectors in chaser body axes, the thrust axes).
 """
@@ -86,20 +88,34 @@ class Guidance(NamedTuple):
 
 def guidance(ps: PortState, g: Geometry, rw) -> Guidance:
     """The :class:`Guidance` of the port states ``ps`` (``rw`` the reward section)."""
+    n = ps.s.shape[0]
+    rng = np.maximum(ps.range, 1e-12)
+    u = ps.delta / rng[:, None]
+    cos_a = np.clip(ps.s / rng, -1.0, 1.0)
+    alpha = np.arccos(cos_a)
+    towards = g.a_t - cos_a[:, None] * u  # along the sphere about the port, toward the axis
+    t_norm = norm(towards)
+    fallback = np.broadcast_to(_any_perpendicular(g.a_t), (n, 3))
+    t_hat = np.where((t_norm > 1e-12)[:, None], towards / np.maximum(t_norm, 1e-300)[:, None],
+                     fallback)
+    v_t = np.minimum(rw.lateral_gain * rng * alpha, rw.lateral_max_speed)[:, None] * t_hat
     s_pos = np.maximum(ps.s, 0.0)
-    lat_dir = ps.lat / np.maximum(ps.lateral, 1e-12)[:, None]
-    v_lat = -np.minimum(rw.lateral_gain * ps.lateral, rw.lateral_max_speed)[:, None] * lat_dir
     c = np.minimum(rw.dock_speed + rw.approach_gain * s_pos,
                    rw.speed_fraction * speed_limit(ps.range, g))
-    ratio = ps.lateral / (g.gate_lateral + s_pos * g.tan_c)
-    f_cone = np.clip(2.0 - 2.0 * ratio, 0.0, 1.0)
-    f_far = np.clip((ps.range - g.corridor_range) / (0.5 * g.corridor_range), 0.0, 1.0)
-    axial = np.where(ps.s > 0.0, -c * np.maximum(f_cone, f_far), rw.lateral_max_speed)
-    v_c = v_lat + axial[:, None] * g.a_t
+    ratio = np.where(ps.s > 0.0, ps.lateral / (g.gate_lateral + s_pos * g.tan_c), 1e3)
+    f_cone = np.clip(2.0 - 2.0 * ratio, -1.0, 1.0)
+    f_far = np.clip((ps.range - 1.2 * g.corridor_range) / (0.3 * g.corridor_range), -1.0, 1.0)
+    v_c = v_t - (c * np.maximum(f_cone, f_far))[:, None] * u
     sigma = np.clip((2.5 * g.corridor_range - ps.range) / (1.25 * g.corridor_range), 0.0, 1.0)
     e_v = ps.dvel + (1.0 - sigma)[:, None] * cross(ps.w_bl, ps.delta) - v_c
     w_c = -_sat(rw.attitude_gain * ps.phi, rw.max_rate)
-    return Guidance(v_c, sigma, e_v, w_c, ps.w_r - w_c, ratio)
+    return Guidance(v_c, sigma, e_v, w_c, ps.w_r - w_c, np.minimum(ratio, 1e3))
+
+
+def _any_perpendicular(a):
+    helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e = np.cross(a, helper)
+    return e / np.linalg.norm(e)
 
 
 def dense_terms(ps: PortState, gd: Guidance, a, rw):
