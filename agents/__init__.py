@@ -38,7 +38,8 @@ OFF_POLICY = ("ddpg", "sac", "td3", "tqc")
 #: (``pip install "formation-env[opt]"``; in a checkout ``pip install -e ".[opt]"``).
 CONTROLLERS = {"pd": _Lazy("agents.controllers", "PDPlusController"),
                "smc": _Lazy("agents.controllers", "SlidingSurfaceController"),
-               "mpc": _Lazy("agents.mpc", "MPCController")}
+               "mpc": _Lazy("agents.mpc", "MPCController"),
+               "dock": _Lazy("agents.dock_controllers", "DockingController")}
 
 
 def __getattr__(name: str):

@@ -16,6 +16,15 @@ GOAL_ENV_ID = "FormationGoal6DOF-v0"
 MULTI_ENV_ID = "FormationMulti6DOF-v0"
 
 
+#: The docking task (``formation_env.dock``; its own batched SB3 VecEnv).
+DOCK_ENV_ID = "FormationDock6DOF-v0"
+
+
+def is_dock(env_id: str) -> bool:
+    """Whether ``env_id`` names FormationDock6DOF (with or without a ``module:`` prefix)."""
+    return env_id.split(":")[-1] == DOCK_ENV_ID
+
+
 def is_formation(env_id: str) -> bool:
     return env_id.split(":")[-1].startswith("Formation")
 

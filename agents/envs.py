@@ -6,8 +6,9 @@ Three kinds (``--vec-env``):
 * ``subproc``: SB3's ``SubprocVecEnv``, one process per env (only worth it for slow envs; on a
   one- or two-core machine it is slower than ``dummy``);
 * ``batched``: ``formation_env.envs.sb3.FormationSB3VecEnv`` (``FormationGoalSB3VecEnv`` for
-  ``FormationGoal6DOF-v0``: its ``env_method("compute_reward", ...)`` is what HER calls), the
-  SB3 VecEnv over the batched physics core (one numba call steps all envs); Formation envs only;
+  ``FormationGoal6DOF-v0``: its ``env_method("compute_reward", ...)`` is what HER calls;
+  ``formation_env.dock.envs.FormationDockSB3VecEnv`` for ``FormationDock6DOF-v0``), the SB3
+  VecEnv over the batched physics core (one numba call steps all envs); Formation envs only;
 * ``auto`` (the default): ``batched`` for Formation env ids, ``dummy`` otherwise.
 
 Every training env is wrapped in :class:`EpisodeMonitor` (SB3's ``VecMonitor`` writing the
@@ -35,9 +36,11 @@ from stable_baselines3.common.vec_env import (
 
 from agents.env_ids import (  # noqa: F401  (re-exported)
     DEFAULT_ENV,
+    DOCK_ENV_ID,
     GOAL_ENV_ID,
     MULTI_ENV_ID,
     VEC_ENVS,
+    is_dock,
     is_formation,
     is_goal,
     is_multi,
@@ -45,6 +48,8 @@ from agents.env_ids import (  # noqa: F401  (re-exported)
 
 #: info keys written to the Monitor CSV at episode end when the env provides them.
 EPISODE_INFO_KEYS = ("is_success", "position_error", "attitude_error", "delta_v")
+#: and, for FormationDock6DOF-v0, the shield's interventions (position_error: the port range).
+DOCK_EPISODE_INFO_KEYS = (*EPISODE_INFO_KEYS, "shield_interventions")
 #: and, for FormationMulti6DOF-v0, the formation's outcome.
 MULTI_EPISODE_INFO_KEYS = (*EPISODE_INFO_KEYS, "formation_success", "follower_collision")
 
@@ -115,11 +120,12 @@ def time_limit_in_task(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Any
     adapter and its ``plant`` report, where ``gym.make`` would add a ``TimeLimit`` wrapper that
     only the outermost ``spec`` shows (and that cannot lengthen an episode past the task's)."""
     kwargs = dict(env_kwargs)
-    limit, task = kwargs.get("max_episode_steps"), kwargs.get("task")
+    section = "docking" if is_dock(env_id) else "task"
+    limit, task = kwargs.get("max_episode_steps"), kwargs.get(section)
     if (is_formation(env_id) and isinstance(limit, int) and not isinstance(limit, bool)
             and (task is None or isinstance(task, Mapping))):
         del kwargs["max_episode_steps"]
-        kwargs["task"] = {**(task or {}), "max_episode_steps": limit}
+        kwargs[section] = {**(task or {}), "max_episode_steps": limit}
     return kwargs
 
 
@@ -157,7 +163,11 @@ def make_raw_venv(
     import_env_package(env_id)
     env_kwargs = time_limit_in_task(env_id, env_kwargs or {})
     kind = resolve_vec_env(vec_env, env_id)
-    if kind == "batched":
+    if kind == "batched" and is_dock(env_id):
+        from formation_env.dock.envs import FormationDockSB3VecEnv
+
+        venv = FormationDockSB3VecEnv(n_envs, seed=seed, **env_kwargs)
+    elif kind == "batched":
         from formation_env.envs.sb3 import FormationGoalSB3VecEnv, FormationSB3VecEnv
 
         cls = FormationGoalSB3VecEnv if is_goal(env_id) else FormationSB3VecEnv
@@ -197,8 +207,9 @@ def make_venv(
         from agents.residual import ResidualVecEnv
 
         venv = ResidualVecEnv(venv, **residual)
-    venv = EpisodeMonitor(venv, str(monitor_file) if monitor_file else None,
-                          MULTI_EPISODE_INFO_KEYS if is_multi(env_id) else EPISODE_INFO_KEYS)
+    keys = (MULTI_EPISODE_INFO_KEYS if is_multi(env_id) else DOCK_EPISODE_INFO_KEYS
+            if is_dock(env_id) else EPISODE_INFO_KEYS)
+    venv = EpisodeMonitor(venv, str(monitor_file) if monitor_file else None, keys)
     if normalize is not None or normalize_path is not None:
         if normalize_path is not None and Path(normalize_path).is_file():
             venv = VecNormalize.load(str(normalize_path), venv)

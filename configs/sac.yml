@@ -126,3 +126,26 @@ FormationGoal6DOF-v0:
     share_features_extractor: true  # one extractor module for the actor and the critic (it has
         # no parameters): its memo serves the critic the actor's features (3 of the 5 calls of
         # a gradient step computed, not 5)
+
+# Docking (formation_env.dock): the held target by default; a tumbling target with
+# --env-kwargs "docking:{target_attitude: tumbling}". The cubic action map gives fine thrust near
+# the port (the contact gate is 1-5 cm/s, 5 cm); 32 batched envs as Formation6DOF-v0's recipe.
+FormationDock6DOF-v0:
+  <<: *default
+  n_timesteps: 3000000      # the cap
+  env_kwargs:
+    scenario: {actuators: {action_exponent: 3.0}}
+  n_envs: 32
+  normalize: {norm_obs: true, norm_reward: true}
+  learning_rate: 1.0e-3
+  buffer_size: 500000
+  learning_starts: 20000
+  batch_size: 1024
+  tau: 0.01
+  gamma: 0.99               # docking pays at the end of a 400-900 s approach
+  n_steps: 8
+  train_freq: 1
+  gradient_steps: 1
+  ent_coef: auto_0.1
+  policy_kwargs:
+    net_arch: [128, 128]

@@ -266,7 +266,8 @@ class DockBatch:
     def _info(self, ps, i, term_r, code, stepped, extra) -> dict:
         info = {
             "is_success": False, "termination": T.reason_names(code),
-            "range": float(ps.range[i]), "axial": float(ps.s[i]),
+            "range": float(ps.range[i]), "position_error": float(ps.range[i]),
+            "axial": float(ps.s[i]),
             "lateral": float(ps.lateral[i]), "closing_speed": float(ps.closing[i]),
             "attitude_error": float(np.degrees(ps.theta[i])),
             "rate_error": float(np.degrees(ps.rate[i])),

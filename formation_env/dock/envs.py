@@ -235,8 +235,8 @@ class FormationDockSB3VecEnv(VecEnv):
         sections.pop("render_mode", None)
         self.config = make_dock_config(config, **sections)
         obs_space, act_space = _spaces(self.config)
+        self.render_mode = None  # read by VecEnv.__init__
         super().__init__(num_envs, obs_space, act_space)
-        self.render_mode = None
         self._batch = DockBatch(self.config, num_envs)
         if seed is not None:
             self.seed(validation.check_seed(seed))
