@@ -1,18 +1,377 @@
-"""Run-time assurance for the docking task (in progress)."""
+"""Run-time assurance for the docking task: the one shield, inside the batch core
+(``docking.shield``) and as the Gymnasium wrapper :class:`DockShield` (the same bits).
+
+:func:`filter_commands` replaces an unsafe force command by the nearest safe one (least
+squares in the force F [N], chaser body axes; the torque columns pass unchanged) for the three
+constraints the chord checks of :func:`formation_env.task.docking.segment_events` enforce: the
+keep-out sphere, the corridor and the closing-speed limit. Design (per row, elementwise numpy,
+so a row gives the same bits in any batch):
+
+* **One-step prediction.** The drift is integrated with the physics core itself (the RK4
+  substeps of one control step with zero force and the commanded torque: every orbital, frame
+  and attitude term included, no linearisation); the force enters linearly over the step with
+  the zero-order hold, ``dvel += R_r F dt / m``, ``delta += R_r F dt^2 / (2 m)`` (R_r frozen
+  over the step: the chaser turns by |w_r| dt, under 1 degree).
+* **Closing speed**: one half-space in F, ``-(u . v_next) <= (1 - SPEED_MARGIN) limit(r_lo)
+  - e``, u the predicted line of sight, r_lo the step's lowest predicted range less the force's
+  reach (the chord's closest approach), e a bound of the linearisation error.
+* **Corridor and keep-out**: a braking barrier ``n . v_next <= sqrt(2 a_b max(d_next -
+  margin, 0))``. d is a lower bound of the distance to the forbidden set (the spheres less the
+  corridor): inside the corridor max(distance to the cone wall, distance to the spheres),
+  outside it the distance to the spheres; n the direction in which d decreases. The square
+  root is concave in F: its secant over the force's reach [d - p, d + p] bounds it from below,
+  so the condition is one conservative half-space. ``a_b = shield_braking F_max / m - D``, D
+  the predicted drift acceleration, the worst torque's port acceleration |r_c| alpha_max and
+  the cone wall's curvature term v_t^2 / rho (floored at BRAKE_FLOOR of the planned braking).
+  With braking below the thrust limit (shield_braking < 1) a state on the barrier can always
+  brake onto it again in the next step: the set is invariant up to the drift bound.
+* **Box** ``|F_i| <= F_max``.
+
+The projection onto the intersection (2 half-spaces and the box in 3 variables) is exact: every
+active set of at most 3 constraints (:data:`ACTIVE_SETS`, 72 of them, both box faces of an axis
+never together) gives the projection of F onto its affine subspace (a 2 x 2 solve by Cramer's
+rule); the nearest feasible one is the optimum. This is chosen over Dykstra's alternating
+projections (iterative: a fixed count leaves a row-dependent error and no exact "untouched"
+test) and over Clarabel (a Python call per row: about 1 ms each, not batched). All active sets
+are evaluated at once along a second array axis: about 0.2 ms for 1 row, 3 ms for 256. A safe
+command (the empty active set feasible) is returned bit for bit. When no candidate is feasible
+the shield brakes: the largest deceleration along the violated constraint's normal
+(``infeasible``).
+"""
 
 from __future__ import annotations
 
+import math
+from itertools import product
 from typing import NamedTuple
 
+import gymnasium as gym
 import numpy as np
+
+from formation_env import validation
+from formation_env.dynamics import kernel
+from formation_env.task import docking as T
+
+#: The closing-speed half-space keeps this fraction of the limit in reserve.
+SPEED_MARGIN = 0.01
+#: a_b never falls below this fraction of shield_braking * F_max / m.
+BRAKE_FLOOR = 0.2
+#: Feasibility tolerance of a projected candidate [N].
+TOL = 1e-9
 
 
 class Filtered(NamedTuple):
+    """The shield's output, n rows: applied (n, 6) the filtered commands (units of the limits);
+    intervened (n,) whether the force was changed; correction (n,) |F_safe - F_in| [N];
+    infeasible (n,) whether no force met every constraint (the shield braked)."""
+
     applied: np.ndarray
     intervened: np.ndarray
     correction: np.ndarray
+    infeasible: np.ndarray
+
+
+def _active_sets():
+    """(general (C, K), box (C, 3)): the active sets of at most 3 of the K = 3 half-spaces and
+    the box faces, the empty one first; box -1 / +1 the lower / upper face of an axis, 0
+    free."""
+    rows = [(g, b) for g in product((0.0, 1.0), repeat=3) for b in product((0.0, -1.0, 1.0),
+                                                                           repeat=3)
+            if sum(g) + sum(v != 0.0 for v in b) <= 3]
+    return np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
+
+
+#: The candidate active sets of :func:`project`.
+ACTIVE_SETS = _active_sets()
+
+
+def project(F_in, G, h, fm):
+    """The nearest point to F_in (n, 3) of ``{F : G F <= h, |F_i| <= fm_i}`` (G (n, 3, 3) unit
+    rows, h (n, 3), fm (3,)): (F (n, 3), feasible (n,) whether the set is non-empty, safe (n,)
+    whether F_in itself lies in it; F is F_in where it is safe). Only the unsafe rows are
+    solved (each row's arithmetic is the same in any subset)."""
+    safe = (T.dot(G, F_in[:, None, :]) <= h).all(-1)
+    F = F_in.copy()
+    feasible = safe.copy()
+    idx = np.flatnonzero(~safe)
+    if idx.size:
+        F[idx], feasible[idx] = _solve(F_in[idx], G[idx], h[idx], fm)
+    return F, feasible, safe
+
+
+def _solve(F_in, G, h, fm):
+    """:func:`project` of rows whose F_in is unsafe: the projection onto each non-empty active
+    set's affine subspace (the box faces fix their axes; the half-spaces' 3 x 3 Gram system by
+    its adjugate, inactive ones padded with the identity), the nearest feasible one."""
+    act, box = ACTIVE_SETS[0][1:], ACTIVE_SETS[1][1:]
+    free = box == 0.0
+    Fi = F_in[:, None, :]
+    F0 = np.where(free, Fi, box * fm)  # (n, C, 3)
+    Gc = G[:, None, :, :]
+    gt = Gc * (free[:, None, :] * act[:, :, None])  # (n, C, 3, 3), inactive rows zero
+    r = (h[:, None, :] - T.dot(Gc, F0[:, :, None, :])) * act
+    g0, g1, g2 = gt[:, :, 0], gt[:, :, 1], gt[:, :, 2]
+    a, b, c = T.dot(g0, g0) + (1.0 - act[:, 0]), T.dot(g0, g1), T.dot(g0, g2)
+    d, e, f = T.dot(g1, g1) + (1.0 - act[:, 1]), T.dot(g1, g2), T.dot(g2, g2) + (1.0 - act[:, 2])
+    i00, i01, i02 = d * f - e * e, c * e - b * f, b * e - c * d
+    i11, i12, i22 = a * f - c * c, b * c - a * e, a * d - b * b
+    det = a * i00 + b * i01 + c * i02
+    ok = det > 1e-12
+    det = np.where(ok, det, 1.0)
+    r0, r1, r2 = r[..., 0], r[..., 1], r[..., 2]
+    l0 = (i00 * r0 + i01 * r1 + i02 * r2) / det
+    l1 = (i01 * r0 + i11 * r1 + i12 * r2) / det
+    l2 = (i02 * r0 + i12 * r1 + i22 * r2) / det
+    F = F0 + l0[..., None] * g0 + l1[..., None] * g1 + l2[..., None] * g2
+    slack = T.dot(Gc, F[:, :, None, :]) - h[:, None, :]
+    feas = ok & (np.abs(F) <= fm * (1.0 + 1e-12)).all(-1) & (slack <= TOL).all(-1)
+    dist = np.where(feas, T.dot(F - Fi, F - Fi), np.inf)
+    best = np.argmin(dist, axis=1)
+    out = np.take_along_axis(F, best[:, None, None], 1)[:, 0]
+    return np.clip(out, -fm, fm), feas.any(1)
+
+
+class Limits(NamedTuple):
+    """The shield's constants of a configuration: fm (3,) the force limits [N], the chaser
+    mass [kg], dt [s], the substeps, a_brake [m/s^2] the planned braking, alpha_r [m/s^2] the
+    largest port acceleration the torque can cause (|r_c| alpha_max), reach [m] the largest
+    port displacement the force causes in a step, the distance margin [m], J_inv (3, 3) the
+    chaser's inverse inertia."""
+
+    fm: np.ndarray
+    mass: float
+    dt: float
+    substeps: int
+    a_brake: float
+    alpha_r: float
+    reach: float
+    margin: float
+    J_inv: np.ndarray
+
+
+def limits(dp) -> Limits:
+    """The :class:`Limits` of DockParams ``dp``."""
+    d = dp.config.docking
+    fm = np.asarray(dp.scale[:3], dtype=float)
+    J = np.asarray(dp.config.scenario.follower.inertia_matrix, dtype=float)
+    alpha = float(np.linalg.norm(np.linalg.inv(J), 2)) * float(np.linalg.norm(dp.scale[3:]))
+    a_brake = d.shield_braking * float(fm.min()) / dp.mass
+    reach = dp.dt ** 2 / (2.0 * dp.mass) * float(np.linalg.norm(fm))
+    return Limits(fm, dp.mass, dp.dt, dp.substeps, a_brake,
+                  float(np.linalg.norm(dp.geometry.r_c)) * alpha, reach, d.shield_margin,
+                  np.linalg.inv(J))
+
+
+def predict_drift(x, applied, dp) -> T.PortState:
+    """The port state after one control step with zero force and the commanded torque (the
+    physics core's RK4 substeps)."""
+    n = x.shape[0]
+    U = np.zeros((n, 6))
+    U[:, 3:] = dp.scale[3:] * applied[:, 3:]
+    out = np.empty_like(x)
+    kernel.rk4_batch(np.ascontiguousarray(x), U, dp.model, dp.dt, dp.substeps, out)
+    model = np.ascontiguousarray(np.repeat(dp.model, n, 0))
+    return T.port_state(out, model, dp.geometry)
+
+
+def _sum3(a):
+    """a[..., 0] + a[..., 1] + a[..., 2], written out (the same bits in any batch)."""
+    return a[..., 0] + a[..., 1] + a[..., 2]
+
+
+def _unit(v, fallback):
+    n = T.norm(v)
+    return np.where((n > 1e-12)[:, None], v / np.maximum(n, 1e-300)[:, None], fallback)
+
+
+def _sphere(delta, center, radius):
+    """Distance outside a sphere (n,) and the direction (n, 3) in which it decreases."""
+    rel = delta - center
+    r = T.norm(rel)
+    return r - radius, -rel / np.maximum(r, 1e-12)[:, None]
+
+
+def spheres(delta, g: T.Geometry):
+    """(d (n,), n (n, 3)): the distance outside the nearer of the corridor's sphere and the
+    keep-out sphere (convex from outside: a braking barrier on it needs no curvature term) and
+    the direction in which it decreases."""
+    d, n = _sphere(delta, np.zeros(3), g.corridor_range)
+    if g.keep_out > 0.0:
+        d_k, n_k = _sphere(delta, -g.r_t, g.keep_out)
+        nearer = d_k < d
+        d, n = np.where(nearer, d_k, d), np.where(nearer[:, None], n_k, n)
+    return d, n
+
+
+def lateral_direction(lat, fallback, g: T.Geometry):
+    """Unit vectors (n, 3) of lateral offsets lat (n, 3), or of ``fallback`` (then a fixed
+    perpendicular of the port axis) where they vanish."""
+    e1 = np.cross(g.a_t, [1.0, 0.0, 0.0] if abs(g.a_t[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e = _unit(fallback, e1 / np.linalg.norm(e1))
+    return _unit(lat, e)
+
+
+def barrier_geometry(delta, e, g: T.Geometry):
+    """(d (n,), n (n, 3)): a lower bound of the distance from port offsets delta (n, 3) to the
+    forbidden set (the spheres less the corridor) and the direction in which it decreases.
+    Inside the corridor: the larger of the distance to the cone wall's tangent plane along the
+    generator at the lateral direction e (n, 3) (a plane: the braking barrier on it is exact;
+    the cone lies inside every such plane) and the distance to the spheres; outside it: the
+    distance to the spheres."""
+    s = T.dot(delta, np.broadcast_to(g.a_t, delta.shape))
+    lat = delta - s[:, None] * g.a_t
+    k = math.sqrt(1.0 + g.tan_c ** 2)
+    width = g.gate_lateral + g.tan_c * s
+    plane = (width - T.dot(e, lat)) / k
+    n_plane = (e - g.tan_c * g.a_t) / k
+    d_b, n_b = spheres(delta, g)
+    inside = (s >= 0.0) & (T.norm(lat) <= width)
+    use = inside & (plane >= d_b)
+    return np.where(use, plane, d_b), np.where(use[:, None], n_plane, n_b)
+
+
+def speed_halfspace(ps0, pe, lim: Limits, g: T.Geometry):
+    """(g (n, 3), h (n,)) of the closing-speed condition at the step's end."""
+    u = pe.delta / np.maximum(pe.range, 1e-12)[:, None]
+    r_lo = np.maximum(np.minimum(ps0.range, pe.range) - lim.reach, 0.0)
+    v_perp = T.norm(pe.dvel - T.dot(pe.dvel, u)[:, None] * u)
+    err = v_perp * np.minimum(lim.reach / np.maximum(pe.range - lim.reach, 1e-9), 1.0)
+    L_e = (1.0 - SPEED_MARGIN) * T.speed_limit(r_lo, g) - err
+    return -T.mtv(ps0.R_r, u) * (lim.dt / lim.mass), L_e + T.dot(u, pe.dvel)
+
+
+def braking(ps0, pe, torque_dv, lim: Limits):
+    """a_b (n,) [m/s^2]: the planned braking less the drift bound (the predicted drift
+    acceleration without this step's torque, which the bound must not depend on, and the
+    largest acceleration a torque gives the port), floored at BRAKE_FLOOR of the plan."""
+    D = T.norm(pe.dvel - ps0.dvel - torque_dv) / lim.dt + lim.alpha_r
+    return np.maximum(lim.a_brake - D, BRAKE_FLOOR * lim.a_brake)
+
+
+def barrier_halfspace(d, n, a_b, ps0, pe, lim: Limits):
+    """(g (n, 3), h (n,)) of the braking barrier ``n . v_next <= sqrt(2 a_b max(d_next -
+    margin, 0))`` at the step's end (d, n at the drift prediction pe), in its secant form."""
+    nb = T.mtv(ps0.R_r, n)  # chaser body axes
+    c2 = lim.dt ** 2 / (2.0 * lim.mass)
+    p = c2 * _sum3(np.abs(nb) * lim.fm)
+    # f(d) = sqrt(2 a_b max(d - margin, 0)) is concave only above the margin: the secant from
+    # max(d - p, margin) to d + p bounds it from below on all of [d - p, d + p]
+    d1 = np.maximum(d - p, lim.margin)
+    d2 = d + p
+    f1 = np.sqrt(2.0 * a_b * (d1 - lim.margin))
+    f2 = np.sqrt(2.0 * a_b * np.maximum(d2 - lim.margin, 0.0))
+    span = d2 - d1
+    slope = np.where(span > 1e-12, (f2 - f1) / np.where(span > 1e-12, span, 1.0), 0.0)
+    # n . v_next + q dt / m <= f1 + slope (d - c2 q - d1), q = n . R_r F
+    return (nb * (lim.dt / lim.mass + slope * c2)[:, None],
+            f1 + slope * (d - d1) - T.dot(n, pe.dvel))
+
+
+def barriers(ps0, pe, torque_dv, lim: Limits, g: T.Geometry):
+    """The two braking barriers: on the cone's tangent plane at the predicted lateral
+    direction, and on the one at the lateral direction of the predicted stopping point
+    ``delta + v |v| / (2 a_b)`` (where a chaser circling the axis meets the wall)."""
+    a_b = braking(ps0, pe, torque_dv, lim)
+    s = T.dot(pe.delta, np.broadcast_to(g.a_t, pe.delta.shape))
+    lat = pe.delta - s[:, None] * g.a_t
+    v_lat = pe.dvel - T.dot(pe.dvel, np.broadcast_to(g.a_t, pe.dvel.shape))[:, None] * g.a_t
+    e = lateral_direction(lat, v_lat, g)
+    stop = lat + v_lat * (T.norm(pe.dvel) / (2.0 * a_b))[:, None]
+    out = []
+    for direction in (e, lateral_direction(stop, e, g)):
+        d, n = barrier_geometry(pe.delta, direction, g)
+        out.append(barrier_halfspace(d, n, a_b, ps0, pe, lim))
+    return out
+
+
+def _normalised(gs, hs):
+    """Unit rows: G (n, k, 3), h (n, k) of the half-spaces (g, h) given."""
+    G = np.stack(gs, 1)
+    h = np.stack(hs, 1)
+    scale = np.maximum(T.norm(G), 1e-300)
+    return G / scale[..., None], h / scale
 
 
 def filter_commands(x, ps, applied, dp) -> Filtered:
-    n = applied.shape[0]
-    return Filtered(applied, np.zeros(n, dtype=bool), np.zeros(n))
+    """The shield (see the module docstring) of states x (n, 26) with port states ps, applied
+    commands (n, 6) (units of the limits, in [-1, 1]) and DockParams dp."""
+    g, lim = dp.geometry, limits(dp)
+    with np.errstate(all="ignore"):
+        pe = predict_drift(x, applied, dp)
+        tau = applied[:, 3:] * dp.scale[3:]
+        dw = T.mv(np.broadcast_to(lim.J_inv, (x.shape[0], 3, 3)), tau) * dp.dt
+        torque_dv = T.mv(ps.R_r, T.cross(dw, np.broadcast_to(g.r_c, dw.shape)))
+        G, h = _normalised(*zip(speed_halfspace(ps, pe, lim, g),
+                                *barriers(ps, pe, torque_dv, lim, g), strict=True))
+        F_in = applied[:, :3] * lim.fm
+        finite = np.isfinite(G).all((1, 2)) & np.isfinite(h).all(1)
+        G = np.where(finite[:, None, None], G, 0.0)
+        h = np.where(finite[:, None], h, 1.0)
+        F, feasible, safe = project(F_in, G, h, lim.fm)
+        alone = -_sum3(np.abs(G) * lim.fm) <= h  # each half-space meets the box
+        barrier = np.where((~alone[:, 1] | alone[:, 2])[:, None], G[:, 1], G[:, 2])
+        normal = np.where((~alone[:, 0] & alone[:, 1:].all(1))[:, None], G[:, 0], barrier)
+        F = np.where(feasible[:, None], F, -lim.fm * np.sign(normal))
+    intervened = ~safe
+    out = applied.copy()
+    out[:, :3] = np.where(intervened[:, None], F / lim.fm, applied[:, :3])
+    correction = np.where(intervened, T.norm(F - F_in), 0.0)
+    return Filtered(out, intervened, correction, intervened & ~feasible)
+
+
+def inverse_action(u, k: float):
+    """An action a (..., 3) whose action map ``sign(a) |a|^k`` gives the applied u exactly
+    (k = 1: u itself; otherwise u^(1/k) nudged by a few ulps where the map allows it)."""
+    if k == 1.0:
+        return u
+    a = np.sign(u) * np.abs(u) ** (1.0 / k)
+    for _ in range(4):
+        got = np.sign(a) * np.abs(a) ** k
+        a = np.where(got < u, np.nextafter(a, np.inf), np.where(got > u, np.nextafter(a, -np.inf),
+                                                                a))
+    return a
+
+
+class DockShield(gym.Wrapper):
+    """The shield as a wrapper of a single docking env built without it: each action is
+    filtered by :func:`filter_commands` on the env's batch (``env.unwrapped.batch``) before
+    the env steps, so the trajectory is the same, bit for bit, as the env's with
+    ``docking={"shield": True}`` (for the default action exponent 1; with k != 1 the filtered
+    force goes back through the inverse action map, exact to an ulp). ``info`` gets
+    ``shield_intervened``, ``shield_correction`` [N] and ``shield_interventions`` (this
+    episode's count), as the core's shield writes them.
+    """
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        batch = getattr(env.unwrapped, "batch", None)
+        if batch is None or not hasattr(batch, "dp"):
+            raise TypeError(f"DockShield wraps a FormationDock6DOF-v0 env (with .batch), got "
+                            f"{type(env.unwrapped).__name__}")
+        if batch.dp.config.docking.shield:
+            raise ValueError("the env already shields its actions (docking.shield=True): wrap "
+                             "an env built without it, or drop the wrapper")
+        self._count = 0
+        self._reset_seen = False
+
+    def reset(self, **kwargs):
+        out = self.env.reset(**kwargs)
+        self._count = 0
+        self._reset_seen = True
+        return out
+
+    def step(self, action):
+        if not self._reset_seen:
+            return self.env.step(action)  # the env raises its own error
+        batch = self.env.unwrapped.batch
+        a = validation.check_action(action, 1, single=True)
+        f = filter_commands(batch.x, batch.port_state(), batch.applied(a), batch.dp)
+        safe = np.array(a[0], dtype=np.float64)
+        if f.intervened[0]:
+            safe[:3] = inverse_action(f.applied[0, :3], batch.dp.k)
+        obs, reward, terminated, truncated, info = self.env.step(safe)
+        self._count += int(f.intervened[0])
+        info = {**info, "shield_intervened": bool(f.intervened[0]),
+                "shield_correction": float(f.correction[0]),
+                "shield_interventions": self._count}
+        return obs, reward, terminated, truncated, info
