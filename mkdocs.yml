@@ -43,6 +43,7 @@ nav:
       - Configuration reference: config.md
       - Goal-conditioned (FormationGoal6DOF-v0): goal.md
       - Several followers (FormationMulti6DOF): multi.md
+      - Docking (FormationDock6DOF-v0): docking.md
   - Training:
       - Training and evaluation: training.md
       - Fuel floor and MPC: fuel.md
