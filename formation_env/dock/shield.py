@@ -10,8 +10,9 @@ so a row gives the same bits in any batch):
 * **One-step prediction.** The drift is integrated with the physics core itself (the RK4
   substeps of one control step with zero force and the commanded torque: every orbital, frame
   and attitude term included, no linearisation); the force enters linearly over the step with
-  the zero-order hold, ``dvel += R_r F dt / m``, ``delta += R_r F dt^2 / (2 m)`` (R_r frozen
-  over the step: the chaser turns by |w_r| dt, under 1 degree).
+  the zero-order hold, ``dvel += R_f F dt / m``, ``delta += R_f F dt^2 / (2 m)`` (R_f the
+  chaser's attitude relative to the target at mid-step, from the prediction: a chaser spun up
+  by a random policy turns by 10 degrees a step).
 * **Closing speed**: one half-space in F, ``-(u . v_next) <= (1 - SPEED_MARGIN) limit(r_lo)
   - e``, u the predicted line of sight, r_lo the step's lowest predicted range less the force's
   reach (the chord's closest approach), e a bound of the linearisation error.
@@ -50,6 +51,7 @@ import numpy as np
 
 from formation_env import validation
 from formation_env.dynamics import kernel
+from formation_env.dynamics import layout as L
 from formation_env.task import docking as T
 
 #: The closing-speed half-space keeps this fraction of the limit in reserve.
@@ -162,16 +164,23 @@ def limits(dp) -> Limits:
                   np.linalg.inv(J))
 
 
-def predict_drift(x, applied, dp) -> T.PortState:
-    """The port state after one control step with zero force and the commanded torque (the
-    physics core's RK4 substeps)."""
+def predict_drift(x, applied, dp):
+    """(port state (PortState), R_f (n, 3, 3)) after one control step with zero force and the
+    commanded torque (the physics core's RK4 substeps); R_f the chaser body -> target body
+    rotation at mid-step (the quaternions' normalised mean), which turns a held body-axes force
+    into its mean effect over the step to second order in the rotation."""
     n = x.shape[0]
     U = np.zeros((n, 6))
     U[:, 3:] = dp.scale[3:] * applied[:, 3:]
     out = np.empty_like(x)
     kernel.rk4_batch(np.ascontiguousarray(x), U, dp.model, dp.dt, dp.substeps, out)
     model = np.ascontiguousarray(np.repeat(dp.model, n, 0))
-    return T.port_state(out, model, dp.geometry)
+    q0, q1 = x[:, L.Q_R], out[:, L.Q_R]
+    same = (q0[:, 0] * q1[:, 0] + q0[:, 1] * q1[:, 1] + q0[:, 2] * q1[:, 2]
+            + q0[:, 3] * q1[:, 3]) >= 0.0
+    q = q0 + np.where(same[:, None], q1, -q1)
+    qn = np.sqrt(q[:, 0] * q[:, 0] + q[:, 1] * q[:, 1] + q[:, 2] * q[:, 2] + q[:, 3] * q[:, 3])
+    return T.port_state(out, model, dp.geometry), T.dcm(q / qn[:, None])
 
 
 def _sum3(a):
@@ -230,14 +239,15 @@ def barrier_geometry(delta, e, g: T.Geometry):
     return np.where(use, plane, d_b), np.where(use[:, None], n_plane, n_b)
 
 
-def speed_halfspace(ps0, pe, lim: Limits, g: T.Geometry):
-    """(g (n, 3), h (n,)) of the closing-speed condition at the step's end."""
+def speed_halfspace(ps0, pe, R_f, lim: Limits, g: T.Geometry):
+    """(g (n, 3), h (n,)) of the closing-speed condition at the step's end (R_f the force's
+    mean turn into target body axes)."""
     u = pe.delta / np.maximum(pe.range, 1e-12)[:, None]
     r_lo = np.maximum(np.minimum(ps0.range, pe.range) - lim.reach, 0.0)
     v_perp = T.norm(pe.dvel - T.dot(pe.dvel, u)[:, None] * u)
     err = v_perp * np.minimum(lim.reach / np.maximum(pe.range - lim.reach, 1e-9), 1.0)
     L_e = (1.0 - SPEED_MARGIN) * T.speed_limit(r_lo, g) - err
-    return -T.mtv(ps0.R_r, u) * (lim.dt / lim.mass), L_e + T.dot(u, pe.dvel)
+    return -T.mtv(R_f, u) * (lim.dt / lim.mass), L_e + T.dot(u, pe.dvel)
 
 
 def braking(ps0, pe, torque_dv, lim: Limits):
@@ -248,10 +258,10 @@ def braking(ps0, pe, torque_dv, lim: Limits):
     return np.maximum(lim.a_brake - D, BRAKE_FLOOR * lim.a_brake)
 
 
-def barrier_halfspace(d, n, a_b, ps0, pe, lim: Limits):
+def barrier_halfspace(d, n, a_b, R_f, pe, lim: Limits):
     """(g (n, 3), h (n,)) of the braking barrier ``n . v_next <= sqrt(2 a_b max(d_next -
     margin, 0))`` at the step's end (d, n at the drift prediction pe), in its secant form."""
-    nb = T.mtv(ps0.R_r, n)  # chaser body axes
+    nb = T.mtv(R_f, n)  # chaser body axes
     c2 = lim.dt ** 2 / (2.0 * lim.mass)
     p = c2 * _sum3(np.abs(nb) * lim.fm)
     # f(d) = sqrt(2 a_b max(d - margin, 0)) is concave only above the margin: the secant from
@@ -267,7 +277,7 @@ def barrier_halfspace(d, n, a_b, ps0, pe, lim: Limits):
             f1 + slope * (d - d1) - T.dot(n, pe.dvel))
 
 
-def barriers(ps0, pe, torque_dv, lim: Limits, g: T.Geometry):
+def barriers(ps0, pe, R_f, torque_dv, lim: Limits, g: T.Geometry):
     """The two braking barriers: on the cone's tangent plane at the predicted lateral
     direction, and on the one at the lateral direction of the predicted stopping point
     ``delta + v |v| / (2 a_b)`` (where a chaser circling the axis meets the wall)."""
@@ -280,7 +290,7 @@ def barriers(ps0, pe, torque_dv, lim: Limits, g: T.Geometry):
     out = []
     for direction in (e, lateral_direction(stop, e, g)):
         d, n = barrier_geometry(pe.delta, direction, g)
-        out.append(barrier_halfspace(d, n, a_b, ps0, pe, lim))
+        out.append(barrier_halfspace(d, n, a_b, R_f, pe, lim))
     return out
 
 
@@ -297,12 +307,12 @@ def filter_commands(x, ps, applied, dp) -> Filtered:
     commands (n, 6) (units of the limits, in [-1, 1]) and DockParams dp."""
     g, lim = dp.geometry, limits(dp)
     with np.errstate(all="ignore"):
-        pe = predict_drift(x, applied, dp)
+        pe, R_f = predict_drift(x, applied, dp)
         tau = applied[:, 3:] * dp.scale[3:]
         dw = T.mv(np.broadcast_to(lim.J_inv, (x.shape[0], 3, 3)), tau) * dp.dt
         torque_dv = T.mv(ps.R_r, T.cross(dw, np.broadcast_to(g.r_c, dw.shape)))
-        G, h = _normalised(*zip(speed_halfspace(ps, pe, lim, g),
-                                *barriers(ps, pe, torque_dv, lim, g), strict=True))
+        G, h = _normalised(*zip(speed_halfspace(ps, pe, R_f, lim, g),
+                                *barriers(ps, pe, R_f, torque_dv, lim, g), strict=True))
         F_in = applied[:, :3] * lim.fm
         finite = np.isfinite(G).all((1, 2)) & np.isfinite(h).all(1)
         G = np.where(finite[:, None, None], G, 0.0)
