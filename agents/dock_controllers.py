@@ -5,8 +5,9 @@ moving port, with the port's motion fed forward, and a PD+ attitude tracker of t
 :mod:`formation_env.task.docking_terms` (the field the reward prices): the commanded
 acceleration of the port offset, seen from a frame turning with sigma times the target's
 rotation, is ``-k_v (v - v_c)``; the thrust adds what that frame's rotation takes
-(``sigma (2 w x v + w x (w x delta) + w_dot x delta)``, w the target's rotation relative to
-LVLH) and is turned into chaser body axes (the thrusters). The torque is PD+ on the attitude
+(``sigma (2 w x v + w x (w x c) + w_dot x c)``, w the target's rotation relative to LVLH, c the
+chaser's centre of mass from the target's: the point the thrust moves) and is turned into
+chaser body axes (the thrusters). The torque is PD+ on the attitude
 error from the docked attitude, with the target's angular acceleration and the gyroscopic term
 fed forward. It reads the physical state from its env's batch (the single env, the vector env
 or the SB3 VecEnv: all expose ``.batch``), as the formation task's model-based controllers do.
@@ -76,8 +77,11 @@ class DockingController:
         gd = DT.guidance(ps, g, cfg.reward)
         w, wdot_b, w_l = self._target_rates(x, ps, dp)
         sig = gd.sigma[:, None]
-        frame = sig * (2.0 * T.cross(w, ps.dvel) + T.cross(w, T.cross(w, ps.delta))
-                       + T.cross(wdot_b, ps.delta))
+        # the thrust moves the chaser's centre of mass: the frame's terms act on its position
+        # from the target's centre of mass (the port offset plus the two port lever arms)
+        c = ps.delta + g.r_t - T.mv(ps.R_r, np.broadcast_to(g.r_c, ps.delta.shape))
+        frame = sig * (2.0 * T.cross(w, ps.dvel) + T.cross(w, T.cross(w, c))
+                       + T.cross(wdot_b, c))
         a_b = -self.k_v * gd.e_v + frame
         f_c = T.mtv(ps.R_r, a_b) * dp.mass
         return np.concatenate([f_c, self._torque(ps, w_l, wdot_b, dp)], -1)
