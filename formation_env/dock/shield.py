@@ -16,28 +16,37 @@ so a row gives the same bits in any batch):
 * **Closing speed**: one half-space in F, ``-(u . v_next) <= (1 - SPEED_MARGIN) limit(r_lo)
   - e``, u the predicted line of sight, r_lo the step's lowest predicted range less the force's
   reach (the chord's closest approach), e a bound of the linearisation error.
-* **Corridor and keep-out**: a braking barrier ``n . v_next <= sqrt(2 a_b max(d_next -
-  margin, 0))``. d is a lower bound of the distance to the forbidden set (the spheres less the
-  corridor): inside the corridor max(distance to the cone wall, distance to the spheres),
-  outside it the distance to the spheres; n the direction in which d decreases. The square
-  root is concave in F: its secant over the force's reach [d - p, d + p] bounds it from below,
-  so the condition is one conservative half-space. ``a_b = shield_braking F_max / m - D``, D
-  the predicted drift acceleration, the worst torque's port acceleration |r_c| alpha_max and
-  the cone wall's curvature term v_t^2 / rho (floored at BRAKE_FLOOR of the planned braking).
-  With braking below the thrust limit (shield_braking < 1) a state on the barrier can always
-  brake onto it again in the next step: the set is invariant up to the drift bound.
+* **Corridor and keep-out**: braking barriers ``n . v_next <= sqrt(2 a_b max(d_next -
+  margin, 0))``, d a lower bound of the distance to the forbidden set (the spheres less the
+  corridor), n the direction in which it decreases. Inside the corridor d is the larger of the
+  distance to a tangent plane of the cone wall and the distance to the spheres; outside it the
+  distance to the nearer sphere (convex from outside: no curvature term). Two barriers: on the
+  tangent plane at the predicted lateral direction, and on the one at the lateral direction of
+  the predicted stopping point ``delta + v |v| / (2 a_b)``, where a chaser circling the axis
+  meets the wall. On a plane the braking barrier is exact; the cone lies inside each of its
+  tangent planes. (A first version braked on the nearest wall point with a curvature term
+  v_az^2 / width in the drift bound: a random policy circling the axis at 0.3 m/s drove that
+  term past the whole braking budget and left the corridor.) The square root is concave in d
+  only above the margin: its secant from max(d - p, margin) to d + p (p the force's reach
+  along n) bounds it from below, so each barrier is one conservative half-space in F.
+  ``a_b = shield_braking F_max / m - D``, D the predicted drift acceleration without this
+  step's torque (the bound must not move with the action) plus the largest port acceleration
+  a torque can cause, |r_c| alpha_max; floored at BRAKE_FLOOR of the planned braking. With
+  braking below the thrust limit (shield_braking < 1) a state on a barrier can brake onto it
+  again in the next step: the set is invariant while the drift stays within its bound.
 * **Box** ``|F_i| <= F_max``.
 
-The projection onto the intersection (2 half-spaces and the box in 3 variables) is exact: every
-active set of at most 3 constraints (:data:`ACTIVE_SETS`, 72 of them, both box faces of an axis
-never together) gives the projection of F onto its affine subspace (a 2 x 2 solve by Cramer's
-rule); the nearest feasible one is the optimum. This is chosen over Dykstra's alternating
-projections (iterative: a fixed count leaves a row-dependent error and no exact "untouched"
-test) and over Clarabel (a Python call per row: about 1 ms each, not batched). All active sets
-are evaluated at once along a second array axis: about 0.2 ms for 1 row, 3 ms for 256. A safe
-command (the empty active set feasible) is returned bit for bit. When no candidate is feasible
-the shield brakes: the largest deceleration along the violated constraint's normal
-(``infeasible``).
+The projection onto the intersection (3 half-spaces and the box, 3 variables) is exact: every
+active set of at most 3 constraints (:data:`ACTIVE_SETS`, 106 of them, both box faces of an
+axis never together) gives the projection of F onto its affine subspace (the box faces fix
+their axes, the half-spaces' 3 x 3 Gram system is solved by its adjugate); the nearest
+feasible candidate is the optimum. Only the rows whose command is unsafe are solved, all their
+active sets at once along a second array axis. This is chosen over Dykstra's alternating
+projections (a fixed iteration count leaves an error and no exact "untouched" test) and over
+Clarabel (a solver call per row from Python, not batched, and not bit-stable across rows by
+construction). A safe command is returned bit for bit. When no candidate is feasible the
+shield brakes: the largest deceleration along the normal of the barrier (or of the speed
+half-space, when it alone cannot be met) (``infeasible``).
 """
 
 from __future__ import annotations
@@ -330,8 +339,9 @@ def filter_commands(x, ps, applied, dp) -> Filtered:
 
 
 def inverse_action(u, k: float):
-    """An action a (..., 3) whose action map ``sign(a) |a|^k`` gives the applied u exactly
-    (k = 1: u itself; otherwise u^(1/k) nudged by a few ulps where the map allows it)."""
+    """An action a (..., 3) whose action map ``sign(a) |a|^k`` gives the applied u: exactly for
+    k = 1 (u itself); otherwise u^(1/k) nudged by up to 4 ulps toward u's preimage, exact where
+    the map has one."""
     if k == 1.0:
         return u
     a = np.sign(u) * np.abs(u) ** (1.0 / k)
@@ -346,8 +356,10 @@ class DockShield(gym.Wrapper):
     """The shield as a wrapper of a single docking env built without it: each action is
     filtered by :func:`filter_commands` on the env's batch (``env.unwrapped.batch``) before
     the env steps, so the trajectory is the same, bit for bit, as the env's with
-    ``docking={"shield": True}`` (for the default action exponent 1; with k != 1 the filtered
-    force goes back through the inverse action map, exact to an ulp). ``info`` gets
+    ``docking={"shield": True}`` with the default action exponent k = 1. With k != 1 the
+    filtered force goes back through the inverse action map, nudged by ulps toward an exact
+    preimage; a -> sign(a) |a|^k does not reach every double, so the trajectory then agrees
+    to rounding (about 1e-16 relative per step), not bit for bit. ``info`` gets
     ``shield_intervened``, ``shield_correction`` [N] and ``shield_interventions`` (this
     episode's count), as the core's shield writes them.
     """

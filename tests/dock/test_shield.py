@@ -11,6 +11,7 @@ import pytest
 
 import formation_env  # noqa: F401  (registers the envs)
 from agents.dock_controllers import DockingController
+from formation_env.dock.config import dock_scenario
 from formation_env.dock.shield import DockShield, filter_commands, project
 from formation_env.dynamics import layout as L
 from formation_env.task import docking as T
@@ -77,6 +78,30 @@ def test_wrapper_equals_core_shield_bit_for_bit():
                 break
         assert np.array_equal(core.unwrapped.batch.x, wrapped.unwrapped.batch.x)
     assert total > 0  # the shield acted: the comparison covers its changes
+
+
+def test_wrapper_with_an_action_exponent_agrees_to_rounding():
+    """With k = 2 not every applied command has an exact preimage under a -> a|a|: the
+    wrapper's trajectory agrees with the core's to rounding, not bit for bit."""
+    scenario = dock_scenario().to_dict()
+    scenario["actuators"]["action_exponent"] = 2.0
+    core = gym.make("FormationDock6DOF-v0", scenario=scenario, docking={**EDGE, "shield": True})
+    wrapped = DockShield(gym.make("FormationDock6DOF-v0", scenario=scenario, docking=EDGE))
+    total = 0
+    for seed in range(3):
+        core.reset(seed=seed)
+        wrapped.reset(seed=seed)
+        rng = np.random.default_rng(seed)
+        for _ in range(60):
+            a = rng.uniform(-1.0, 1.0, 6)
+            r1, r2 = core.step(a), wrapped.step(a)
+            assert r1[2:4] == r2[2:4] and r1[4]["shield_intervened"] == r2[4]["shield_intervened"]
+            total += r1[4]["shield_intervened"]
+            np.testing.assert_allclose(core.unwrapped.batch.x, wrapped.unwrapped.batch.x,
+                                       rtol=1e-12, atol=1e-9)
+            if r1[2] or r1[3]:
+                break
+    assert total > 0
 
 
 def test_rows_are_independent():
