@@ -79,7 +79,7 @@ class DockingController:
         sig = gd.sigma[:, None]
         # the thrust moves the chaser's centre of mass: the frame's terms act on its position
         # from the target's centre of mass (the port offset plus the two port lever arms)
-        c = ps.delta + g.r_t - T.mv(ps.R_r, np.broadcast_to(g.r_c, ps.delta.shape))
+        c = ps.delta + g.r_t - T.mv(ps.R_r, g.r_c)
         frame = sig * (2.0 * T.cross(w, ps.dvel) + T.cross(w, T.cross(w, c))
                        + T.cross(wdot_b, c))
         a_b = -self.k_v * gd.e_v + frame

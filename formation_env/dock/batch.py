@@ -170,10 +170,14 @@ class DockBatch:
         self.interventions = np.zeros(n, dtype=np.int64)
         self.rngs: list[np.random.Generator | None] = [None] * n
         self._model = np.repeat(self.dp.model, n, 0)  # C-contiguous: one compiled signature
+        self._ps: T.PortState | None = None  # the port state of self.x (None: stale)
 
     def port_state(self, x=None) -> T.PortState:
         """The port state of the envs' states (or of x)."""
-        x = self.x if x is None else x
+        if x is None:
+            if self._ps is None:
+                self._ps = T.port_state(self.x, self._model, self.dp.geometry)
+            return self._ps
         return T.port_state(x, self._model[: x.shape[0]], self.dp.geometry)
 
     def reset_rows(self, idx) -> tuple[np.ndarray, list]:
@@ -187,6 +191,7 @@ class DockBatch:
         their observations and infos."""
         idx = np.asarray(idx, dtype=np.int64)
         self.x[idx] = x
+        self._ps = None
         self.t[idx] = 0
         self.delta_v[idx] = 0.0
         self.interventions[idx] = 0
@@ -221,12 +226,11 @@ class DockBatch:
             a = shield.applied
             self.interventions += shield.intervened
         U = input_of_action(a, dp.scale, 1.0)
-        x, code, events = self._integrate(ps0, U)
-        self.x = x
+        x, code, events, ps = self._integrate(ps0, U)
+        self.x, self._ps = x, ps
         self.t += 1
         ddv = dp.scale[0] * T.norm(a[:, :3]) * dp.dt / dp.mass
         self.delta_v += ddv
-        ps = self.port_state()
         gd = DT.guidance(ps, g, dp.config.reward)
         dense = DT.dense_terms(ps, gd, a, dp.config.reward)
         r = dense.sum(1)
@@ -240,7 +244,7 @@ class DockBatch:
 
     def _integrate(self, ps0, U):
         """The substeps of one step under U, each chord checked: (states, codes, Events of
-        each row's first event or the last substep)."""
+        each row's first event or the last substep, the port state of the states)."""
         dp = self.dp
         h = dp.dt / dp.substeps
         x = self.x.copy()
@@ -258,10 +262,13 @@ class DockBatch:
             new = ~ended & ((ev.code != 0) | ev.docked)
             first = ev if first is None else T.Events(*(np.where(new, e, f) for e, f in
                                                        zip(ev, first, strict=True)))
+            early = ended.any()
             x = np.where(ended[:, None], x, x1)
             ended |= new
             ps0 = ps1
-        return x, first.code, first
+        # rows that ended before the last substep keep that substep's state
+        ps = self.port_state(x) if early else ps1
+        return x, first.code, first, ps
 
     def _info(self, ps, i, term_r, code, stepped, extra) -> dict:
         info = {

@@ -221,16 +221,15 @@ def port_state(x, model, g: Geometry) -> PortState:
     R_r = dcm(x[:, L.Q_R])
     w_r = x[:, L.W_R]
     p_b = mtv(R_lb, x[:, L.P])
-    delta = p_b + mv(R_r, np.broadcast_to(g.r_c, p_b.shape)) - g.r_t
-    dvel = mtv(R_lb, x[:, L.V]) - cross(w_bl, p_b) + mv(R_r, cross(w_r, np.broadcast_to(
-        g.r_c, p_b.shape)))
-    s = dot(delta, np.broadcast_to(g.a_t, delta.shape))
+    delta = p_b + mv(R_r, g.r_c) - g.r_t
+    dvel = mtv(R_lb, x[:, L.V]) - cross(w_bl, p_b) + mv(R_r, cross(w_r, g.r_c))
+    s = dot(delta, g.a_t)
     lat = delta - s[:, None] * g.a_t
     rng = norm(delta)
     closing = -dot(delta, dvel) / np.maximum(rng, 1e-12)
     q_e = quat_error(g.q_dock, x[:, L.Q_R])
     phi, theta = rotvec(q_e)
-    approach = -dot(dvel, np.broadcast_to(g.a_t, dvel.shape))
+    approach = -dot(dvel, g.a_t)
     return PortState(delta, dvel, R_lb, R_r, w_bl, s, lat, norm(lat), rng, closing, approach,
                      q_e, phi, theta, w_r, norm(w_r))
 
@@ -238,7 +237,7 @@ def port_state(x, model, g: Geometry) -> PortState:
 def inside_corridor(delta, g: Geometry, slack: float = 0.0):
     """Whether port offsets delta (..., 3) lie in the corridor frustum ``s >= 0, lateral <=
     gate_lateral + s tan(half-angle)`` (a convex set), grown by ``slack`` [m]."""
-    s = dot(delta, np.broadcast_to(g.a_t, delta.shape))
+    s = dot(delta, g.a_t)
     lateral = norm(delta - s[..., None] * g.a_t)
     return (s >= -slack) & (lateral <= g.gate_lateral + slack + s * g.tan_c)
 

@@ -145,7 +145,6 @@ def terminal_term(dense, code, docked, rw):
 def observe(ps: PortState, gd: Guidance, g: Geometry, ob, steps, limit) -> np.ndarray:
     """The observations (n, OBS_DIM) float32 of the port states at ``steps`` (n,) steps of the
     time limit ``limit`` (``ob`` the observation section)."""
-    n = ps.s.shape[0]
     R = ps.R_r
     clip = ob.clip
     v = ps.dvel + (1.0 - gd.sigma)[:, None] * cross(ps.w_bl, ps.delta)
@@ -158,7 +157,7 @@ def observe(ps: PortState, gd: Guidance, g: Geometry, ob, steps, limit) -> np.nd
         np.clip(ps.w_r / ob.rate_scale, -clip, clip),
         np.clip(gd.e_w / ob.rate_scale, -clip, clip),
         np.tanh(ps.phi / ob.fine_angle), np.tanh(gd.e_w / ob.fine_rate),
-        mtv(R, np.broadcast_to(g.a_t, (n, 3))),
+        mtv(R, g.a_t),
         np.clip(mtv(R, ps.w_bl) / ob.rate_scale, -clip, clip),
         np.stack([np.clip(ps.s / ob.position_scale, -2.0, 2.0),
                   np.clip(ps.lateral / ob.position_scale, -2.0, 2.0),
