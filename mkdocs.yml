@@ -44,6 +44,7 @@ nav:
       - Goal-conditioned (FormationGoal6DOF-v0): goal.md
       - Several followers (FormationMulti6DOF): multi.md
       - Docking (FormationDock6DOF-v0): docking.md
+      - Docking configuration: docking_config.md
   - Training:
       - Training and evaluation: training.md
       - Fuel floor and MPC: fuel.md

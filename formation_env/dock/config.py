@@ -309,3 +309,25 @@ def make_dock_config(config: DockConfig | Mapping | None = None, **overrides) ->
     return config.replace(**overrides)
 
 
+
+
+def config_tables() -> str:
+    """docs/docking_config.md: the docking sections' field tables, generated from the
+    declarations (a test holds the file equal to it; regenerate with ``python -m
+    formation_env.dock.config > docs/docking_config.md``)."""
+    out = ["# Docking configuration reference", "",
+           "Generated from the declarations in `formation_env/dock/config.py`",
+           "(`python -m formation_env.dock.config > docs/docking_config.md`). `gym.make(",
+           '"FormationDock6DOF-v0", ...)` takes the sections `scenario` (the fields of',
+           "[the configuration reference](config.md)'s `scenario`, with the docking defaults",
+           "below), `docking`, `reward` and `observation` as mappings merged key by key.", "",
+           "## `scenario` defaults", "", " ".join(dock_scenario.__doc__.split()), ""]
+    for path, cls in (("docking", DockingConfig), ("reward", DockRewardConfig),
+                      ("observation", DockObservationConfig)):
+        out += [f"## `{path}`", "", " ".join((cls.__doc__ or "").split("\n\n")[0].split()), "",
+                cls.table(), ""]
+    return "\n".join(out)
+
+
+if __name__ == "__main__":
+    print(config_tables(), end="")

@@ -256,6 +256,17 @@ def test_bad_config_names_the_field(kwargs, match):
         FormationDock6DOFEnv(**kwargs)
 
 
+def test_docs_docking_config_md_is_generated_from_the_schema():
+    from pathlib import Path
+
+    from formation_env.dock.config import config_tables
+
+    docs = Path(__file__).resolve().parents[2] / "docs" / "docking_config.md"
+    assert docs.read_text() == config_tables(), (
+        "docs/docking_config.md is stale: python -m formation_env.dock.config > "
+        "docs/docking_config.md")
+
+
 def test_start_states_follow_the_configured_ranges():
     cfg = DockConfig().replace(docking={"target_attitude": "tumbling",
                                         "target_attitude_range_deg": 90.0})
