@@ -21,12 +21,14 @@ so a row gives the same bits in any batch):
   corridor), n the direction in which it decreases. Inside the corridor d is the larger of the
   distance to a tangent plane of the cone wall and the distance to the spheres; outside it the
   distance to the nearer sphere (convex from outside: no curvature term). Two barriers: on the
-  tangent plane at the predicted lateral direction, and on the one at the lateral direction of
-  the predicted stopping point ``delta + v |v| / (2 a_b)``, where a chaser circling the axis
-  meets the wall. On a plane the braking barrier is exact; the cone lies inside each of its
-  tangent planes. (A first version braked on the nearest wall point with a curvature term
-  v_az^2 / width in the drift bound: a random policy circling the axis at 0.3 m/s drove that
-  term past the whole braking budget and left the corridor.) The square root is concave in d
+  tangent plane at the lateral direction of the end state the command leads to, and on the one
+  at the lateral direction of its stopping point ``delta + v |v| / (2 a_b)``, where a chaser
+  circling the axis meets the wall; where the command is unsafe a second pass takes the planes
+  at the end state of the first pass's safe force. On a plane the braking barrier is exact;
+  the cone lies inside each of its tangent planes. (A first version braked on the nearest wall
+  point with a curvature term v_az^2 / width in the drift bound: a random policy circling the
+  axis at 0.3 m/s drove that term past the whole braking budget and left the corridor.)
+  The square root is concave in d
   only above the margin: its secant from max(d - p, margin) to d + p (p the force's reach
   along n) bounds it from below, so each barrier is one conservative half-space in F.
   ``a_b = shield_braking F_max / m - D``, D the predicted drift acceleration without this
@@ -286,16 +288,18 @@ def barrier_halfspace(d, n, a_b, R_f, pe, lim: Limits):
             f1 + slope * (d - d1) - T.dot(n, pe.dvel))
 
 
-def barriers(ps0, pe, R_f, torque_dv, lim: Limits, g: T.Geometry):
-    """The two braking barriers: on the cone's tangent plane at the predicted lateral
-    direction, and on the one at the lateral direction of the predicted stopping point
-    ``delta + v |v| / (2 a_b)`` (where a chaser circling the axis meets the wall)."""
-    a_b = braking(ps0, pe, torque_dv, lim)
-    s = T.dot(pe.delta, np.broadcast_to(g.a_t, pe.delta.shape))
-    lat = pe.delta - s[:, None] * g.a_t
-    v_lat = pe.dvel - T.dot(pe.dvel, np.broadcast_to(g.a_t, pe.dvel.shape))[:, None] * g.a_t
+def barriers(pe, R_f, a_b, F_ref, lim: Limits, g: T.Geometry):
+    """The two braking barriers, on the cone's tangent planes at the lateral direction of the
+    end state under the force F_ref (n, 3) and at that of its stopping point ``delta + v |v| /
+    (2 a_b)`` (where a chaser circling the axis meets the wall)."""
+    c2 = lim.dt ** 2 / (2.0 * lim.mass)
+    delta = pe.delta + T.mv(R_f, F_ref) * c2
+    v = pe.dvel + T.mv(R_f, F_ref) * (lim.dt / lim.mass)
+    s = T.dot(delta, np.broadcast_to(g.a_t, delta.shape))
+    lat = delta - s[:, None] * g.a_t
+    v_lat = v - T.dot(v, np.broadcast_to(g.a_t, v.shape))[:, None] * g.a_t
     e = lateral_direction(lat, v_lat, g)
-    stop = lat + v_lat * (T.norm(pe.dvel) / (2.0 * a_b))[:, None]
+    stop = lat + v_lat * (T.norm(v) / (2.0 * a_b))[:, None]
     out = []
     for direction in (e, lateral_direction(stop, e, g)):
         d, n = barrier_geometry(pe.delta, direction, g)
@@ -311,22 +315,39 @@ def _normalised(gs, hs):
     return G / scale[..., None], h / scale
 
 
+def constraints(ps, pe, R_f, a_b, F_ref, lim: Limits, g: T.Geometry):
+    """(G (n, 3, 3), h (n, 3)): the speed half-space and the two barriers (planes chosen at
+    the end state under F_ref) as unit rows; rows with a non-finite prediction get none."""
+    G, h = _normalised(*zip(speed_halfspace(ps, pe, R_f, lim, g),
+                            *barriers(pe, R_f, a_b, F_ref, lim, g), strict=True))
+    finite = np.isfinite(G).all((1, 2)) & np.isfinite(h).all(1)
+    return np.where(finite[:, None, None], G, 0.0), np.where(finite[:, None], h, 1.0)
+
+
+def _rows(t, idx):
+    return type(t)(*(a[idx] for a in t))
+
+
 def filter_commands(x, ps, applied, dp) -> Filtered:
     """The shield (see the module docstring) of states x (n, 26) with port states ps, applied
-    commands (n, 6) (units of the limits, in [-1, 1]) and DockParams dp."""
+    commands (n, 6) (units of the limits, in [-1, 1]) and DockParams dp. The barriers' planes
+    are taken at the end state the command leads to; where it is unsafe, a second pass takes
+    them at the first pass's safe force's end state (a safe command is judged on the planes of
+    its own path)."""
     g, lim = dp.geometry, limits(dp)
+    F_in = applied[:, :3] * lim.fm
     with np.errstate(all="ignore"):
         pe, R_f = predict_drift(x, applied, dp)
         tau = applied[:, 3:] * dp.scale[3:]
         dw = T.mv(np.broadcast_to(lim.J_inv, (x.shape[0], 3, 3)), tau) * dp.dt
-        torque_dv = T.mv(ps.R_r, T.cross(dw, np.broadcast_to(g.r_c, dw.shape)))
-        G, h = _normalised(*zip(speed_halfspace(ps, pe, R_f, lim, g),
-                                *barriers(ps, pe, R_f, torque_dv, lim, g), strict=True))
-        F_in = applied[:, :3] * lim.fm
-        finite = np.isfinite(G).all((1, 2)) & np.isfinite(h).all(1)
-        G = np.where(finite[:, None, None], G, 0.0)
-        h = np.where(finite[:, None], h, 1.0)
+        a_b = braking(ps, pe, T.mv(ps.R_r, T.cross(dw, np.broadcast_to(g.r_c, dw.shape))), lim)
+        G, h = constraints(ps, pe, R_f, a_b, F_in, lim, g)
         F, feasible, safe = project(F_in, G, h, lim.fm)
+        idx = np.flatnonzero(~safe)
+        if idx.size:
+            G[idx], h[idx] = constraints(_rows(ps, idx), _rows(pe, idx), R_f[idx], a_b[idx],
+                                         F[idx], lim, g)
+            F[idx], feasible[idx], _ = project(F_in[idx], G[idx], h[idx], lim.fm)
         alone = -_sum3(np.abs(G) * lim.fm) <= h  # each half-space meets the box
         barrier = np.where((~alone[:, 1] | alone[:, 2])[:, None], G[:, 1], G[:, 2])
         normal = np.where((~alone[:, 0] & alone[:, 1:].all(1))[:, None], G[:, 0], barrier)
