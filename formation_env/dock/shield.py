@@ -12,7 +12,7 @@ so a row gives the same bits in any batch):
   and attitude term included, no linearisation); the force enters linearly over the step with
   the zero-order hold, ``dvel += R_f F dt / m``, ``delta += R_f F dt^2 / (2 m)`` (R_f the
   chaser's attitude relative to the target at mid-step, from the prediction: a chaser spun up
-  by a random policy turns by 10 degrees a step).
+  by a random policy turns by up to 9 degrees a step: 0.155 rad/s seen).
 * **Closing speed**: one half-space in F, ``-(u . v_next) <= (1 - SPEED_MARGIN) limit(r_lo)
   - e``, u the predicted line of sight, r_lo the step's lowest predicted range less the force's
   reach (the chord's closest approach), e a bound of the linearisation error.
