@@ -39,7 +39,8 @@ OFF_POLICY = ("ddpg", "sac", "td3", "tqc")
 CONTROLLERS = {"pd": _Lazy("agents.controllers", "PDPlusController"),
                "smc": _Lazy("agents.controllers", "SlidingSurfaceController"),
                "mpc": _Lazy("agents.mpc", "MPCController"),
-               "dock": _Lazy("agents.dock_controllers", "DockingController")}
+               "dock": _Lazy("agents.dock_controllers", "DockingController"),
+               "dock_mpc": _Lazy("agents.dock_mpc", "DockMPC")}
 
 
 def __getattr__(name: str):

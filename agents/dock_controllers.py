@@ -24,13 +24,18 @@ from formation_env.task import docking_terms as DT
 
 
 def batch_of(env):
-    """The :class:`~formation_env.dock.batch.DockBatch` behind a docking env (unwrapping
-    Gymnasium wrappers)."""
-    for e in (env, getattr(env, "unwrapped", None)):
-        b = getattr(e, "batch", None)
+    """The :class:`~formation_env.dock.batch.DockBatch` behind a docking env (a single env,
+    the vector env or the SB3 VecEnv, through Gymnasium wrappers and SB3 VecEnv wrappers), or
+    ValueError."""
+    seen = env
+    while env is not None:
+        b = getattr(env, "batch", None)
         if b is not None:
             return b
-    raise TypeError(f"{type(env).__name__} is not a docking env (no .batch)")
+        inner = getattr(env, "venv", None) or getattr(env, "env", None)
+        env = inner if inner is not env else None
+    raise ValueError(f"the docking controllers fly FormationDock6DOF-v0 envs (a docking "
+                     f"batch), got {type(seen).__name__} (pass --env FormationDock6DOF-v0)")
 
 
 def _inertia(values) -> np.ndarray:
@@ -49,6 +54,7 @@ class DockingController:
     """
 
     def __init__(self, env, velocity_gain: float = 0.2, attitude_frequency: float = 0.1):
+        batch_of(env)  # a docking env, or ValueError now
         self.env = env
         self.k_v = float(velocity_gain)
         self.w_n = float(attitude_frequency)

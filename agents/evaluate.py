@@ -120,7 +120,8 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     )
     p.add_argument("target",
                    help="a run folder written by formation-train (python train.py), or a "
-                        "controller name: pd, smc, mpc (mpc needs the opt extra)")
+                        "controller name: pd, smc, mpc (mpc needs the opt extra); dock, dock_mpc "
+                        "for FormationDock6DOF-v0 (dock_mpc needs the opt extra)")
     p.add_argument("--env", default=None,
                    help=f"env id (default: the run's, or {DEFAULT_ENV} for a controller)")
     p.add_argument(

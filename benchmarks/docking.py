@@ -136,9 +136,14 @@ def fmt(r):
 
 
 def floors_of(n, target):
-    from agents.dock_fuel import episode_floors
+    """Each held-out episode's fuel floor [m/s] (:func:`agents.dock_fuel.episode_floor`, the
+    best of its arrival grid): a lower bound of any policy's delta-v on it."""
+    from agents.dock_fuel import episode_floor
 
-    return np.asarray(episode_floors(make_venv(n, target, False), n))
+    venv = make_venv(n, target, False)
+    venv.reset()
+    b = venv.batch
+    return np.array([episode_floor(b.x[i].copy(), b.dp)[0].delta_v for i in range(n)])
 
 
 def main(argv=None):
@@ -146,7 +151,8 @@ def main(argv=None):
     p.add_argument("--runs", nargs="*", default=[], type=Path)
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--target", default="lvlh", choices=("lvlh", "inertial", "tumbling"))
-    p.add_argument("--controllers", default="dock")
+    p.add_argument("--controllers", default="dock",
+                   help="comma-separated controllers of agents.CONTROLLERS (dock, dock_mpc)")
     p.add_argument("--shield-episodes", type=int, default=0)
     p.add_argument("--floor", action="store_true")
     a = p.parse_args(argv)

@@ -268,4 +268,4 @@ def test_a_model_file_as_target_names_its_run_folder(sac_run, capsys):
     assert "nor a run folder (no args.yml); give the run folder" in text
     assert str(sac_run) in text
     text = _one_line_error(capsys, ["no_such_controller"])
-    assert "neither a controller (pd, smc, mpc) nor a run folder" in text
+    assert "neither a controller (pd, smc, mpc, dock, dock_mpc) nor a run folder" in text
