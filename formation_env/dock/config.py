@@ -186,7 +186,8 @@ class DockRewardConfig(Section):
     max_rate). Terms: -w_vel |v - v_c| / velocity_scale, -w_rate |w_r - w_c| / rate_scale,
     -w_att theta / pi, range kernels sum_k w_k exp(-range / s_k), attitude kernels, the effort
     -(w_F |a_F| + w_T |a_T|); on a failure (min(r, 0) - r_max) / (1 - terminal_gamma), on
-    docking + r_max / (1 - terminal_gamma) (docking beats any continuation).
+    docking + dock_bonus r_max / (1 - terminal_gamma) (with dock_bonus > 1 docking beats any
+    continuation by a margin: hovering at the port never pays as much).
     """
 
     _path = "reward"
@@ -208,14 +209,16 @@ class DockRewardConfig(Section):
                                                 doc="w_k of the range kernels")
     range_kernel_scales: tuple = schema.vector((10.0, 1.0), 2, 0.0, 1e5, lo_open=True,
                                                unit="m", doc="s_k of the range kernels")
-    attitude_kernel_weights: tuple = schema.vector((0.25, 0.25), 2, 0.0, 1e5,
+    attitude_kernel_weights: tuple = schema.vector((0.5, 0.5), 2, 0.0, 1e5,
                                                    doc="w_k of the attitude kernels")
-    attitude_kernel_scales_deg: tuple = schema.vector((5.0, 1.0), 2, 0.0, 1e5, lo_open=True,
+    attitude_kernel_scales_deg: tuple = schema.vector((2.0, 0.5), 2, 0.0, 1e5, lo_open=True,
                                                       unit="deg",
                                                       doc="s_k of the attitude kernels")
     force_weight: float = _weight(0.05, "w_F")
     torque_weight: float = _weight(0.01, "w_T")
     terminal_gamma: float = schema.number(0.99, 0.0, 0.9999, doc="gamma of the terminal reward")
+    dock_bonus: float = schema.number(2.0, 0.0, 100.0,
+                                      doc="docking pays dock_bonus r_max / (1 - terminal_gamma)")
 
     @property
     def max_reward(self):

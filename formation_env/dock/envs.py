@@ -56,7 +56,7 @@ class FormationDock6DOFEnv(gym.Env):
     The guidance-matching terms of :class:`~formation_env.dock.config.DockRewardConfig` (the
     velocity along a corridor-following field and the rate toward the docked attitude), range
     and attitude kernels, the effort term; a failure pays (min(r, 0) - r_max) / (1 - gamma),
-    docking + r_max / (1 - gamma).
+    docking + dock_bonus r_max / (1 - gamma) (2 by default).
 
     ## Episode End
     Terminated on docking (``info["is_success"]``) or on a reason of

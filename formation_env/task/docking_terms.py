@@ -136,10 +136,11 @@ def dense_terms(ps: PortState, gd: Guidance, a, rw):
 
 def terminal_term(dense, code, docked, rw):
     """The terminal reward (n,): on a failure (``code`` != 0, not docked) (min(r, 0) - r_max)
-    / (1 - gamma), which never pays; on docking r_max / (1 - gamma)."""
+    / (1 - gamma), which never pays; on docking dock_bonus r_max / (1 - gamma)."""
     scale = 1.0 / (1.0 - rw.terminal_gamma)
     fail = (np.minimum(dense, 0.0) - rw.max_reward) * scale
-    return np.where(docked, rw.max_reward * scale, np.where(code != 0, fail, 0.0))
+    return np.where(docked, rw.dock_bonus * rw.max_reward * scale,
+                    np.where(code != 0, fail, 0.0))
 
 
 def observe(ps: PortState, gd: Guidance, g: Geometry, ob, steps, limit) -> np.ndarray:
