@@ -103,7 +103,7 @@ def summary(c) -> dict:
     steps = int(c["steps"].sum())
     inter = int(c["interventions"].sum())
     return {"episodes": n, "violations": int(sum(viol)), "success": int(c["success"].sum()),
-            "steps": steps, "intervention_rate": inter / max(steps, 1),
+            "steps": steps, "interventions": inter, "intervention_rate": inter / max(steps, 1),
             "mean_correction": float(c["correction"].sum()) / max(inter, 1),
             "infeasible": int(c["infeasible"].sum()), "mean_length": steps / max(n, 1),
             "reasons": Counter(t or ("docked" if s else "time limit")
@@ -117,7 +117,8 @@ def report(name, off, on, seconds):
           f"with shield {on['violations']:5d} ({on['violations'] / n:6.1%})")
     print(f"  docked      without shield {off['success']:5d} ({off['success'] / n:6.1%})   "
           f"with shield {on['success']:5d} ({on['success'] / n:6.1%})")
-    print(f"  shield: intervention rate {on['intervention_rate']:.2%} of {on['steps']} steps, "
+    print(f"  shield: intervention rate {on['intervention_rate']:.3%} ({on['interventions']} of "
+          f"{on['steps']} steps), "
           f"mean correction {on['mean_correction']:.3f} N, infeasible (braked) steps "
           f"{on['infeasible']}")
     print(f"  mean episode length: {off['mean_length']:.0f} steps without, "
