@@ -113,3 +113,13 @@ def test_floor_solution_satisfies_its_constraints(floor):
                       + g.tan_c * s + 1e-5)
         # the crossing of the port face between the last two nodes
         assert f.delta[n - 1] @ g.a_t >= -f.eps - 1e-6 and f.delta[n] @ g.a_t <= f.eps + 1e-6
+
+
+@pytest.mark.parametrize("mode", ["inertial", "tumbling"])
+def test_classical_controller_docks_a_turning_target(mode):
+    """The port's motion fed forward: the controller docks on a target turning at 2 deg/s
+    (tumbling, about a random axis) and on an inertially fixed one, without a violation."""
+    env = FormationDock6DOFEnv(docking={"target_attitude": mode})
+    info, _ = run(env, DockingController(env), 100001)
+    assert info["is_success"] and not violated(info), info["termination"]
+    assert info["contact_lateral"] <= 0.05 and 0.01 <= info["contact_speed"] <= 0.05
