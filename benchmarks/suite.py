@@ -74,6 +74,7 @@ import subprocess
 import sys
 import threading
 import time
+import warnings
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -406,6 +407,16 @@ def run_pool(cells: list[Cell], s: Settings, jobs: int) -> list[str]:
 
 
 # --- the Optuna ledger ---------------------------------------------------------------------------
+@contextmanager
+def _quiet():
+    """Without Optuna's notes on heartbeats (experimental; "supposed to be used with
+    Study.optimize": here they serve ask and tell)."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*[Hh]eartbeat")
+        warnings.filterwarnings("ignore", message=".*fail_stale_trials")
+        yield
+
+
 class Ledger:
     """An Optuna study in an RDB storage as the job ledger of several workers (module
     docstring): one trial per cell, claimed with ``ask()``, finished with ``tell()``."""
@@ -415,8 +426,9 @@ class Ledger:
 
         optuna.logging.set_verbosity(optuna.logging.WARNING)
         self.optuna, self.label = optuna, settings.label
-        self.storage = optuna.storages.RDBStorage(url, heartbeat_interval=HEARTBEAT,
-                                                  grace_period=GRACE)
+        with _quiet():
+            self.storage = optuna.storages.RDBStorage(url, heartbeat_interval=HEARTBEAT,
+                                                      grace_period=GRACE)
         self.study = optuna.create_study(storage=self.storage, study_name=study_name,
                                          direction="maximize", load_if_exists=True)
         mine = settings.recorded()
@@ -435,7 +447,8 @@ class Ledger:
         """Fail the trials of dead workers, then enqueue every cell with no waiting, running
         or complete trial; how many were enqueued."""
         S = self.optuna.trial.TrialState
-        self.optuna.storages.fail_stale_trials(self.study)
+        with _quiet():
+            self.optuna.storages.fail_stale_trials(self.study)
         live = {t.user_attrs.get("cell") for t in self.study.get_trials(
             deepcopy=False, states=(S.WAITING, S.RUNNING, S.COMPLETE))}
         new = [self._key(c) for c in cells if self._key(c) not in live]
@@ -448,7 +461,8 @@ class Ledger:
         S = self.optuna.trial.TrialState
         with self.lock:
             while self.study.get_trials(deepcopy=False, states=(S.WAITING,)):
-                trial = self.study.ask()
+                with _quiet():
+                    trial = self.study.ask()
                 key = trial.user_attrs.get("cell")
                 if key is None:  # another worker took the last waiting trial first
                     self.study.tell(trial, state=S.FAIL)
