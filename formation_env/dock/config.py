@@ -133,6 +133,9 @@ class DockingConfig(Section):
         0.5, 0.0, 1.0, lo_open=True,
         doc="the shield plans to brake with this fraction of the thrust limit")
     shield_margin: float = _nonneg(0.01, 100.0, "m", "the shield's distance margin")
+    shield_max_rate_deg: float = _nonneg(
+        1.0, 100.0, "deg/s", "within corridor_range the shield clamps the torque so that each "
+                             "axis of |w_r| stays below this (0: off)")
 
     def _check(self):
         for name in ("target_port_axis", "chaser_port_axis"):

@@ -328,6 +328,29 @@ def _rows(t, idx):
     return type(t)(*(a[idx] for a in t))
 
 
+def limit_rate(x, ps, applied, dp) -> np.ndarray:
+    """The applied commands with the torque clamped, within the corridor's reach of the port,
+    so that each axis of the predicted relative rate ``w_r + dt tau / J_ii`` stays within
+    ``shield_max_rate_deg`` (gyroscopic and target terms neglected: a governor, not a bound).
+    Near the face a spinning chaser swings its port across the narrow corridor faster than the
+    force's barriers can follow (random torques spun chasers to 3 deg/s there)."""
+    d, g = dp.config.docking, dp.geometry
+    near = ps.range <= g.corridor_range
+    if not near.any() or d.shield_max_rate_deg <= 0.0:
+        return applied
+    J = np.diag(np.asarray(dp.config.scenario.follower.inertia_matrix, dtype=float))
+    tau_max = dp.scale[3:]
+    w_lim = math.radians(d.shield_max_rate_deg)
+    w = ps.w_r
+    lo = np.maximum(J * (-w_lim - w) / dp.dt, -tau_max)
+    hi = np.minimum(J * (w_lim - w) / dp.dt, tau_max)
+    tau = applied[:, 3:] * tau_max
+    clamped = np.minimum(np.maximum(tau, lo), np.maximum(hi, lo))
+    out = applied.copy()
+    out[:, 3:] = np.where(near[:, None], clamped / tau_max, applied[:, 3:])
+    return out
+
+
 def filter_commands(x, ps, applied, dp) -> Filtered:
     """The shield (see the module docstring) of states x (n, 26) with port states ps, applied
     commands (n, 6) (units of the limits, in [-1, 1]) and DockParams dp. The barriers' planes
@@ -335,6 +358,9 @@ def filter_commands(x, ps, applied, dp) -> Filtered:
     them at the first pass's safe force's end state (a safe command is judged on the planes of
     its own path)."""
     g, lim = dp.geometry, limits(dp)
+    applied_in = applied
+    applied = limit_rate(x, ps, applied, dp)
+    turned = (applied[:, 3:] != applied_in[:, 3:]).any(1)
     F_in = applied[:, :3] * lim.fm
     with np.errstate(all="ignore"):
         pe, R_f = predict_drift(x, applied, dp)
@@ -352,9 +378,9 @@ def filter_commands(x, ps, applied, dp) -> Filtered:
         barrier = np.where((~alone[:, 1] | alone[:, 2])[:, None], G[:, 1], G[:, 2])
         normal = np.where((~alone[:, 0] & alone[:, 1:].all(1))[:, None], G[:, 0], barrier)
         F = np.where(feasible[:, None], F, -lim.fm * np.sign(normal))
-    intervened = ~safe
+    intervened = ~safe | turned
     out = applied.copy()
-    out[:, :3] = np.where(intervened[:, None], F / lim.fm, applied[:, :3])
+    out[:, :3] = np.where(~safe[:, None], F / lim.fm, applied[:, :3])
     correction = np.where(intervened, T.norm(F - F_in), 0.0)
     return Filtered(out, intervened, correction, intervened & ~feasible)
 
@@ -411,7 +437,7 @@ class DockShield(gym.Wrapper):
         f = filter_commands(batch.x, batch.port_state(), batch.applied(a), batch.dp)
         safe = np.array(a[0], dtype=np.float64)
         if f.intervened[0]:
-            safe[:3] = inverse_action(f.applied[0, :3], batch.dp.k)
+            safe = inverse_action(f.applied[0], batch.dp.k)
         obs, reward, terminated, truncated, info = self.env.step(safe)
         self._count += int(f.intervened[0])
         info = {**info, "shield_intervened": bool(f.intervened[0]),
