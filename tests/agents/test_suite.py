@@ -180,23 +180,32 @@ def _evaluations(root: Path) -> dict[str, int]:
             for p in (root / "runs").glob("*/*/seed*/evaluation.yml")}
 
 
+def _learning(root: Path) -> bool:
+    """Whether a cell without an evaluation has a train.py run in ``model.learn`` (its
+    TensorBoard folder appears when learning starts)."""
+    return any(not (p.parents[3] / "evaluation.yml").exists()
+               for p in (root / "runs").glob("*/*/seed*/train/*/*/tb"))
+
+
 @pytest.mark.slow
 def test_the_suite_resumes_after_a_kill_without_redoing_cells(tmp_path):
-    """Two tasks x one algo x two seeds on a tiny budget: killed (SIGKILL, its train.py gets
-    SIGTERM) once the first cell is finished, run again; the finished cells stay as they
-    were, each cell is evaluated exactly once, and the leaderboard is complete."""
+    """Two tasks x one algo x two seeds on a tiny budget (30,000 steps: the recipes' 20,000
+    steps of warm-up, then a few hundred gradient steps): killed with SIGKILL once the first
+    cell is finished and the next one trains (its train.py gets SIGTERM and saves its model),
+    run again; the finished cells stay as they were, the killed one is resumed, each cell is
+    trained and evaluated exactly once, and the leaderboard is complete."""
     root = tmp_path / "suite"
     cmd = [sys.executable, str(ROOT / "benchmarks" / "suite.py"), "--root", str(root),
            "--tasks", "default", "dock", "--algos", "sac", "--seeds", "0", "1",
-           "--steps", "3000", "--episodes", "2", "--jobs", "1"]
+           "--steps", "30000", "--episodes", "2", "--jobs", "1"]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     t0 = time.perf_counter()
     first = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE,
                              stderr=subprocess.STDOUT, text=True)
-    while not _evaluations(root):
+    while not (_evaluations(root) and _learning(root)):  # a cell done, the next one learning
         assert first.poll() is None, first.stdout.read()
         assert time.perf_counter() - t0 < 900, "no cell finished in 15 minutes"
-        time.sleep(0.2)
+        time.sleep(0.1)
     first.send_signal(signal.SIGKILL)
     first.wait()
     first.stdout.close()
@@ -208,11 +217,14 @@ def test_the_suite_resumes_after_a_kill_without_redoing_cells(tmp_path):
     after = _evaluations(root)
     assert len(after) == 4 and all(after[k] == t for k, t in done.items())
     assert f"{len(done)} of 4 cells finished" in second.stdout
+    resumed = 0
     for folder in (root / "runs").glob("*/*/seed*"):
         events = [line.split(maxsplit=4)[-1] for line in
                   (folder / "history.log").read_text().splitlines()]
         assert events.count("evaluated public") == 1, (folder, events)
         assert events.count("trained") == 1, (folder, events)
+        resumed += events.count("resume")
+    assert resumed == 1
     rows = list(csv.DictReader((root / "leaderboard.csv").open()))
     assert [(r["task"], r["algo"], r["seeds"], r["missing"]) for r in rows] == [
         ("default", "sac", "2", "0"), ("dock", "sac", "2", "0")]
