@@ -188,7 +188,8 @@ class DockRewardConfig(Section):
     approach_gain * s, speed_fraction * limit(range)); the commanded rate -sat(attitude_gain phi,
     max_rate). Terms: -w_vel |v - v_c| / velocity_scale, -w_rate |w_r - w_c| / rate_scale,
     -w_att theta / pi, range kernels sum_k w_k exp(-range / s_k), attitude kernels, the effort
-    -(w_F |a_F| + w_T |a_T|); on a failure (min(r, 0) - r_max) / (1 - terminal_gamma), on
+    -(w_F |a_F| + w_T |a_T|), a time cost -time_weight r_max per step (with the default 1 no
+    step pays); on a failure (min(r, 0) - r_max) / (1 - terminal_gamma), on
     docking + dock_bonus r_max / (1 - terminal_gamma) (with dock_bonus > 1 docking beats any
     continuation by a margin: hovering at the port never pays as much).
     """
@@ -220,6 +221,8 @@ class DockRewardConfig(Section):
     force_weight: float = _weight(0.05, "w_F")
     torque_weight: float = _weight(0.01, "w_T")
     terminal_gamma: float = schema.number(0.99, 0.0, 0.9999, doc="gamma of the terminal reward")
+    time_weight: float = schema.number(1.0, 0.0, 100.0,
+                                       doc="-time_weight r_max per step (1: no step pays)")
     dock_bonus: float = schema.number(2.0, 0.0, 100.0,
                                       doc="docking pays dock_bonus r_max / (1 - terminal_gamma)")
 

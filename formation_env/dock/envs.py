@@ -55,7 +55,8 @@ class FormationDock6DOFEnv(gym.Env):
     ## Rewards
     The guidance-matching terms of :class:`~formation_env.dock.config.DockRewardConfig` (the
     velocity along a corridor-following field and the rate toward the docked attitude), range
-    and attitude kernels, the effort term; a failure pays (min(r, 0) - r_max) / (1 - gamma),
+    and attitude kernels, the effort term, a time cost -r_max per step (no step pays); a failure
+    pays (min(r, 0) - r_max) / (1 - gamma),
     docking + dock_bonus r_max / (1 - gamma) (2 by default).
 
     ## Episode End

@@ -48,7 +48,7 @@ def reason_names(code: int) -> str:
     return "+".join(name for bit, name in REASONS.items() if code & bit)
 
 
-TERM_NAMES = ("velocity", "rate", "attitude", "range_kernel", "attitude_kernel", "ctrl",
+TERM_NAMES = ("velocity", "rate", "attitude", "range_kernel", "attitude_kernel", "ctrl", "time",
               "terminal")
 
 _DEG = math.pi / 180.0

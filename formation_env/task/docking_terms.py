@@ -119,9 +119,12 @@ def _any_perpendicular(a):
 
 
 def dense_terms(ps: PortState, gd: Guidance, a, rw):
-    """The dense reward terms (n, 6) in the order of TERM_NAMES (the terminal term apart) of
-    the applied commands a (n, 6) (units of the limits)."""
-    t = np.empty((ps.s.shape[0], 6))
+    """The dense reward terms (n, 7) in the order of TERM_NAMES (the terminal term apart) of
+    the applied commands a (n, 6) (units of the limits). The time term, -time_weight r_max,
+    makes every step cost: with the default 1 no step pays, so hovering at the port never
+    beats docking (a first version without it had SAC seeds hover a few cm from the face,
+    collecting the kernels, until the time limit)."""
+    t = np.empty((ps.s.shape[0], 7))
     t[:, 0] = -rw.velocity_weight * norm(gd.e_v) / rw.velocity_scale
     t[:, 1] = -rw.rate_weight * norm(gd.e_w) / rw.rate_scale
     t[:, 2] = -rw.attitude_weight * ps.theta / np.pi
@@ -131,6 +134,7 @@ def dense_terms(ps: PortState, gd: Guidance, a, rw):
     t[:, 4] = (a1 * np.exp(-ps.theta / np.deg2rad(d1))
                + a2 * np.exp(-ps.theta / np.deg2rad(d2)))
     t[:, 5] = -(rw.force_weight * norm(a[:, :3]) + rw.torque_weight * norm(a[:, 3:]))
+    t[:, 6] = -rw.time_weight * rw.max_reward
     return t
 
 
