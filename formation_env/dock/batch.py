@@ -240,6 +240,9 @@ class DockBatch:
         obs = self._observe(ps, gd, self.t)
         infos = [self._info(ps, i, float(term_r[i]), int(code[i]), 1, (events, shield))
                  for i in range(self.n)]
+        names = [f"reward_{name}" for name in T.TERM_NAMES[:-1]]
+        for info, row in zip(infos, dense.tolist(), strict=True):
+            info.update(zip(names, row, strict=True))
         return Result(obs, r + term_r, terminated, truncated, infos)
 
     def _integrate(self, ps0, U):

@@ -281,3 +281,13 @@ def test_start_states_follow_the_configured_ranges():
     rate = np.degrees(T.norm(ps.w_bl))  # the spin relative to LVLH, 2 deg/s, random axes
     np.testing.assert_allclose(rate, d.tumble_rate_deg, rtol=0.05)
     assert np.degrees(ps.theta).max() <= np.sqrt(3) * d.start_attitude_noise_deg + 1e-9
+
+
+def test_reward_is_the_sum_of_its_terms_in_info():
+    env = _single(target_attitude="tumbling")
+    env.reset(seed=4)
+    for a in _random_actions(3, 10, 1):
+        _, reward, _, _, info = env.step(a[0])
+        terms = [info[f"reward_{name}"] for name in T.TERM_NAMES]
+        assert reward == pytest.approx(sum(terms), rel=1e-12, abs=1e-12)
+        assert info["reward_time"] < 0 and info["reward_range_kernel"] >= 0
