@@ -88,7 +88,7 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from agents.train_args import ALGO_NAMES, SEED_MAX  # noqa: E402
+from agents.train_args import ALGO_NAMES, SEED_MAX, HelpFormatter  # noqa: E402
 
 
 class Task(NamedTuple):
@@ -735,8 +735,10 @@ def _plain(v):
 
 # --- the command line -----------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = argparse.ArgumentParser(
+        description="The benchmark suite: every task x algorithm x seed trained and evaluated "
+                    "on held-out test episodes, resumable, one leaderboard (see the module "
+                    "docstring of benchmarks/suite.py).", formatter_class=HelpFormatter)
     p.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
     p.add_argument("--algos", nargs="+", default=None, choices=ALGO_NAMES,
                    help="default: each task's algorithms with a recipe")
@@ -775,6 +777,9 @@ def check_settings(s: Settings, report: bool) -> None:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    for flag, value in (("--jobs", args.jobs), ("--steps", args.steps or 1)):
+        if value < 1:
+            raise SystemExit(f"error: {flag} must be an integer >= 1, got {value}")
     s = Settings(args.root, args.steps, args.episodes, tuple(args.train_args), args.test_seed,
                  args.floor)
     try:
@@ -790,9 +795,13 @@ def main(argv=None) -> int:
           flush=True)
     ledger = Ledger(args.storage, args.study_name, s) if args.storage else None
     failed = []
-    if not args.report:
-        failed = (run_ledger(cells, s, ledger, args.jobs) if ledger is not None
-                  else run_pool(cells, s, args.jobs))
+    try:
+        if not args.report:
+            failed = (run_ledger(cells, s, ledger, args.jobs) if ledger is not None
+                      else run_pool(cells, s, args.jobs))
+    except KeyboardInterrupt:
+        print("interrupted: the same command resumes the suite", file=sys.stderr, flush=True)
+        return 130
     write_leaderboard(s, cells, ledger)
     if failed:
         print(f"{len(failed)} cell(s) failed: {', '.join(failed)}", flush=True)
