@@ -135,15 +135,23 @@ def fmt(r):
     return s
 
 
-def floors_of(n, target):
+def floors_of(n, target, cache: Path | None = None):
     """Each held-out episode's fuel floor [m/s] (:func:`agents.dock_fuel.episode_floor`, the
-    best of its arrival grid): a lower bound of any policy's delta-v on it."""
+    best of its arrival grid): a lower bound of any policy's delta-v on it. ``cache``: a .npy
+    file of the floors (read when it holds at least n of them, written otherwise)."""
     from agents.dock_fuel import episode_floor
 
+    if cache is not None and cache.is_file():
+        floors = np.load(cache)
+        if len(floors) >= n:
+            return floors[:n]
     venv = make_venv(n, target, False)
     venv.reset()
     b = venv.batch
-    return np.array([episode_floor(b.x[i].copy(), b.dp)[0].delta_v for i in range(n)])
+    floors = np.array([episode_floor(b.x[i].copy(), b.dp)[0].delta_v for i in range(n)])
+    if cache is not None:
+        np.save(cache, floors)
+    return floors
 
 
 def main(argv=None):
@@ -154,13 +162,19 @@ def main(argv=None):
     p.add_argument("--controllers", default="dock",
                    help="comma-separated controllers of agents.CONTROLLERS (dock, dock_mpc)")
     p.add_argument("--shield-episodes", type=int, default=0)
-    p.add_argument("--floor", action="store_true")
+    p.add_argument("--floor", action="store_true",
+                   help="delta-v over each episode's fuel floor (needs the opt extra)")
+    p.add_argument("--floor-cache", type=Path, default=None,
+                   help="a .npy file of the episodes' floors (reused when present)")
     a = p.parse_args(argv)
     print(f"$ python benchmarks/docking.py {' '.join(sys.argv[1:] if argv is None else argv)}")
     print(f"machine: {describe()}; held-out seeds {HELD_OUT}..{HELD_OUT + a.episodes - 1}, "
           f"target {a.target}")
     n = a.episodes
-    floors = floors_of(n, a.target) if a.floor else None
+    floors = floors_of(n, a.target, a.floor_cache) if a.floor else None
+    if floors is not None:
+        print(f"fuel floor: mean {floors.mean():.3f} m/s, median {np.median(floors):.3f}, "
+              f"range [{floors.min():.3f}, {floors.max():.3f}]")
     rows = []
     for run_dir in a.runs:
         model, venv, command = load_run(run_dir, n, a.target, False)
