@@ -98,7 +98,34 @@ def run(policy, venv, n):
     return finals, changed / max(steps, 1), (time.perf_counter() - t0) / max(steps, 1)
 
 
-def row(name, finals, changed, per_step, floors=None):
+class OwnFloors:
+    """The floor at each episode's own arrival step (:func:`agents.dock_fuel.floor_at`): the
+    least delta-v of any policy that docks at the same step, a fairer yardstick of a policy
+    than the floor over all arrival times (which is the slowest arrival's). One LTV model per
+    episode, kept for every policy."""
+
+    def __init__(self, n, target):
+        venv = make_venv(n, target, False)
+        venv.reset()
+        self.batch, self.models = venv.batch, {}
+
+    def __call__(self, finals):
+        from agents.dock_fuel import dock_model, floor_at
+
+        b, out = self.batch, np.full(len(finals), np.nan)
+        for i, f in enumerate(finals):
+            if not f["is_success"]:
+                continue
+            steps = int(f["episode"]["l"])
+            x0 = b.x[i].copy()
+            model = self.models.get(i)
+            if model is None or model.n_steps < steps:
+                model = self.models[i] = dock_model(x0, b.dp, b.dp.limit)
+            out[i] = floor_at(model, x0, steps, b.dp).delta_v
+        return out
+
+
+def row(name, finals, changed, per_step, floors=None, own=None):
     n = len(finals)
     codes = [_code(f["termination"]) for f in finals]
     ok = np.array([f["is_success"] for f in finals])
@@ -116,6 +143,11 @@ def row(name, finals, changed, per_step, floors=None):
         ratio = dv[ok] / floors[ok] if ok.any() else np.array([np.nan])
         out.update(ratio_median=np.median(ratio), ratio_q1=np.percentile(ratio, 25),
                    ratio_q3=np.percentile(ratio, 75))
+    if own is not None:
+        f_own = own(finals)
+        ratio = dv[ok] / f_own[ok] if ok.any() else np.array([np.nan])
+        out.update(own_median=np.nanmedian(ratio), own_q1=np.nanpercentile(ratio, 25),
+                   own_q3=np.nanpercentile(ratio, 75))
     return out
 
 
@@ -130,6 +162,9 @@ def fmt(r):
          f" % t/o {100 * r['timeout']:4.1f} % dv {r['dv_mean']:6.2f} ({r['dv_median']:.2f})")
     if "ratio_median" in r:
         s += f" dv/floor {r['ratio_median']:.2f} [{r['ratio_q1']:.2f}, {r['ratio_q3']:.2f}]"
+    if "own_median" in r:
+        s += (f" dv/floor(own arrival) {r['own_median']:.2f} [{r['own_q1']:.2f}, "
+              f"{r['own_q3']:.2f}]")
     if r["shield_rate"]:
         s += f" shield {100 * r['shield_rate']:.1f} % of steps"
     return s
@@ -164,6 +199,8 @@ def main(argv=None):
     p.add_argument("--shield-episodes", type=int, default=0)
     p.add_argument("--floor", action="store_true",
                    help="delta-v over each episode's fuel floor (needs the opt extra)")
+    p.add_argument("--own-floor", action="store_true",
+                   help="also delta-v over the floor at each episode's own arrival step")
     p.add_argument("--floor-cache", type=Path, default=None,
                    help="a .npy file of the episodes' floors (reused when present)")
     a = p.parse_args(argv)
@@ -175,17 +212,19 @@ def main(argv=None):
     if floors is not None:
         print(f"fuel floor: mean {floors.mean():.3f} m/s, median {np.median(floors):.3f}, "
               f"range [{floors.min():.3f}, {floors.max():.3f}]")
+    own = OwnFloors(n, a.target) if a.own_floor else None
     rows = []
     for run_dir in a.runs:
         model, venv, command = load_run(run_dir, n, a.target, False)
         rows.append(row(f"{command.split(' --env')[0]} ({run_dir.name})", *run(model, venv, n),
-                        floors))
+                        floors, own))
         print(fmt(rows[-1]), f"\n    command: {command}")
     from agents import CONTROLLERS
 
     for name in filter(None, a.controllers.split(",")):
         venv = make_venv(n, a.target, False)
-        rows.append(row(f"controller {name}", *run(CONTROLLERS[name](venv), venv, n), floors))
+        rows.append(row(f"controller {name}", *run(CONTROLLERS[name](venv), venv, n), floors,
+                        own))
         print(fmt(rows[-1]), f"\n    command: python benchmarks/docking.py --controllers {name}")
     if a.shield_episodes:
         shield_rows(a, rows)
