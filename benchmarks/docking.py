@@ -55,6 +55,12 @@ def load_run(run_dir: Path, n, target, shield, which="best"):
 
     args = yaml.safe_load((run_dir / "args.yml").read_text())
     venv = make_venv(n, target, shield, env_kwargs=args.get("env_kwargs"))
+    config = yaml.safe_load((run_dir / "config.yml").read_text()) or {}
+    residual = config.get("residual")
+    if residual:  # the action is a correction to a controller's (agents.residual)
+        from agents.residual import ResidualVecEnv
+
+        venv = ResidualVecEnv(venv, **residual)
     algo = args["algo"]
     stem = "best_model" if which == "best" else args["env"]
     with quiet_load():
@@ -64,10 +70,13 @@ def load_run(run_dir: Path, n, target, shield, which="best"):
         venv = VecNormalize.load(str(stats), venv)
         venv.training, venv.norm_reward = False, False
     command = f"python train.py --algo {algo} --env {args['env']} --seed {args['seed']}"
+    for param in args.get("hyperparams") or []:
+        command += f" -params {shlex.quote(param)}"
     docking = (args.get("env_kwargs") or {}).get("docking", {})
     extra = {k: v for k, v in docking.items() if k != "target_attitude"}
     if docking.get("target_attitude", "lvlh") != "lvlh" or extra:
-        command += f" --env-kwargs {shlex.quote('docking:' + str(docking))}"
+        flow = ", ".join(f"{k}: {v}" for k, v in docking.items())
+        command += f" --env-kwargs {shlex.quote('docking:{' + flow + '}')}"
     return model, venv, command
 
 
