@@ -55,6 +55,7 @@ nav:
       - Realistic scenario: results/realistic.md
       - Hard scenario: results/hard.md
       - Goal-conditioned: results/goal-conditioned.md
+      - Docking: results/docking.md
       - "Benchmark tables":
           - "Learning (default task)": results/learning.md
           - "Hard scenario, SAC": results/hard_sac.md
