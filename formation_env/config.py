@@ -127,9 +127,9 @@ class EnvConfig(Section):
             if isinstance(value, Section):
                 value = value.to_dict()
             if key in scenario_keys:
-                data["scenario"][key] = _merge(data["scenario"][key], value)
+                data["scenario"][key] = merge_overrides(data["scenario"][key], value)
             elif key in top_keys:
-                data[key] = _merge(data[key], value)
+                data[key] = merge_overrides(data[key], value)
             else:
                 raise ValueError(
                     f"unknown argument {key!r} for Formation6DOF-v0; allowed: "
@@ -138,11 +138,13 @@ class EnvConfig(Section):
         return EnvConfig.from_dict(data)
 
 
-def _merge(base, new):
+def merge_overrides(base, new):
+    """``new`` merged into ``base`` key by key where both are mappings (nested), else ``new``:
+    how ``gym.make`` keyword arguments apply to a section (here and in the docking config)."""
     if isinstance(base, dict) and isinstance(new, Mapping):
         out = dict(base)
         for k, v in new.items():
-            out[k] = _merge(base[k], v) if k in base else v
+            out[k] = merge_overrides(base[k], v) if k in base else v
         return out
     return new
 

@@ -23,7 +23,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from formation_env import schema
-from formation_env.config import ScenarioConfig
+from formation_env.config import ScenarioConfig, merge_overrides
 from formation_env.schema import FieldError, Section
 
 #: docking.target_attitude -> the leader attitude model of the physics core.
@@ -293,17 +293,8 @@ class DockConfig(Section):
                                  f"{sorted(data)}")
             if isinstance(value, Section):
                 value = value.to_dict()
-            data[key] = _merge(data[key], value)
+            data[key] = merge_overrides(data[key], value)
         return DockConfig.from_dict(data)
-
-
-def _merge(base, new):
-    if isinstance(base, dict) and isinstance(new, Mapping):
-        out = dict(base)
-        for k, v in new.items():
-            out[k] = _merge(base[k], v) if k in base else v
-        return out
-    return new
 
 
 def make_dock_config(config: DockConfig | Mapping | None = None, **overrides) -> DockConfig:
