@@ -25,6 +25,18 @@ def is_dock(env_id: str) -> bool:
     return env_id.split(":")[-1] == DOCK_ENV_ID
 
 
+#: The controllers (``agents.CONTROLLERS`` names) that fly the docking task; the others fly the
+#: formation envs.
+DOCK_CONTROLLERS = ("dock", "dock_mpc")
+
+
+def controllers_for(env_id: str, names) -> list[str]:
+    """The names among ``names`` (``agents.CONTROLLERS`` keys) of the controllers that fly
+    ``env_id``: the docking controllers for FormationDock6DOF, the others for the rest."""
+    dock = is_dock(env_id)
+    return [n for n in names if (n in DOCK_CONTROLLERS) == dock]
+
+
 def is_formation(env_id: str) -> bool:
     return env_id.split(":")[-1].startswith("Formation")
 

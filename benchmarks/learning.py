@@ -61,6 +61,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from agents import ALGOS, CONTROLLERS, stats  # noqa: E402
+from agents.env_ids import controllers_for  # noqa: E402
 from agents.envs import DEFAULT_ENV, make_venv  # noqa: E402
 from agents.evaluate import evaluate, floor_ratios, load_policy, read_run  # noqa: E402
 
@@ -333,13 +334,13 @@ def main(argv=None):
     results = {"machine": machine, "jobs": args.jobs, "episodes": args.episodes,
                "train_args": args.train_args, "baselines": {}, "runs": []}
     pd_metrics = None
-    for name in CONTROLLERS:
+    for name in controllers_for(args.env, CONTROLLERS):
         try:
             summary, metrics = evaluate_controller(name, args.episodes, args.env, env_kwargs)
         except ImportError as err:  # the mpc needs the opt extra
             print(f"  {name}: skipped ({err})", flush=True)
             continue
-        if name == "pd":
+        if pd_metrics is None:  # the reference of the "/ PD+" column (docking: the first)
             pd_metrics = metrics
         results["baselines"][name] = {"summary": summary, "metrics": metrics}
     for b in results["baselines"].values():

@@ -79,3 +79,31 @@ def test_one_seed_has_no_interval_over_seeds(learning, tmp_path):
     out = learning.write(_results(tmp_path, [0.5]), ["header"], tmp_path)
     value, low, high = out["aggregates"][0]["success_iqm"]
     assert value == 0.5 and low != low and high != high  # NaN bounds
+
+
+
+@pytest.mark.parametrize("env_id, flown", [
+    ("Formation6DOF-v0", ["pd", "smc", "mpc"]),
+    ("FormationGoal6DOF-v0", ["pd", "smc", "mpc"]),
+    ("FormationDock6DOF-v0", ["dock", "dock_mpc"]),
+])
+def test_only_the_env_s_own_controllers_are_flown(learning, monkeypatch, tmp_path, env_id,
+                                                  flown):
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def fake_controller(name, episodes, env_id, env_kwargs=None):
+        seen.append(name)
+        return {}, [{"delta_v": 1.0}]
+
+    def fake_train(*args, **kwargs):
+        raise Stop
+
+    monkeypatch.setattr(learning, "evaluate_controller", fake_controller)
+    monkeypatch.setattr(learning, "train_one", fake_train)
+    with pytest.raises(Stop):
+        learning.main(["--env", env_id, "--algos", "ppo", "--seeds", "0", "--episodes", "1",
+                       "-f", str(tmp_path)])
+    assert seen == flown
