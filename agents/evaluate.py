@@ -21,14 +21,17 @@ floor (``delta_v_floor_ratio``; ``--no-floor`` skips it). Figures (PNG, in ``<ou
 ``--prefix P`` puts ``P`` before each file name (e.g. ``-o docs/figures --prefix sac_``).
 
 3-D replays (the ``replay`` extra, :mod:`agents.replay`): ``--rerun FILE.rrd`` writes every
-episode to a Rerun recording (open it with ``rerun FILE.rrd``), ``--video FILE.mp4`` the first
-episode as a video of the ``rgb_array`` render (one frame per state: reset and each step).
+episode to a Rerun recording (open it with ``rerun FILE.rrd``; Formation envs and
+FormationDock6DOF-v0), ``--video FILE.mp4`` the first episode as a video of the ``rgb_array``
+render (one frame per state: reset and each step; Formation envs only: the docking env has no
+renderer, and ``--video`` there is a one-line error before any episode runs).
 
 Examples (``formation-evaluate`` is the same command, installed with the package)::
 
     python -m agents.evaluate logs/sac/Formation6DOF-v0_1 --episodes 20
     python -m agents.evaluate pd --episodes 50 --no-plots
     python -m agents.evaluate pd --episodes 5 --rerun pd.rrd --video pd.mp4
+    python -m agents.evaluate dock --env FormationDock6DOF-v0 --episodes 2 --rerun dock.rrd
 
 Only load run folders you trust: loading a run unpickles the files in it (the SB3 model zips,
 ``vecnormalize.pkl``), and a pickle can run any code.
@@ -174,7 +177,7 @@ def _add_output_arguments(p: argparse.ArgumentParser) -> None:
                         "FILE.rrd; needs the replay extra; default: none)")
     p.add_argument("--video", type=Path, default=None, metavar="FILE.mp4",
                    help="write the first episode as an mp4 of the rgb_array render, one frame "
-                        "per state (needs the replay extra; default: none)")
+                        "per state (Formation envs; needs the replay extra; default: none)")
     p.add_argument("--device", default="cpu",
                    help="torch device of a run's model: cpu, cuda, cuda:N, mps or auto "
                         "(default: %(default)s)")
@@ -448,6 +451,11 @@ def main(argv=None, prog: str | None = None) -> dict:
               f"{err.strerror or type(err).__name__}")
     replays = args.rerun is not None or args.video is not None
     spec = replay.spec_of(target.venv) if replays else None
+    if args.video is not None and (problem := replay.video_problem(spec)):
+        target.venv.close()
+        _fail(problem)
+    if replays:
+        replay.record_states(target.venv)
     try:
         summary, episodes, metrics = evaluate(
             target.policy, target.venv, deterministic=not args.stochastic, tail=args.tail,

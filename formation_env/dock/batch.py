@@ -171,6 +171,10 @@ class DockBatch:
         self.rngs: list[np.random.Generator | None] = [None] * n
         self._model = np.repeat(self.dp.model, n, 0)  # C-contiguous: one compiled signature
         self._ps: T.PortState | None = None  # the port state of self.x (None: stale)
+        #: True: every info also carries ``"state"``, the env's physical state (26,) after the
+        #: step or the reset (a copy): what a replay draws (``formation-evaluate --rerun``
+        #: sets it); off by default, so the infos stay scalars and cost no copy
+        self.info_state = False
 
     def port_state(self, x=None) -> T.PortState:
         """The port state of the envs' states (or of x)."""
@@ -195,11 +199,11 @@ class DockBatch:
         self.t[idx] = 0
         self.delta_v[idx] = 0.0
         self.interventions[idx] = 0
-        x = self.x[idx]
+        x = self.x[idx]  # a copy: the infos' states stay the start's
         ps = T.port_state(x, self._model[: len(idx)], self.dp.geometry)
         gd = DT.guidance(ps, self.dp.geometry, self.dp.config.reward)
         obs = self._observe(ps, gd, self.t[idx])
-        infos = [self._info(ps, k, 0.0, 0, 0, None) for k in range(len(idx))]
+        infos = [self._info(ps, k, 0.0, 0, 0, None, x[k]) for k in range(len(idx))]
         return obs, infos
 
     def _observe(self, ps, gd, steps):
@@ -238,8 +242,9 @@ class DockBatch:
         terminated = (code != 0) | events.docked
         truncated = ~terminated & (self.t >= dp.limit)
         obs = self._observe(ps, gd, self.t)
-        infos = [self._info(ps, i, float(term_r[i]), int(code[i]), 1, (events, shield))
-                 for i in range(self.n)]
+        states = self.x.copy() if self.info_state else [None] * self.n  # set_rows writes
+        infos = [self._info(ps, i, float(term_r[i]), int(code[i]), 1, (events, shield),
+                            states[i]) for i in range(self.n)]
         names = [f"reward_{name}" for name in T.TERM_NAMES[:-1]]
         for info, row in zip(infos, dense.tolist(), strict=True):
             info.update(zip(names, row, strict=True))
@@ -273,7 +278,9 @@ class DockBatch:
         ps = self.port_state(x) if early else ps1
         return x, first.code, first, ps
 
-    def _info(self, ps, i, term_r, code, stepped, extra) -> dict:
+    def _info(self, ps, i, term_r, code, stepped, extra, state) -> dict:
+        """Row i's info; ``state`` (26,) its physical state (``info["state"]`` where
+        :attr:`info_state` is on)."""
         info = {
             "is_success": False, "termination": T.reason_names(code),
             "range": float(ps.range[i]), "position_error": float(ps.range[i]),
@@ -284,6 +291,8 @@ class DockBatch:
             "delta_v": float(self.delta_v[i]) if stepped else 0.0,
             "shield_interventions": int(self.interventions[i]) if stepped else 0,
         }
+        if self.info_state:
+            info["state"] = state
         if extra is not None:
             events, shield = extra
             info["is_success"] = bool(events.docked[i])

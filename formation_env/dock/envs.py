@@ -65,6 +65,16 @@ class FormationDock6DOFEnv(gym.Env):
     outside the gate), keep_out, corridor, speed, escape, tumbling, nonfinite; every substep's
     chord is checked, not only the step's end. Truncated at ``docking.max_episode_steps``.
 
+    ## Info
+    The port-relative figures (``range``, ``axial``, ``lateral``, ``closing_speed``,
+    ``attitude_error``, ``rate_error``), ``delta_v``, the reward terms, the contact's
+    (``event_time``, ``contact_lateral``, ``contact_speed``) and the shield's. With
+    ``env.unwrapped.batch.info_state = True`` (off by default; the vector envs' ``batch``
+    likewise) every info also carries ``info["state"]``: the physical state (26,) in SI units
+    (the physics core's layout, as ``Formation6DOF-v0``'s info has it; the target is the
+    leader, the chaser the follower) after the step or the reset, what
+    ``formation-evaluate --rerun`` replays.
+
     ## Arguments
     ``gym.make("FormationDock6DOF-v0", config=None, render_mode=None, **sections)``: ``config``
     a :class:`~formation_env.dock.config.DockConfig` or mapping; the sections ``scenario``,
@@ -73,7 +83,9 @@ class FormationDock6DOFEnv(gym.Env):
     ``reset(options={"state": x})`` starts from a physical state x (26,).
 
     ## Version History
-    * v0: the first version.
+    * v0: the first version. Later in v0, the opt-in ``info["state"]`` (``batch.info_state``,
+      for the replays of ``formation-evaluate --rerun``) was added; the default infos, the
+      observation, reward and dynamics are unchanged.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}

@@ -158,3 +158,117 @@ def test_replay_without_the_extra(capsys, tmp_path, monkeypatch, flag, kind):
     text = _one_line_error(capsys, ["pd", flag, str(tmp_path / f"x{suffix}")])
     assert flag in text and 'pip install "formation-env[replay]"' in text
     assert not (tmp_path / f"x{suffix}").exists()
+
+
+# --- FormationDock6DOF ------------------------------------------------------------------------
+DOCK = ["--env", "FormationDock6DOF-v0"]
+
+
+def _static_column(path, entity, column):
+    """The first row of ``column`` of the static chunk of ``entity`` in the recording."""
+    import rerun as rr
+
+    for chunk in rr.chunk.RrdReader(path).stream().to_chunks():
+        if chunk.is_static and chunk.entity_path == entity:
+            batch = chunk.to_record_batch()
+            if column in batch.schema.names:
+                return batch.column(column).to_pylist()[0]
+    raise AssertionError(f"no static {column} at {entity}")
+
+
+def test_dock_recording_holds_the_scene(tmp_path):
+    """formation-evaluate dock --env FormationDock6DOF-v0 --rerun: per episode the target's
+    corridor, keep-out sphere and port axis, the chaser's pose at every state and its
+    trajectory (T + 1 points), the docking errors and their limits, the applied inputs and
+    the start and end as text."""
+    pytest.importorskip("rerun")
+    path = tmp_path / "dock.rrd"
+    main(["dock", *DOCK, "-n", "2", "-o", str(tmp_path), *SHORT, "--rerun", str(path)])
+    lengths = [int(e["length"]) for e in
+               yaml.safe_load((tmp_path / "evaluation.yml").read_text())["episodes"]]
+    assert lengths == [STEPS, STEPS]  # the controller does not dock in 20 s: the time limit
+    rows, static, timelines = _rows(path)
+    assert timelines == {"sim_time"}
+    for i, steps in enumerate(lengths):
+        root = f"/episode_{i}"
+        target = f"{root}/target"
+        assert {f"{target}/{name}" for name in (
+            "box", "port_axis", "corridor", "corridor/lines", "corridor_reach", "keep_out",
+            "docked", "docked/box", "chaser/box", "chaser/port_axis", "trajectory",
+            "port_path")} | {target} <= static
+        assert target not in rows  # the default target is held on LVLH
+        for name in ("target/chaser", "axial", "lateral", "lateral_limit", "closing_speed",
+                     "speed_limit", "attitude_error", "rate", "range", "delta_v"):
+            assert rows[f"{root}/{name}"] == steps + 1, name
+        for name in ("target/chaser/force", "target/chaser/torque", "force_norm",
+                     "torque_norm"):
+            assert rows[f"{root}/{name}"] == steps, name
+        assert rows[f"{root}/events"] == 2  # the start and the end
+        strips = _static_column(path, f"{target}/trajectory", "LineStrips3D:strips")
+        assert len(strips) == 1 and len(strips[0]) == steps + 1
+        corridor = _static_column(path, f"{target}/corridor", "Mesh3D:vertex_positions")
+        assert len(corridor) == 2 * 48
+    assert not [p for p in rows if not p.startswith(("/episode_0/", "/episode_1/"))]
+
+
+class _FullThrust:
+    """Full thrust along the chaser's +y (its port axis, at the start toward the target)."""
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        action = np.zeros((len(obs), 6), dtype=np.float32)
+        action[:, 1] = 1.0
+        return action, state
+
+
+@pytest.mark.parametrize("shield", [False, True])
+def test_dock_replay_has_the_envs_inputs_and_outcome(shield):
+    """The replay's applied commands (the shield's where it is on) give the env's delta-v,
+    and the outcome text names the termination reason (full thrust: the speed limit)."""
+    from agents.envs import make_venv
+    from agents.rollout import evaluate
+
+    venv = make_venv("FormationDock6DOF-v0", 1, "auto", 3,
+                     {"docking": {"shield": shield, "max_episode_steps": 80}})
+    try:
+        replay.record_states(venv)
+        spec = replay.spec_of(venv)
+        _, (ep,), _ = evaluate(_FullThrust(), venv, record=True)
+    finally:
+        venv.close()
+    assert isinstance(spec, replay.DockScene) and spec.inputs
+    assert ep.states.shape == (len(ep.t) + 1, 26)
+    a = replay.dock_commands(ep.states, ep.actions, spec.dp)
+    dv = np.sum(spec.dp.scale[0] * np.linalg.norm(a[:, :3], axis=1)) * spec.dp.dt / spec.dp.mass
+    assert dv == pytest.approx(ep.delta_v, rel=1e-12)
+    level, text = replay.dock_outcome(ep)
+    if shield:  # the shield brakes: no violation, the time limit
+        assert ep.final_info["shield_interventions"] > 0 and not np.allclose(a, ep.actions)
+        assert (level, text) == ("WARN", "time limit at t = 80 s")
+    else:
+        np.testing.assert_array_equal(a, ep.actions)
+        assert ep.final_info["termination"] == "speed" and len(ep.t) < 80
+        assert level == "ERROR" and ": speed" in text
+
+
+def test_dock_info_state_is_opt_in():
+    import gymnasium as gym
+
+    import formation_env  # noqa: F401  (registers the envs)
+
+    env = gym.make("FormationDock6DOF-v0")
+    _, info = env.reset(seed=1)
+    assert "state" not in info and "state" not in env.step(np.zeros(6, np.float32))[4]
+    batch = env.unwrapped.batch
+    batch.info_state = True
+    _, info = env.reset(seed=1)
+    np.testing.assert_array_equal(info["state"], batch.x[0])
+    step_info = env.step(np.zeros(6, np.float32))[4]
+    np.testing.assert_array_equal(step_info["state"], batch.x[0])
+    assert not np.array_equal(step_info["state"], info["state"])
+
+
+def test_dock_video_is_refused(capsys, tmp_path):
+    text = _one_line_error(capsys, ["dock", *DOCK, "-n", "1", "-o", str(tmp_path), *SHORT,
+                                    "--video", str(tmp_path / "dock.mp4")])
+    assert "--video" in text and "no rgb_array renderer" in text and "--rerun" in text
+    assert not (tmp_path / "dock.mp4").exists() and not (tmp_path / "evaluation.yml").exists()
