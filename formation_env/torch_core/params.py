@@ -42,11 +42,10 @@ DTYPES = (torch.float64, torch.float32)
 
 
 def unsupported(config: EnvConfig) -> list[str]:
-    """The fields of ``config`` the torch core does not implement, each as ``"scenario.<section>
-    .<field> = <value> (allowed: ...)"`` (empty: the core implements the configuration)."""
+    """The fields of ``config`` the torch core does not implement, each as
+    ``"scenario.<section>.<field> = <value> (allowed: ...)"`` (empty: it implements it)."""
     sc = config.scenario
-    out = [f"scenario.{sec}.{name} = {getattr(getattr(sc, sec), name)!r} (allowed: 0; the torch "
-           "core does not draw the realistic scenario's random numbers)"
+    out = [f"scenario.{sec}.{name} = {getattr(getattr(sc, sec), name)!r} (allowed: 0)"
            for sec, name in RANDOM_FIELDS if getattr(getattr(sc, sec), name) != 0]
     if sc.leader_attitude != "lvlh":
         out.append(f"scenario.leader_attitude = {sc.leader_attitude!r} (allowed: 'lvlh')")
@@ -57,8 +56,11 @@ def check_supported(config: EnvConfig) -> None:
     """ValueError naming every field of ``config`` that the torch core does not implement."""
     bad = unsupported(config)
     if bad:
-        raise ValueError("the torch core does not implement " + "; ".join(bad)
-                         + " (formation_env.torch_core.params; docs/gpu.md)")
+        raise ValueError(
+            "the torch core does not implement " + "; ".join(bad) + " (it does not draw the "
+            "realistic scenario's random numbers, which the numpy pipeline draws from per-env "
+            "numpy generators; it implements the ideal pipeline and the deterministic options "
+            "actuators.pulse_width, navigation.delay, perturbations.drag_torque: docs/gpu.md)")
 
 
 def _rows_matrix(m9, device, dtype):
