@@ -1,0 +1,338 @@
+"""Behaviour cloning and DAgger from the MPC: ``python -m agents.bc``.
+
+A policy that flies like the shrinking-horizon fuel-optimal MPC (:mod:`agents.mpc`) at
+microseconds per step, learned in two stages (the recipe: ``configs/bc.yml``):
+
+1. **Cloning** -- an MLP regressed (mean squared error, plain torch) on the MPC's normalised
+   actions over the observations of a Minari dataset of MPC episodes (:mod:`agents.datasets`;
+   generated first if it is not there).
+2. **DAgger** (Ross, Gordon & Bagnell 2011) -- the cloned policy flies ``episodes`` new episodes
+   (env seeds below the held-out 100000); an MPC attached to the same envs labels every state
+   the policy visits with its own action (it replans from the policy's states every
+   ``label_replan_every`` steps, its attitude law is state feedback), the labelled states join
+   the data and the policy is refitted; ``iterations`` times.
+
+The env is the dataset's (:data:`agents.datasets.DATASET_ENV_KWARGS`: cubic action map,
+guidance errors and the time to go observed: the MPC plans to the end of the episode). The
+policy (:class:`BCPolicy`) has SB3's ``predict`` signature, so :func:`agents.evaluate.evaluate`
+and ``benchmarks/near_floor.py`` evaluate it; it is saved as a ``.pt`` file of tensors and
+plain values (read with ``torch.load(weights_only=True)``)::
+
+    python -m agents.bc --scenario default --seed 0 -o logs/bc/default_s0.pt
+    python -m agents.bc --scenario hard --seed 0 -o logs/bc/hard_s0.pt
+
+Needs the ``data`` extra (minari) and the ``opt`` extra (cvxpy, clarabel) for the MPC.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from agents import datasets
+
+RECIPE = "bc.yml"
+
+
+# --- the policy -------------------------------------------------------------------------------
+def _torch():
+    import torch
+
+    return torch
+
+
+class BCPolicy:
+    """An MLP from the (standardised) observation to the normalised action (tanh output), with
+    SB3's ``predict``; ``forward`` is the torch module's."""
+
+    def __init__(self, obs_dim: int, act_dim: int, net_arch=(256, 256), obs_mean=None,
+                 obs_std=None, env_kwargs: dict | None = None, meta: dict | None = None):
+        torch = _torch()
+        layers, width = [], obs_dim
+        for h in net_arch:
+            layers += [torch.nn.Linear(width, h), torch.nn.ReLU()]
+            width = h
+        layers += [torch.nn.Linear(width, act_dim), torch.nn.Tanh()]
+        self.net = torch.nn.Sequential(*layers)
+        self.obs_dim, self.act_dim, self.net_arch = obs_dim, act_dim, tuple(net_arch)
+        self.obs_mean = np.zeros(obs_dim, np.float32) if obs_mean is None else \
+            np.asarray(obs_mean, np.float32)
+        self.obs_std = np.ones(obs_dim, np.float32) if obs_std is None else \
+            np.asarray(obs_std, np.float32)
+        self.env_kwargs = env_kwargs or {}
+        self.meta = meta or {}
+        self._numpy = None
+
+    def set_normalisation(self, obs: np.ndarray) -> None:
+        self.obs_mean = obs.mean(0).astype(np.float32)
+        self.obs_std = np.maximum(obs.std(0), 1e-3).astype(np.float32)
+
+    def forward(self, obs):
+        torch = _torch()
+        mean, std = torch.as_tensor(self.obs_mean), torch.as_tensor(self.obs_std)
+        return self.net((obs - mean) / std)
+
+    def _weights(self):
+        """The layers as numpy arrays (for the numpy forward pass of ``predict``)."""
+        if self._numpy is None:
+            mods = [m for m in self.net if hasattr(m, "weight")]
+            self._numpy = [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy())
+                           for m in mods]
+        return self._numpy
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        """``(action, state)`` as SB3 returns it: the network's action for one observation
+        (1-D) or a batch (2-D), computed in numpy (a few microseconds for one observation)."""
+        x = (np.asarray(observation, np.float32) - self.obs_mean) / self.obs_std
+        layers = self._weights()
+        for w, b in layers[:-1]:
+            x = np.maximum(x @ w + b, 0.0)
+        w, b = layers[-1]
+        return np.tanh(x @ w + b).astype(np.float32), state
+
+    def invalidate(self) -> None:
+        """Forget the numpy copy of the weights (after training)."""
+        self._numpy = None
+
+
+def save(policy: BCPolicy, path) -> Path:
+    torch = _torch()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"state_dict": policy.net.state_dict(), "obs_dim": policy.obs_dim,
+                "act_dim": policy.act_dim, "net_arch": list(policy.net_arch),
+                "obs_mean": policy.obs_mean.tolist(), "obs_std": policy.obs_std.tolist(),
+                "env_kwargs": policy.env_kwargs, "meta": policy.meta}, path)
+    return path
+
+
+def load(path) -> BCPolicy:
+    """A :class:`BCPolicy` from :func:`save`'s file (``weights_only``: no pickled code)."""
+    torch = _torch()
+    d = torch.load(Path(path), weights_only=True)
+    pol = BCPolicy(d["obs_dim"], d["act_dim"], d["net_arch"], d["obs_mean"], d["obs_std"],
+                   d["env_kwargs"], d["meta"])
+    pol.net.load_state_dict(d["state_dict"])
+    return pol
+
+
+# --- fitting ----------------------------------------------------------------------------------
+def fit(policy: BCPolicy, obs: np.ndarray, act: np.ndarray, epochs: int = 30,
+        batch_size: int = 1024, lr: float = 1e-3, seed: int = 0) -> list[float]:
+    """Regress ``policy`` on (obs, act) with Adam (mean squared error); the loss of each epoch.
+    The learning rate decays linearly to a tenth over the epochs."""
+    torch = _torch()
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    X, Y = torch.as_tensor(obs), torch.as_tensor(act)
+    opt = torch.optim.Adam(policy.net.parameters(), lr=lr)
+    sched = torch.optim.lr_scheduler.LinearLR(opt, 1.0, 0.1, total_iters=max(epochs, 1))
+    losses = []
+    for _ in range(epochs):
+        perm = torch.as_tensor(rng.permutation(len(X)))
+        total = 0.0
+        for k in range(0, len(X), batch_size):
+            idx = perm[k:k + batch_size]
+            loss = torch.mean((policy.forward(X[idx]) - Y[idx]) ** 2)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * len(idx)
+        sched.step()
+        losses.append(total / len(X))
+    policy.invalidate()
+    return losses
+
+
+# --- DAgger -----------------------------------------------------------------------------------
+def mpc_expert(replan_every: int = 10):
+    """A factory ``venv -> MPCController(venv, replan_every)``: DAgger's labeller."""
+
+    def make(venv):
+        from agents.mpc import MPCController
+
+        return MPCController(venv, replan_every=replan_every)
+
+    return make
+
+
+def label_episodes(policy, scenario: str, episodes: int, seed: int, expert=None,
+                   batch: int = 32, env_kwargs: dict | None = None):
+    """Fly ``policy`` on ``episodes`` episodes (env seeds ``seed + i``) with an expert
+    (``expert(venv)``, default :func:`mpc_expert`) attached to the same envs; return
+    (observations, the expert's actions, stats) of every step (the policy's actions are the
+    ones applied). Stats: success rate, delta-v, seconds."""
+    from agents.envs import make_venv
+
+    expert = expert or mpc_expert()
+    kwargs = env_kwargs or policy.env_kwargs or datasets.env_kwargs_for(scenario)
+    obs_all, act_all, success, dv = [], [], [], []
+    t0 = time.perf_counter()
+    for first in range(0, episodes, batch):
+        n = min(batch, episodes - first)
+        venv = make_venv(datasets.ENV_ID, n, "auto", seed + first, kwargs)
+        labeller = expert(venv)
+        obs = venv.reset()
+        active, start = np.ones(n, bool), np.ones(n, bool)
+        while active.any():
+            label, _ = labeller.predict(obs, episode_start=start)
+            action, _ = policy.predict(obs)
+            obs_all.append(obs[active].astype(np.float32))
+            act_all.append(label[active].astype(np.float32))
+            obs, _, dones, infos = venv.step(action)
+            start = dones
+            for i in np.flatnonzero(active & dones):
+                active[i] = False
+                success.append(bool(infos[i].get("is_success", False)))
+                dv.append(float(infos[i].get("delta_v", np.nan)))
+        venv.close()
+    stats = {"success_rate": float(np.mean(success)), "delta_v": float(np.nanmean(dv)),
+             "seconds": time.perf_counter() - t0}
+    return np.concatenate(obs_all), np.concatenate(act_all), stats
+
+
+# --- the recipe -------------------------------------------------------------------------------
+def recipe(scenario: str, path=None) -> dict:
+    """The ``scenario`` block of ``configs/bc.yml`` (or ``path``) over its ``default`` block."""
+    from agents.hyperparams import CONFIG_DIR
+
+    path = Path(path) if path else CONFIG_DIR / RECIPE
+    blocks = yaml.safe_load(path.read_text())
+    out = dict(blocks.get("default", {}))
+    out.update(blocks.get(scenario, {}) or {})
+    return out
+
+
+def _extra(cfg: dict) -> dict | None:
+    """The env kwargs over the dataset's that ``cfg`` asks for (``episode_steps``)."""
+    steps = cfg.get("episode_steps")
+    return {"task": {"max_episode_steps": int(steps)}} if steps else None
+
+
+def _expert(cfg: dict):
+    """DAgger's labeller factory: the MPC (``cfg["expert"]``, default) or a controller."""
+    name = cfg.get("expert", "mpc")
+    if name == "mpc":
+        return mpc_expert(int(cfg.get("label_replan_every", 10)))
+    from agents import CONTROLLERS
+
+    return CONTROLLERS[name]
+
+
+def expert_dataset(scenario: str, cfg: dict, root=None, progress: bool = True):
+    """The Minari dataset of the expert's episodes (``cfg["expert"]``, default the MPC) for
+    ``scenario`` (env seeds from ``cfg["dataset_seed"]``), generated if it is not there with
+    enough episodes (with ``cfg["episode_steps"]``: a dataset of its own, shorter episodes)."""
+    minari = datasets.require_minari()
+    expert = cfg.get("expert", "mpc")
+    name = datasets.dataset_id(scenario, expert)
+    if cfg.get("episode_steps"):
+        name = name.replace("-v0", f"_{int(cfg['episode_steps'])}steps-v0")
+    n, seed = int(cfg["dataset_episodes"]), int(cfg.get("dataset_seed", 0))
+    import os
+
+    before = os.environ.get("MINARI_DATASETS_PATH")
+    if root is not None:
+        os.environ["MINARI_DATASETS_PATH"] = str(Path(root).resolve())
+    try:
+        if name in minari.list_local_datasets():
+            ds = minari.load_dataset(name)
+            meta = ds.storage.get_episode_metadata(ds.episode_indices)
+            seeds = [m.get("seed") for m in meta]
+            if len(seeds) >= n and seeds[:n] == list(range(seed, seed + n)):
+                return ds, n
+        return datasets.generate(expert, scenario, n, seed, name=name, env_extra=_extra(cfg),
+                                 progress=progress), n
+    finally:
+        if root is not None:
+            if before is None:
+                os.environ.pop("MINARI_DATASETS_PATH", None)
+            else:
+                os.environ["MINARI_DATASETS_PATH"] = before
+
+
+def _episodes_of(dataset, n: int):
+    obs, act = [], []
+    for k, ep in enumerate(dataset.iterate_episodes()):
+        if k >= n:
+            break
+        obs.append(np.asarray(ep.observations)[:-1])
+        act.append(np.asarray(ep.actions))
+    return np.concatenate(obs).astype(np.float32), np.concatenate(act).astype(np.float32)
+
+
+def train(scenario: str = "default", seed: int = 0, cfg: dict | None = None, root=None,
+          log=print, on_stage=None) -> tuple[BCPolicy, dict]:
+    """Clone the MPC on ``scenario`` and run DAgger, as ``cfg`` (:func:`recipe`) says;
+    returns the policy and a record of each stage (data size, loss, the DAgger flights'
+    success and delta-v). ``on_stage(policy, stage)`` is called after each stage ("clone",
+    "dagger1", ...), e.g. to save it."""
+    cfg = dict(recipe(scenario), **(cfg or {}))
+    ds, n = expert_dataset(scenario, cfg, root)
+    obs, act = _episodes_of(ds, n)
+    kwargs = datasets.env_kwargs_for(scenario, _extra(cfg))
+    pol = BCPolicy(obs.shape[1], act.shape[1], cfg.get("net_arch", (256, 256)),
+                   env_kwargs=kwargs, meta={"scenario": scenario, "seed": seed})
+    pol.set_normalisation(obs)
+    t0 = time.perf_counter()
+    loss = fit(pol, obs, act, int(cfg["epochs"]), int(cfg["batch_size"]),
+               float(cfg["learning_rate"]), seed)
+    history = [{"stage": "clone", "samples": len(obs), "loss": loss[-1],
+                "seconds": time.perf_counter() - t0}]
+    log(f"clone: {len(obs)} samples of {n} MPC episodes, loss {loss[-1]:.4g}")
+    if on_stage:
+        on_stage(pol, "clone")
+    base = int(cfg.get("dagger_seed", 50000)) + 1000 * seed
+    for it in range(int(cfg.get("dagger_iterations", 0))):
+        e = int(cfg["dagger_episodes"])
+        o, a, stats = label_episodes(pol, scenario, e, base + it * e, _expert(cfg))
+        obs, act = np.concatenate([obs, o]), np.concatenate([act, a])
+        t0 = time.perf_counter()
+        loss = fit(pol, obs, act, int(cfg.get("dagger_epochs", cfg["epochs"])),
+                   int(cfg["batch_size"]), float(cfg["learning_rate"]), seed + it + 1)
+        history.append({"stage": f"dagger {it + 1}", "samples": len(obs), "loss": loss[-1],
+                        "flown_success": stats["success_rate"], "flown_delta_v": stats["delta_v"],
+                        "label_seconds": stats["seconds"], "seconds": time.perf_counter() - t0})
+        log(f"dagger {it + 1}: the policy flew {e} episodes at {stats['success_rate']:.0%} "
+            f"success, {stats['delta_v']:.3f} m/s; {len(obs)} samples, loss {loss[-1]:.4g}")
+        if on_stage:
+            on_stage(pol, f"dagger{it + 1}")
+    pol.meta.update({"history": history, "recipe": {k: v for k, v in cfg.items()
+                                                     if isinstance(v, (int, float, str))}})
+    return pol, {"history": history}
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m agents.bc", description=__doc__.split("\n")[0])
+    p.add_argument("--scenario", default="default", choices=datasets.SCENARIOS)
+    p.add_argument("--seed", type=int, default=0, help="training seed (default: %(default)s)")
+    p.add_argument("-o", "--out", type=Path, required=True, help="the policy file (.pt)")
+    p.add_argument("--config", type=Path, default=None, help="recipe (default: configs/bc.yml)")
+    p.add_argument("--root", default=None, help="Minari datasets folder (default: Minari's)")
+    p.add_argument("--dagger-iterations", type=int, default=None,
+                   help="override the recipe's (0: cloning alone)")
+    p.add_argument("--save-stages", action="store_true",
+                   help="also save each stage's policy beside --out (<stem>_clone.pt, "
+                        "<stem>_dagger1.pt, ...)")
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch threads (default: %(default)s; more only on an idle machine)")
+    args = p.parse_args(argv)
+    _torch().set_num_threads(args.threads)
+    cfg = recipe(args.scenario, args.config)
+    if args.dagger_iterations is not None:
+        cfg["dagger_iterations"] = args.dagger_iterations
+
+    def on_stage(pol, stage):
+        if args.save_stages:
+            print(f"  wrote {save(pol, args.out.with_name(f'{args.out.stem}_{stage}.pt'))}")
+
+    pol, _ = train(args.scenario, args.seed, cfg, args.root, on_stage=on_stage)
+    print(f"wrote {save(pol, args.out)}")
+
+
+if __name__ == "__main__":
+    main()
