@@ -21,10 +21,9 @@ floor (``delta_v_floor_ratio``; ``--no-floor`` skips it). Figures (PNG, in ``<ou
 ``--prefix P`` puts ``P`` before each file name (e.g. ``-o docs/figures --prefix sac_``).
 
 3-D replays (the ``replay`` extra, :mod:`agents.replay`): ``--rerun FILE.rrd`` writes every
-episode to a Rerun recording (open it with ``rerun FILE.rrd``; Formation envs and
-FormationDock6DOF-v0), ``--video FILE.mp4`` the first episode as a video of the ``rgb_array``
-render (one frame per state: reset and each step; Formation envs only: the docking env has no
-renderer, and ``--video`` there is a one-line error before any episode runs).
+episode to a Rerun recording (open it with ``rerun FILE.rrd``; FormationDock6DOF-v0's too),
+``--video FILE.mp4`` the first episode as a video of the ``rgb_array`` render (one frame per
+state: reset and each step; not for the docking env, which has no renderer).
 
 Examples (``formation-evaluate`` is the same command, installed with the package)::
 
@@ -427,6 +426,18 @@ def _write_figures(args, target: _Target, summary, episodes, metrics) -> list[Pa
     return written
 
 
+def _prepare_replays(args, target: _Target):
+    """For ``--rerun`` / ``--video``: what the replays draw with (:func:`agents.replay.spec_of`),
+    the envs set to record their states; a ``--video`` the env cannot draw is a one-line error
+    before any episode runs."""
+    spec = replay.spec_of(target.venv)
+    if args.video is not None and (problem := replay.video_problem(spec)):
+        target.venv.close()
+        _fail(problem)
+    replay.record_states(target.venv)
+    return spec
+
+
 def main(argv=None, prog: str | None = None) -> dict:
     """Evaluate the command line's target (``argv``: the flags, default ``sys.argv[1:]``;
     ``prog``: the command named in ``--help`` and the usage line); return the summary dict.
@@ -450,12 +461,7 @@ def main(argv=None, prog: str | None = None) -> dict:
         _fail(f"-o/--out: cannot create the folder {str(target.out)!r}: "
               f"{err.strerror or type(err).__name__}")
     replays = args.rerun is not None or args.video is not None
-    spec = replay.spec_of(target.venv) if replays else None
-    if args.video is not None and (problem := replay.video_problem(spec)):
-        target.venv.close()
-        _fail(problem)
-    if replays:
-        replay.record_states(target.venv)
+    spec = _prepare_replays(args, target) if replays else None
     try:
         summary, episodes, metrics = evaluate(
             target.policy, target.venv, deterministic=not args.stochastic, tail=args.tail,

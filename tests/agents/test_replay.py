@@ -224,6 +224,7 @@ class _FullThrust:
 def test_dock_replay_has_the_envs_inputs_and_outcome(shield):
     """The replay's applied commands (the shield's where it is on) give the env's delta-v,
     and the outcome text names the termination reason (full thrust: the speed limit)."""
+    from agents import replay_dock
     from agents.envs import make_venv
     from agents.rollout import evaluate
 
@@ -237,10 +238,10 @@ def test_dock_replay_has_the_envs_inputs_and_outcome(shield):
         venv.close()
     assert isinstance(spec, replay.DockScene) and spec.inputs
     assert ep.states.shape == (len(ep.t) + 1, 26)
-    a = replay.dock_commands(ep.states, ep.actions, spec.dp)
+    a = replay_dock.dock_commands(ep.states, ep.actions, spec.dp)
     dv = np.sum(spec.dp.scale[0] * np.linalg.norm(a[:, :3], axis=1)) * spec.dp.dt / spec.dp.mass
     assert dv == pytest.approx(ep.delta_v, rel=1e-12)
-    level, text = replay.dock_outcome(ep)
+    level, text = replay_dock.dock_outcome(ep)
     if shield:  # the shield brakes: no violation, the time limit
         assert ep.final_info["shield_interventions"] > 0 and not np.allclose(a, ep.actions)
         assert (level, text) == ("WARN", "time limit at t = 80 s")
