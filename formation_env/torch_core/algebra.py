@@ -63,6 +63,37 @@ def sqrt(x):
     return s + ((x - p) - err) / (2.0 * s)
 
 
+class Powers:
+    """``x ** k`` of one tensor for several ints k, each exactly as :func:`ipow` computes it,
+    the squares ``x^(2^j)`` and every power computed once."""
+
+    def __init__(self, x):
+        self.x = x
+        self._squares = [x]
+        self._done: dict[int, torch.Tensor] = {}
+
+    def __call__(self, k: int):
+        if k not in self._done:
+            if k < 0:
+                self._done[k] = torch.div(1.0, self(-k))
+            else:
+                e, j, res = k, 0, None
+                while e:
+                    if e & 1:
+                        while len(self._squares) <= j:
+                            self._squares.append(self._squares[-1] * self._squares[-1])
+                        res = self._squares[j] if res is None else res * self._squares[j]
+                    e >>= 1
+                    j += 1
+                self._done[k] = res
+        return self._done[k]
+
+
+def roots(*squares):
+    """:func:`sqrt` of several (n,) tensors in one call (a tuple of (n,) tensors)."""
+    return tuple(sqrt(torch.stack(squares)).unbind(0))
+
+
 def vec(a, b, c):
     """The (3, n) vector of three scalars (tensors (n,) or floats; at least one a tensor)."""
     ref = next(t for t in (a, b, c) if torch.is_tensor(t))
@@ -96,26 +127,55 @@ def cols(m, a):
     return (m * a.unsqueeze(1)).sum(0)
 
 
+_CONSTANTS: dict = {}
+
+
+def _constant(values, like, dtype=None):
+    """A constant tensor of ``values`` on the device of ``like`` (in its dtype, or ``dtype``),
+    made once per device and dtype."""
+    dtype = dtype or like.dtype
+    key = (values, like.device, dtype)
+    if key not in _CONSTANTS:
+        _CONSTANTS[key] = torch.tensor(values, device=like.device, dtype=dtype)
+    return _CONSTANTS[key]
+
+
+# R(q)'s entries, column by column: base + coef (q_a q_b + sign q_c q_d) (flat indices 4 i + j
+# of the products q_i q_j), the kernel's `1 - 2 (q2 q2 + q3 q3)`, `2 (q1 q2 + q0 q3)`, ...
+_DCM_A = (10, 6, 7, 6, 5, 11, 7, 11, 5)
+_DCM_B = (15, 3, 2, 3, 15, 1, 2, 1, 10)
+_DCM_SIGN = (1.0, 1.0, -1.0, -1.0, 1.0, 1.0, 1.0, -1.0, 1.0)
+_DCM_BASE = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+_DCM_COEF = (-2.0, 2.0, 2.0, 2.0, -2.0, 2.0, 2.0, 2.0, -2.0)
+
+
 def quat_dcm(q):
     """The columns of R(q) (b -> a) of q = q_ab ((4, n), scalar first), as a (3, 3, n) tensor
-    (``[j]`` column j)."""
-    q0, q1, q2, q3 = q[0], q[1], q[2], q[3]
-    c0 = (1.0 - 2.0 * (q2 * q2 + q3 * q3), 2.0 * (q1 * q2 + q0 * q3), 2.0 * (q1 * q3 - q0 * q2))
-    c1 = (2.0 * (q1 * q2 - q0 * q3), 1.0 - 2.0 * (q1 * q1 + q3 * q3), 2.0 * (q2 * q3 + q0 * q1))
-    c2 = (2.0 * (q1 * q3 + q0 * q2), 2.0 * (q2 * q3 - q0 * q1), 1.0 - 2.0 * (q1 * q1 + q2 * q2))
-    return torch.stack([torch.stack(c0), torch.stack(c1), torch.stack(c2)])
+    (``[j]`` column j): the kernel's entries (``1 - 2 (q2 q2 + q3 q3)``, ...), each a sum of
+    two products, gathered from the (16, n) products q_i q_j (a minus sign and the factors
+    2 and -2 are exact)."""
+    n = q.shape[1]
+    qq = (q.unsqueeze(1) * q.unsqueeze(0)).reshape(16, n)
+    a = qq.index_select(0, _constant(_DCM_A, q, torch.int64))
+    b = qq.index_select(0, _constant(_DCM_B, q, torch.int64))
+    s = a + _constant(_DCM_SIGN, q).unsqueeze(1) * b
+    out = _constant(_DCM_BASE, q).unsqueeze(1) + _constant(_DCM_COEF, q).unsqueeze(1) * s
+    return out.reshape(3, 3, n)
+
+
+# 1/2 q (x) (0, w): component i is the sum over three signed products q_a w_b, in the kernel's
+# order (`-q1 w0 - q2 w1 - q3 w2`, `q0 w0 + q2 w2 - q3 w1`, ...)
+_RATE_Q = (1, 2, 3, 0, 2, 3, 0, 3, 1, 0, 1, 2)
+_RATE_W = (0, 1, 2, 0, 2, 1, 1, 0, 2, 2, 1, 0)
+_RATE_SIGN = (-1.0, -1.0, -1.0, 1.0, 1.0, -1.0, 1.0, 1.0, -1.0, 1.0, 1.0, -1.0)
 
 
 def quat_rate(q, w):
     """``1/2 q (x) (0, w)`` (4, n): the rate of q (4, n) for the body rate w (3, n)."""
-    q0, q1, q2, q3 = q[0], q[1], q[2], q[3]
-    w0, w1, w2 = w[0], w[1], w[2]
-    return 0.5 * torch.stack([
-        -q1 * w0 - q2 * w1 - q3 * w2,
-        q0 * w0 + q2 * w2 - q3 * w1,
-        q0 * w1 + q3 * w0 - q1 * w2,
-        q0 * w2 + q1 * w1 - q2 * w0,
-    ])
+    n = q.shape[1]
+    p = q.index_select(0, _constant(_RATE_Q, q, torch.int64)) \
+        * w.index_select(0, _constant(_RATE_W, q, torch.int64))
+    return 0.5 * (_constant(_RATE_SIGN, q).unsqueeze(1) * p).reshape(4, 3, n).sum(1)
 
 
 class Atmosphere:
