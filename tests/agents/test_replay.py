@@ -251,6 +251,18 @@ def test_dock_replay_has_the_envs_inputs_and_outcome(shield):
         assert level == "ERROR" and ": speed" in text
 
 
+def test_dock_tumbling_target_turns_in_lvlh(tmp_path):
+    """A tumbling target's attitude is logged at every state (the scene below it turns)."""
+    pytest.importorskip("rerun")
+    path = tmp_path / "tumbling.rrd"
+    main(["dock", *DOCK, "-n", "1", "-o", str(tmp_path), "--no-plots", "--no-floor",
+          "--env-kwargs", "docking:{target_attitude: tumbling, max_episode_steps: 5}",
+          "--rerun", str(path)])
+    rows, static, _ = _rows(path)
+    assert rows["/episode_0/target"] == 6 and rows["/episode_0/target/chaser"] == 6
+    assert "/episode_0/target/corridor" in static
+
+
 def test_dock_info_state_is_opt_in():
     import gymnasium as gym
 
