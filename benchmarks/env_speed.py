@@ -24,6 +24,19 @@ action), and also on the same input at every call (its inputs hot in cache), pri
 
 Each figure is the best of several interleaved repeats, which is robust to other load on the
 machine; the ratios compare runs made moments apart.
+
+With ``--torch`` (after the above) or ``--torch-only`` (instead of it) it also prints the torch
+core (:mod:`formation_env.torch_core`, docs/gpu.md) beside the numba core, env-steps/s against
+n = 1, 10, ..., ``--max-n`` (default 10^6) in the same run: the numba vector env
+(``make_vec``, what a user steps), the numba compiled step alone (``core.advance`` along a
+trajectory) and the torch core's batch step (physics, task, time limit and on-device
+auto-reset: :class:`~formation_env.torch_core.batch.TorchBatch`) on each ``--torch-device``
+(default: cpu, and cuda where torch sees a GPU) in each ``--torch-dtype`` (default float64 and
+float32). A GPU figure is timed between two ``torch.cuda.synchronize()``. A size that does not
+fit (memory) prints as ``-``:
+
+    python benchmarks/env_speed.py --torch-only                      # CPU (and GPU if any)
+    python benchmarks/env_speed.py --torch-only --torch-device cuda  # a GPU machine
 """
 
 from __future__ import annotations
@@ -243,16 +256,133 @@ def best_of(runners, repeats):
     return best
 
 
+# --- the torch core beside the numba core (--torch) ---------------------------------------------
+def _sizes(max_n: int) -> list[int]:
+    out, n = [], 1
+    while n <= max_n:
+        out.append(n)
+        n *= 10
+    return out
+
+
+def _steps_for(n: int, budget: float) -> int:
+    """Steps per timed run at batch n: about ``budget`` env-steps, 3 to 200 steps."""
+    return int(max(3, min(200, budget // n)))
+
+
+def _timed(fn, steps: int, sync=None) -> float:
+    """Seconds per call of ``fn`` over ``steps`` calls (``sync`` before and after: a GPU)."""
+    if sync:
+        sync()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        fn()
+    if sync:
+        sync()
+    return (time.perf_counter() - t0) / steps
+
+
+def numba_rates(n: int, steps: int, repeats: int) -> tuple[float, float]:
+    """(vector env, compiled step) env-steps/s of the numba core at batch n."""
+    env = gym.make_vec("Formation6DOF-v0", num_envs=n, vectorization_mode="vector_entry_point")
+    env.reset(seed=0)
+    a = np.random.default_rng(0).uniform(-1.0, 1.0, (n, 6)).astype(np.float32)
+    env.step(a)
+    vec = min(_timed(lambda: env.step(a), steps) for _ in range(repeats))
+    env.close()
+    kern = step_kernel_runner(n, _actions(n, steps))
+    return n / vec, max(kern() for _ in range(repeats))
+
+
+def torch_rate(n: int, steps: int, repeats: int, device: str, dtype) -> float:
+    """env-steps/s of the torch core's batch step at batch n (start pool of 1 episode: the
+    envs restart from their start states, a gather on the device)."""
+    import torch
+
+    from formation_env.torch_core.batch import TorchBatch
+
+    b = TorchBatch(n, device=device, dtype=dtype, pool_episodes=1)
+    with torch.no_grad():
+        b.reset(seed=0)
+        g = torch.Generator(device=device).manual_seed(0)
+        a = torch.rand((n, 6), generator=g, device=device, dtype=dtype) * 2.0 - 1.0
+        b.step(a)
+        sync = torch.cuda.synchronize if b.device.type == "cuda" else None
+        best = min(_timed(lambda: b.step(a), steps, sync) for _ in range(repeats))
+    return n / best
+
+
+def _torch_columns(args):
+    import torch
+
+    devices = args.torch_device or (["cpu"] + (["cuda"] if torch.cuda.is_available() else []))
+    dtypes = [getattr(torch, d) for d in args.torch_dtype]
+    return [(d, t) for d in devices for t in dtypes]
+
+
+def _torch_row(n: int, steps: int, cols, repeats: int) -> str:
+    """The cells of batch n: the numba vector env and step, then each torch column (``-``
+    where it failed: out of memory)."""
+    cells = []
+    try:
+        cells += [f"{v:20,.0f}" for v in numba_rates(n, steps, repeats)]
+    except MemoryError:
+        cells += [f"{'-':>20}"] * 2
+    for dev, dtype in cols:
+        try:
+            cells.append(f"{torch_rate(n, max(3, steps // 4), repeats, dev, dtype):20,.0f}")
+        except (MemoryError, RuntimeError) as e:  # torch's out of memory is a RuntimeError
+            cells.append(f"{'-':>20}")
+            print(f"  (n = {n}, torch {dev} {dtype}: {str(e)[:100]})")
+    return " ".join(cells)
+
+
+def torch_section(args, repeats: int) -> None:
+    """The torch core beside the numba core: env-steps/s against n (see the docstring)."""
+    import torch
+
+    cols = _torch_columns(args)
+    print(f"torch core beside the numba core (env-steps/s; torch {torch.__version__}, "
+          f"{torch.get_num_threads()} CPU threads; numba {numba.config.NUMBA_NUM_THREADS} "
+          f"threads)")
+    for dev, _ in cols:
+        if dev.startswith("cuda"):
+            print(f"  {dev}: {torch.cuda.get_device_name(torch.device(dev))}")
+    names = ["numba vec", "numba step"] + [f"torch {d} {str(t)[6:]}" for d, t in cols]
+    print("  " + f"{'n':>8} " + " ".join(f"{h:>20}" for h in names))
+    budget = 2000.0 if args.quick else 20000.0
+    for n in _sizes(args.max_n):
+        print("  " + f"{n:>8} " + _torch_row(n, _steps_for(n, budget), cols, repeats),
+              flush=True)
+    print("  ('numba vec': the vector env through make_vec; 'numba step': its compiled step "
+          "alone; 'torch': TorchBatch.step, the step with the time limit and the on-device "
+          "auto-reset)")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="shorter runs")
+    ap.add_argument("--torch", action="store_true", help="also the torch core against n")
+    ap.add_argument("--torch-only", action="store_true", help="only the torch core against n")
+    ap.add_argument("--torch-device", action="append", default=None,
+                    help="a torch device for --torch (repeatable; default cpu, and cuda if any)")
+    ap.add_argument("--torch-dtype", nargs="+", default=["float64", "float32"],
+                    choices=["float64", "float32"], help="the torch core's dtypes")
+    ap.add_argument("--max-n", type=int, default=10 ** 6, help="largest batch for --torch")
     args = ap.parse_args()
+    if args.max_n < 1:
+        ap.error(f"--max-n must be an int >= 1, got {args.max_n}")
     repeats = 3 if args.quick else 5
     n_single = 5000 if args.quick else 20000
 
     load0 = os.getloadavg()[0]
     print(f"machine: {machine()}")
     print()
+    if args.torch_only:
+        torch_section(args, 2 if args.quick else 3)
+        print(f"  load average (1 min) at the start {load0:.2f}, at the end "
+              f"{os.getloadavg()[0]:.2f} ({os.cpu_count()} logical cores)")
+        return
     ours, pend = best_of([single_env_runner("Formation6DOF-v0", n_single),
                           single_env_runner("Pendulum-v1", n_single)], repeats)
     print("single env through gym.make (steps/s; actions sampled in advance)")
@@ -314,6 +444,10 @@ def main():
           f"{100 * (pair[2] - 1):+.1f} % (the evaluation)")
     print(f"  load average (1 min) at the start {load0:.2f}, at the end {os.getloadavg()[0]:.2f} "
           f"({os.cpu_count()} logical cores)")
+    if args.torch:
+        print()
+        torch_section(args, 2 if args.quick else 3)
+
 
 if __name__ == "__main__":
     main()

@@ -39,21 +39,23 @@ SCENARIOS = {
 
 
 def compare(scenario, overrides, n_steps, n_envs=8, limit=100, seed=11, action_seed=3,
-            torque=None, pool_episodes=None):
+            torque=None, pool_episodes=None, device="cpu", rtol=RTOL):
     """Step the numba vector env and the torch batch side by side for ``n_steps`` steps;
     assert equality at every step; return (the largest relative error seen, the number of
     episode ends: terminations and truncations). ``torque``: the z torque of every action
     (else uniform like the rest); ``pool_episodes``: the torch batch's pool (default: the
-    episodes the time limit allows, so that no env's pool wraps)."""
+    episodes the time limit allows, so that no env's pool wraps); ``device``: the torch
+    core's; ``rtol``: the tolerance of the state, reward and delta-v."""
     venv = gym.make_vec("Formation6DOF-v0", num_envs=n_envs,
                         vectorization_mode="vector_entry_point", autoreset_mode="SameStep",
                         scenario=scenario, max_episode_steps=limit, **overrides)
     obs_np, _ = venv.reset(seed=seed)
     pool = pool_episodes or n_steps // limit + 2
-    tb = TorchBatch(n_envs, scenario, max_episode_steps=limit, pool_episodes=pool, **overrides)
+    tb = TorchBatch(n_envs, scenario, max_episode_steps=limit, pool_episodes=pool,
+                    device=device, **overrides)
     with torch.no_grad():
         obs_t = tb.reset(seed=seed)
-    np.testing.assert_array_equal(obs_t.numpy(), obs_np)
+    np.testing.assert_allclose(obs_t.cpu().numpy(), obs_np, rtol=0, atol=OBS_ATOL)
     rng = np.random.default_rng(action_seed)
     worst, ends = 0.0, 0
     batch = venv.unwrapped._batch
@@ -63,23 +65,26 @@ def compare(scenario, overrides, n_steps, n_envs=8, limit=100, seed=11, action_s
             a[:, 5] = torque
         o, r, term, trunc, info = venv.step(a)
         with torch.no_grad():
-            b = tb.step(torch.as_tensor(a))
-        np.testing.assert_array_equal(b.terminated.numpy(), term, err_msg=f"step {k}")
-        np.testing.assert_array_equal(b.truncated.numpy(), trunc, err_msg=f"step {k}")
+            b = tb.step(torch.as_tensor(a, device=tb.device))
+        np.testing.assert_array_equal(b.terminated.cpu().numpy(), term, err_msg=f"step {k}")
+        np.testing.assert_array_equal(b.truncated.cpu().numpy(), trunc, err_msg=f"step {k}")
         ends += int((term | trunc).sum())
-        x_np, x_t = batch.state.x, tb.state.x.T.numpy()
+        st = tb.state
+        x_np, x_t = batch.state.x, st.x.T.cpu().numpy()
         err_x = np.max(np.abs(x_t - x_np) / np.maximum(np.abs(x_np).max(axis=0), 1e-300))
-        err_r = np.max(np.abs(b.reward.numpy() - r) / (1.0 + np.abs(r)))
-        err_dv = np.max(np.abs(tb.state.delta_v.numpy() - batch.state.delta_v)
+        err_r = np.max(np.abs(b.reward.cpu().numpy() - r) / (1.0 + np.abs(r)))
+        err_dv = np.max(np.abs(st.delta_v.cpu().numpy() - batch.state.delta_v)
                         / (1.0 + np.abs(batch.state.delta_v)))
         worst = max(worst, err_x, err_r, err_dv)
-        assert worst <= RTOL, f"step {k}: relative error {worst:.3g} > {RTOL:g}"
-        np.testing.assert_array_equal(tb.state.held.numpy(), batch.state.held)
-        np.testing.assert_array_equal(tb.state.target.T.numpy(), batch.state.target)
-        np.testing.assert_allclose(b.obs.numpy(), o, rtol=0, atol=OBS_ATOL, err_msg=f"step {k}")
+        assert worst <= rtol, f"step {k}: relative error {worst:.3g} > {rtol:g}"
+        np.testing.assert_array_equal(st.held.cpu().numpy(), batch.state.held)
+        np.testing.assert_array_equal(st.target.T.cpu().numpy(), batch.state.target)
+        np.testing.assert_allclose(b.obs.cpu().numpy(), o, rtol=0, atol=OBS_ATOL,
+                                   err_msg=f"step {k}")
         done = term | trunc
         if done.any():
             final = np.stack([info["final_obs"][i] for i in np.flatnonzero(done)])
-            np.testing.assert_allclose(b.final_obs.numpy()[done], final, rtol=0, atol=OBS_ATOL)
+            np.testing.assert_allclose(b.final_obs.cpu().numpy()[done], final, rtol=0,
+                                       atol=OBS_ATOL)
     venv.close()
     return worst, ends

@@ -12,7 +12,7 @@ import pytest
 
 from tests.torch.helpers import RTOL, SCENARIOS, compare
 
-pytest.importorskip("torch")
+torch = pytest.importorskip("torch")
 
 
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
@@ -39,3 +39,19 @@ def test_equal_to_numba_2000_steps(name):
     worst, ends = compare(scenario, overrides, n_steps=2000, limit=500)
     assert ends == 8 * 4
     assert worst <= RTOL
+
+
+#: The tolerance of the CUDA comparison: CUDA's exp, division by a scalar (a reciprocal
+#: multiply) and fused multiply-adds round differently from the CPU; not measured on this
+#: project's machines (no GPU), so a guess to be tightened from a GPU run (docs/gpu.md).
+CUDA_RTOL = 1e-9
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_cuda_equal_to_numba(name):
+    scenario, overrides = SCENARIOS[name]
+    worst, ends = compare(scenario, overrides, n_steps=300, limit=100, device="cuda",
+                          rtol=CUDA_RTOL)
+    assert ends == 8 * 3
+    assert worst <= CUDA_RTOL
