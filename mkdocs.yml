@@ -38,6 +38,7 @@ nav:
       - The model document: model.md
       - Validation: validation.md
       - Speed: speed.md
+      - GPU batch core (torch): gpu.md
   - Environments:
       - Formation6DOF-v0: environment.md
       - Configuration reference: config.md

@@ -137,7 +137,8 @@ def _buffers(cfg: PPOConfig, obs_dim: int, device):
 
 def rollout(env, agent, obs, buf, stats, scale, gamma):
     """Fill the buffers with ``num_steps`` steps of every env from ``obs``; the last
-    observation. ``stats`` accumulates the finished episodes' returns on the device."""
+    observation. ``stats`` accumulates the finished episodes' returns and the rewards (raw,
+    before the scaling) on the device."""
     for t in range(buf["obs"].shape[0]):
         with torch.no_grad():
             action, logp, _, value = agent.act(obs)
@@ -146,6 +147,7 @@ def rollout(env, agent, obs, buf, stats, scale, gamma):
         r = r.float()
         done = term | trunc
         stats["ret"] += r
+        stats["sum_reward"] += r.sum()
         stats["len"] += 1
         stats["sum_ret"] += (stats["ret"] * done).sum()
         stats["sum_len"] += (stats["len"] * done).sum()
@@ -207,7 +209,7 @@ def update(agent, opt, buf, adv, ret, cfg: PPOConfig, gen):
 
 def _stats(device):
     return {k: torch.zeros((), device=device) for k in
-            ("sum_ret", "sum_len", "episodes", "success")}
+            ("sum_ret", "sum_len", "episodes", "success", "sum_reward")}
 
 
 def train(cfg: PPOConfig, log=print) -> dict:
@@ -241,6 +243,7 @@ def train(cfg: PPOConfig, log=print) -> dict:
         n_ep = int(stats["episodes"])
         row = {"iteration": it + 1, "env_steps": (it + 1) * cfg.num_envs * cfg.num_steps,
                "episodes": n_ep, "policy_loss": pg, "value_loss": vl, "approx_kl": kl,
+               "mean_reward": float(stats["sum_reward"]) / (cfg.num_envs * cfg.num_steps),
                "mean_return": float(stats["sum_ret"]) / n_ep if n_ep else float("nan"),
                "mean_length": float(stats["sum_len"]) / n_ep if n_ep else float("nan"),
                "success_rate": float(stats["success"]) / n_ep if n_ep else float("nan"),
