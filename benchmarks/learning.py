@@ -305,6 +305,11 @@ def main(argv=None):
     p.add_argument("--merge", nargs="+", type=Path, default=None, metavar="RESULTS_YML",
                    help="no training: merge the results.yml of earlier invocations (same "
                         "episodes, e.g. seeds run by several processes) into one table")
+    p.add_argument("--from-csv", type=Path, default=None, metavar="RESULTS_CSV",
+                   help="no training: the tables again from an earlier invocation's "
+                        "results.csv (the per-seed rows as recorded; the aggregates over "
+                        "seeds, and the success intervals over the --episodes episodes from "
+                        "each row's success count, recomputed), into --log-folder")
     p.add_argument("--floor-cache", type=Path, default=None,
                    help="folder of the cached fuel floors (default: agents.optimal's)")
     p.add_argument("--scenario", default=None,
@@ -321,6 +326,8 @@ def main(argv=None):
     FLOOR_CACHE = args.floor_cache
     if args.merge:
         return merge(args.merge, args.log_folder)
+    if args.from_csv:
+        return from_csv(args.from_csv, args.episodes, args.log_folder)
 
     machine = describe()
     header = [
@@ -396,6 +403,65 @@ def merge(paths, log_folder):
               f" with the shipped configs; {first['episodes']} held-out evaluation episodes "
               f"(env seeds {EVAL_SEED}+), the same for every policy"]
     print("\n".join(header))
+    return write(results, header, log_folder)
+
+
+def from_csv(path, episodes, log_folder):
+    """The tables of an earlier invocation from its ``results.csv``: the per-seed rows as they
+    were recorded, the aggregates over seeds recomputed (:func:`aggregate`), and a row's
+    success interval over its ``episodes`` episodes, where the file has none, from its success
+    count (the bootstrap interval of a 0/1 mean depends on the count alone, up to the
+    resampling's Monte-Carlo error). The header keeps the lines above the table of the
+    ``results.md`` beside the file (the machine and the command), where there is one."""
+    path = Path(path)
+    with open(path, newline="") as f:
+        records = list(csv.DictReader(f))
+    if not records or not set(FIELDS[:4]) <= set(records[0]):
+        raise SystemExit(f"--from-csv: {path} is not a benchmarks/learning.py results.csv "
+                         f"(columns {list(FIELDS)})")
+
+    def number(text):
+        try:
+            return float(text)
+        except (TypeError, ValueError):
+            return None
+
+    def row(rec):
+        out = {k: number(rec.get(k)) for k in FIELDS[3:-3] if k in rec}
+        rate = out.get("success_rate")
+        if out.get("success_rate_low") is None and rate is not None and episodes > 1:
+            k = round(rate * episodes)
+            est = stats.interval(np.r_[np.ones(k), np.zeros(episodes - k)], "mean")
+            out["success_rate_low"], out["success_rate_high"] = est.low, est.high
+        return out
+
+    results = {"baselines": {}, "runs": [], "episodes": episodes}
+    runs = {}
+    for rec in records:
+        if rec["policy"].endswith("(controller)"):
+            results["baselines"][rec["policy"].removesuffix(" (controller)")] = {"row": row(rec)}
+            continue
+        key = (rec["policy"], int(rec["seed"]))
+        run = runs.setdefault(key, {
+            "algo": rec["policy"], "seed": int(rec["seed"]), "run_dir": "",
+            "wall_s": number(rec.get("wall_s")) or 0.0,
+            "timesteps": int(number(rec.get("timesteps")) or 0),
+            "stopped_by": rec.get("stopped_by", "")})
+        run[rec["model"]] = {"row": row(rec)}
+    results["runs"] = [r for r in runs.values() if "best" in r and "final" in r]
+    md = path.with_suffix(".md")
+    kept = []
+    if md.is_file():
+        for line in md.read_text().splitlines():
+            if line.startswith("|"):
+                break
+            kept.append(line)
+    while kept and not kept[-1].strip():
+        kept.pop()
+    header = [*kept, f"(tables regenerated from {path.name}, the per-seed rows as recorded; the "
+              "IQM over seeds and the success intervals over the episodes recomputed by "
+              "`benchmarks/learning.py --from-csv`)"]
+    log_folder.mkdir(parents=True, exist_ok=True)
     return write(results, header, log_folder)
 
 

@@ -107,3 +107,24 @@ def test_only_the_env_s_own_controllers_are_flown(learning, monkeypatch, tmp_pat
         learning.main(["--env", env_id, "--algos", "ppo", "--seeds", "0", "--episodes", "1",
                        "-f", str(tmp_path)])
     assert seen == flown
+
+
+def test_the_tables_come_back_from_the_csv(learning, tmp_path):
+    """--from-csv: the per-seed rows as written, the aggregates over seeds the same, and a
+    success interval over the episodes from a row's count where the file has none."""
+    first = learning.write(_results(tmp_path, [1.0, 0.5, 0.9]), ["machine: test"],
+                           tmp_path)
+    csv_file = tmp_path / "results.csv"
+    again = learning.main(["--from-csv", str(csv_file), "--episodes", "20",
+                           "-f", str(tmp_path / "again")])
+    assert again["aggregates"] == first["aggregates"]
+    assert "machine: test" in (tmp_path / "again" / "results.md").read_text()
+    text = csv_file.read_text().replace(",0.45,0.55,", ",,,")  # seed 1's interval dropped
+    (tmp_path / "bare.csv").write_text(text)
+    bare = learning.main(["--from-csv", str(tmp_path / "bare.csv"), "--episodes", "20",
+                          "-f", str(tmp_path / "bare")])
+    row = next(r for r in bare["runs"] if r["seed"] == 1)["best"]["row"]
+    assert row["success_rate_low"] < 0.5 < row["success_rate_high"] < 1.0
+    (tmp_path / "other.csv").write_text("a,b\n1,2\n")
+    with pytest.raises(SystemExit, match=r"not a benchmarks/learning\.py results\.csv"):
+        learning.main(["--from-csv", str(tmp_path / "other.csv"), "-f", str(tmp_path)])
