@@ -149,13 +149,12 @@ def fit(policy: BCPolicy, obs: np.ndarray, act: np.ndarray, epochs: int = 30,
 
 
 # --- DAgger -----------------------------------------------------------------------------------
-def mpc_expert(replan_every: int = 10):
-    """A factory ``venv -> MPCController(venv, replan_every)``: DAgger's labeller."""
+def mpc_expert(replan_every: int = 10, **kwargs):
+    """A factory ``venv -> MPCController(venv, replan_every, **kwargs)``: DAgger's
+    labeller (``kwargs`` may hold ``hold_time``, :func:`agents.datasets.controller`)."""
 
     def make(venv):
-        from agents.mpc import MPCController
-
-        return MPCController(venv, replan_every=replan_every)
+        return datasets.controller("mpc", venv, dict(kwargs, replan_every=replan_every))
 
     return make
 
@@ -215,21 +214,21 @@ def _extra(cfg: dict) -> dict | None:
 
 def _expert(cfg: dict):
     """DAgger's labeller factory: the MPC (``cfg["expert"]``, default) or a controller."""
-    name = cfg.get("expert", "mpc")
+    name, kwargs = cfg.get("expert", "mpc"), dict(cfg.get("expert_kwargs") or {})
     if name == "mpc":
-        return mpc_expert(int(cfg.get("label_replan_every", 10)))
-    from agents import CONTROLLERS
-
-    return CONTROLLERS[name]
+        return mpc_expert(int(cfg.get("label_replan_every", 10)), **kwargs)
+    return lambda venv: datasets.controller(name, venv, kwargs)
 
 
 def expert_dataset(scenario: str, cfg: dict, root=None, progress: bool = True):
-    """The Minari dataset of the expert's episodes (``cfg["expert"]``, default the MPC) for
-    ``scenario`` (env seeds from ``cfg["dataset_seed"]``), generated if it is not there with
-    enough episodes (with ``cfg["episode_steps"]``: a dataset of its own, shorter episodes)."""
+    """The Minari dataset of the expert's episodes (``cfg["expert"]``, default the MPC, with
+    ``cfg["expert_kwargs"]``) for ``scenario`` (env seeds from ``cfg["dataset_seed"]``), named
+    ``formation/<scenario>/<cfg["dataset_name"] or the expert>-v0``, generated if it is not
+    there with enough episodes (with ``cfg["episode_steps"]``: shorter episodes, a dataset of
+    their own)."""
     minari = datasets.require_minari()
     expert = cfg.get("expert", "mpc")
-    name = datasets.dataset_id(scenario, expert)
+    name = datasets.dataset_id(scenario, cfg.get("dataset_name") or expert)
     if cfg.get("episode_steps"):
         name = name.replace("-v0", f"_{int(cfg['episode_steps'])}steps-v0")
     n, seed = int(cfg["dataset_episodes"]), int(cfg.get("dataset_seed", 0))
@@ -246,7 +245,8 @@ def expert_dataset(scenario: str, cfg: dict, root=None, progress: bool = True):
             if len(seeds) >= n and seeds[:n] == list(range(seed, seed + n)):
                 return ds, n
         return datasets.generate(expert, scenario, n, seed, name=name, env_extra=_extra(cfg),
-                                 progress=progress), n
+                                 progress=progress,
+                                 policy_kwargs=cfg.get("expert_kwargs")), n
     finally:
         if root is not None:
             if before is None:
@@ -302,7 +302,8 @@ def train(scenario: str = "default", seed: int = 0, cfg: dict | None = None, roo
         if on_stage:
             on_stage(pol, f"dagger{it + 1}")
     pol.meta.update({"history": history, "recipe": {k: v for k, v in cfg.items()
-                                                     if isinstance(v, (int, float, str))}})
+                                                     if isinstance(v, (int, float, str))},
+                     "expert_kwargs": dict(cfg.get("expert_kwargs") or {})})
     return pol, {"history": history}
 
 

@@ -80,16 +80,16 @@ def require_minari():
 
 
 # --- the policies -----------------------------------------------------------------------------
-def make_policy(policy: str, n_envs: int, seed: int, env_kwargs: dict):
-    """``(policy, venv)`` for a controller name, a BC file (``*.pt``) or a run folder: the
-    venv of ``n_envs`` envs seeded ``seed + i``, the run's VecNormalize where it has one."""
+def make_policy(policy: str, n_envs: int, seed: int, env_kwargs: dict,
+                policy_kwargs: dict | None = None):
+    """``(policy, venv)`` for a controller name (built with ``policy_kwargs``, e.g. the MPC's
+    ``margin_p``), a BC file (``*.pt``) or a run folder: the venv of ``n_envs`` envs seeded
+    ``seed + i``, the run's VecNormalize where it has one."""
     from agents.envs import make_venv
 
     if policy in CONTROLLER_NAMES:
-        from agents import CONTROLLERS
-
         venv = make_venv(ENV_ID, n_envs, "auto", seed, env_kwargs)
-        return CONTROLLERS[policy](venv), venv
+        return controller(policy, venv, policy_kwargs), venv
     path = Path(policy)
     if path.suffix == ".pt":
         from agents import bc
@@ -112,6 +112,27 @@ def make_policy(policy: str, n_envs: int, seed: int, env_kwargs: dict):
         return model, venv
     raise ValueError(f"--policy {policy!r} is neither a controller ({', '.join(CONTROLLER_NAMES)})"
                      ", a BC policy file (*.pt) nor a run folder (args.yml)")
+
+
+def controller(name: str, venv, kwargs: dict | None = None):
+    """The controller ``name`` of :data:`agents.CONTROLLERS` on ``venv``, built with
+    ``kwargs``; for the MPC also ``hold_time`` [s]: the success ball is held in its plans
+    over the last ``hold_time`` s instead of the task's ``success_hold_time`` (a longer one
+    arrives earlier, leaving a follower of its plans time to settle)."""
+    from agents import CONTROLLERS
+
+    kwargs = dict(kwargs or {})
+    hold = kwargs.pop("hold_time", None)
+    ctrl = CONTROLLERS[name](venv, **kwargs)
+    if hold is not None:
+        if name != "mpc":
+            raise ValueError(f"hold_time is an MPC setting, not {name}'s")
+        from agents import optimal
+        from formation_env.dynamics import layout as L
+
+        ctrl.transfer_tpl = optimal.Transfer.from_config(
+            ctrl.config, np.zeros(L.STATE_SIZE), np.zeros(7), ctrl.n_steps, hold_time=hold)
+    return ctrl
 
 
 def _raw(venv):
@@ -177,11 +198,13 @@ def _stack_infos(rows: list[dict]) -> dict:
     return out
 
 
-def _describe(policy: str, scenario: str, seed: int, episodes: int) -> str:
+def _describe(policy: str, scenario: str, seed: int, episodes: int, policy_kwargs) -> str:
     who = {"mpc": "the shrinking-horizon fuel-optimal MPC (agents.mpc) with the PD+ attitude law",
            "pd": "the PD+ controller (agents.controllers.PDPlusController)",
            "smc": "the sliding-surface controller (agents.controllers)"}.get(
         policy, f"the learned policy {Path(policy).name}")
+    if policy_kwargs:
+        who += " (" + ", ".join(f"{k} = {v}" for k, v in policy_kwargs.items()) + ")"
     return (f"{episodes} episodes of {who} on Formation6DOF-v0, scenario {scenario} "
             f"(formation-env configs/envs/{scenario}.yml), env seeds {seed}-{seed + episodes - 1}; "
             "infos: state, target, position_error, attitude_error, delta_v, is_success.")
@@ -189,11 +212,13 @@ def _describe(policy: str, scenario: str, seed: int, episodes: int) -> str:
 
 def generate(policy: str, scenario: str = "default", episodes: int = 100, seed: int = 0,
              batch: int = 32, root: str | os.PathLike | None = None, name: str | None = None,
-             env_extra: dict | None = None, progress: bool = True):
+             env_extra: dict | None = None, progress: bool = True,
+             policy_kwargs: dict | None = None):
     """Record ``episodes`` episodes of ``policy`` on ``scenario`` (in venvs of ``batch`` envs)
     and write them as the Minari dataset ``name`` (default :func:`dataset_id`) under ``root``
-    (default: Minari's folder); returns the ``MinariDataset``. An existing dataset of that id
-    is replaced. ``env_extra``: env kwargs over the dataset's (e.g. ``{"task":
+    (default: Minari's folder); returns the ``MinariDataset``. ``policy_kwargs``: a
+    controller's keyword arguments (``{"margin_p": 0.3}`` for the MPC). An existing dataset
+    of that id is replaced. ``env_extra``: env kwargs over the dataset's (e.g. ``{"task":
     {"max_episode_steps": 100}}``; the top-level ``max_episode_steps`` kwarg is not the same: the
     single env's time-to-go feature keeps counting to ``task.max_episode_steps``)."""
     minari = require_minari()
@@ -202,7 +227,7 @@ def generate(policy: str, scenario: str = "default", episodes: int = 100, seed: 
         os.environ["MINARI_DATASETS_PATH"] = str(Path(root).resolve())
     try:
         return _generate(minari, policy, scenario, episodes, seed, batch, name, env_extra,
-                         progress)
+                         progress, policy_kwargs or {})
     finally:
         if root is not None and before is None:
             os.environ.pop("MINARI_DATASETS_PATH", None)
@@ -210,7 +235,8 @@ def generate(policy: str, scenario: str = "default", episodes: int = 100, seed: 
             os.environ["MINARI_DATASETS_PATH"] = before
 
 
-def _generate(minari, policy, scenario, episodes, seed, batch, name, env_extra, progress):
+def _generate(minari, policy, scenario, episodes, seed, batch, name, env_extra, progress,
+              policy_kwargs):
     from tqdm.auto import tqdm
 
     name = name or dataset_id(scenario, policy)
@@ -227,7 +253,7 @@ def _generate(minari, policy, scenario, episodes, seed, batch, name, env_extra, 
               unit_scale=True) as bar:
         for first in range(0, episodes, batch):
             n = min(batch, episodes - first)
-            pol, venv = make_policy(policy, n, seed + first, kwargs)
+            pol, venv = make_policy(policy, n, seed + first, kwargs, policy_kwargs)
             try:
                 new = record(pol, venv, seed + first, first, bar)
             finally:
@@ -243,7 +269,7 @@ def _generate(minari, policy, scenario, episodes, seed, batch, name, env_extra, 
             algorithm_name=policy if policy in CONTROLLER_NAMES else f"learned:{Path(policy).name}",
             author="the formation-env developers",
             code_permalink="formation-env: agents/datasets.py",
-            description=_describe(policy, scenario, seed, episodes),
+            description=_describe(policy, scenario, seed, episodes, policy_kwargs),
             data_format="arrow", requirements=["formation-env"])
     env.close()
     return dataset
@@ -282,6 +308,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="dataset id (default: formation/<scenario>/<name>-v0)")
     p.add_argument("--max-episode-steps", type=int, default=None,
                    help="episode length (default: the scenario's, 2000)")
+    p.add_argument("--policy-kwargs", nargs="*", default=None, metavar="KEY:VALUE",
+                   help="a controller's keyword arguments, e.g. margin_p:0.3 for the MPC")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -296,8 +324,15 @@ def main(argv=None):
         raise SystemExit(f"error: {err}") from None
     extra = {"task": {"max_episode_steps": args.max_episode_steps}} \
         if args.max_episode_steps else None
+    from agents.hyperparams import parse_key_values
+
+    try:
+        pkw = parse_key_values(args.policy_kwargs, "--policy-kwargs") if args.policy_kwargs \
+            else None
+    except ValueError as err:
+        raise SystemExit(f"error: {' '.join(str(err).split())}") from None
     ds = generate(args.policy, args.scenario, args.episodes, args.seed, args.batch, args.root,
-                  args.id, extra, not args.no_progress)
+                  args.id, extra, not args.no_progress, pkw)
     print(f"wrote {ds.spec.dataset_id}: {ds.total_episodes} episodes, {ds.total_steps} steps, "
           f"in {Path(ds.spec.data_path).parent}")
     return ds

@@ -3,15 +3,18 @@
 Evaluates policy files of ``agents.bc`` (``*.pt``; several training seeds and stages: cloning
 alone, after DAgger) and, with ``--mpc`` / ``--pd``, the MPC and PD+ on the same held-out
 episodes (env seeds ``--seed`` + i, 100000+ as ``benchmarks/learning.py``), in the datasets'
-env (:data:`agents.datasets.DATASET_ENV_KWARGS` over the scenario); prints one row per policy:
-success rate (with its 95 % bootstrap interval), delta-v / fuel floor (mean, median, and the
-mean over the successful episodes; :func:`agents.rollout.floor_ratios`, floors cached under
-``~/.cache/formation_env/floors``), final position error, settling time, and the policy's
-compute time per env step: inside the batched evaluation (time in ``predict`` over the env
-steps it answered) and, for the learned policies, for one observation at a time (the onboard
-case). With ``--mpc`` each learned policy's time per step is also given as a ratio to the
-MPC's, measured in the same run. The command line is printed with the results; ``--csv``
-writes the rows::
+env (:data:`agents.datasets.DATASET_ENV_KWARGS` over the scenario). One row per policy:
+
+* success rate, with its 95 % bootstrap interval over the episodes;
+* delta-v / fuel floor: mean, median, and the mean over the successful episodes
+  (:func:`agents.rollout.floor_ratios`, floors cached under ``~/.cache/formation_env/floors``);
+* median final position error and settling time;
+* compute time per env step on one thread: inside the batched evaluation (time in
+  ``predict`` over the env steps it answered) and, for a learned policy, one observation at a
+  time (the onboard case); with ``--mpc`` also the MPC's batched time over each policy's,
+  measured in the same run.
+
+The command line and the machine are printed with the table; ``--csv`` writes the rows::
 
     python benchmarks/near_floor.py --scenario default --mpc --pd \\
         logs/bc/default_s0.pt logs/bc/default_s1.pt logs/bc/default_s2.pt
@@ -24,16 +27,22 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import os
 import shlex
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
+# one core for every policy (numpy's BLAS would otherwise spread a batch over the cores, and
+# spin on a busy machine): the times per step compare like with like
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.machine import describe
+from benchmarks.machine import describe  # noqa: E402
 
 
 class Timed:
@@ -129,16 +138,23 @@ def main(argv=None):
     p.add_argument("--seed", type=int, default=100000, help="first held-out env seed")
     p.add_argument("--mpc", action="store_true", help="also the MPC (the expert, and the timing "
                                                       "reference)")
+    p.add_argument("--expert", action="store_true",
+                   help="also the MPC as the recipe's expert (configs/bc.yml expert_kwargs: "
+                        "the tightened ball, the longer hold)")
     p.add_argument("--pd", action="store_true", help="also PD+")
     p.add_argument("--floor-cache", type=Path, default=None)
     p.add_argument("--csv", type=Path, default=None, help="write the rows to this CSV file")
     args = p.parse_args(argv)
-    from agents import CONTROLLERS, bc
+    from agents import CONTROLLERS, bc, datasets
 
     print(f"machine: {describe()}")
     print("command: python benchmarks/near_floor.py " + shlex.join(argv if argv is not None
                                                                      else sys.argv[1:]))
     todo = [("mpc", CONTROLLERS["mpc"])] if args.mpc else []
+    if args.expert:
+        kw = bc.recipe(args.scenario).get("expert_kwargs") or {}
+        todo.append(("mpc expert " + " ".join(f"{k}={v:g}" for k, v in kw.items()),
+                     lambda venv: datasets.controller("mpc", venv, kw)))
     todo += [("pd", CONTROLLERS["pd"])] if args.pd else []
     for path in args.policies:
         todo.append((path.stem, lambda venv, path=path: bc.load(path)))

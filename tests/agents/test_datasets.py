@@ -78,3 +78,20 @@ def test_ids_and_kwargs():
     assert kw["observation"] == {"guidance_features": True, "time_to_go": True, "clip": 5.0}
     with pytest.raises(ValueError, match="neither a controller"):
         datasets.make_policy("no-such-policy", 1, 0, kw)
+
+
+def test_controller_builds_the_mpc_with_a_longer_hold():
+    pytest.importorskip("cvxpy")
+    pytest.importorskip("clarabel")
+    from agents.envs import make_venv
+
+    kw = datasets.env_kwargs_for("default", {"task": {"max_episode_steps": 400}})
+    venv = make_venv(datasets.ENV_ID, 1, "auto", 0, kw)
+    try:
+        mpc = datasets.controller("mpc", venv, {"margin_p": 0.5, "hold_time": 360.0})
+        assert mpc.margin_p == 0.5 and mpc.transfer_tpl.hold_steps == 360
+        assert datasets.controller("mpc", venv).transfer_tpl.hold_steps == 300
+        with pytest.raises(ValueError, match="hold_time is an MPC setting"):
+            datasets.controller("pd", venv, {"hold_time": 360.0})
+    finally:
+        venv.close()
