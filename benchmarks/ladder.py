@@ -59,7 +59,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from learning import _plain, train_one  # benchmarks/learning.py, beside this script
+from learning import EVAL_SEED, _plain, check_seeds, train_one  # benchmarks/learning.py
 from machine import describe
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -70,7 +70,6 @@ from agents.envs import DEFAULT_ENV, make_venv  # noqa: E402
 from agents.evaluate import evaluate, load_policy, read_run  # noqa: E402
 from formation_env.config import merge_overrides  # noqa: E402
 
-EVAL_SEED = 100_000
 _OFF = {"j2": False, "drag": False, "gravity_gradient": False}
 
 #: (name, what the rung adds, env keyword arguments): each rung one step up from the one before.
@@ -277,6 +276,10 @@ def main(argv=None):
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
+    try:
+        check_seeds(args.seeds, args.episodes)
+    except ValueError as err:
+        p.error(str(err))
     if "--env-kwargs" in args.train_args:
         p.error("--train-args must not hold --env-kwargs: the training rung sets them")
     env_id = DEFAULT_ENV

@@ -66,6 +66,10 @@ from agents.envs import DEFAULT_ENV, make_venv  # noqa: E402
 from agents.evaluate import evaluate, floor_ratios, load_policy, read_run  # noqa: E402
 
 EVAL_SEED = 100_000
+#: A run of seed S (one session, fewer than 10,000 envs) draws its training envs from
+#: ``S + i``, its evaluations from ``S + 10000 + i`` and its final summary from ``S + 20000 + i``
+#: (agents/session.py, agents/summary.py): all inside ``[S, S + RUN_SPAN)``.
+RUN_SPAN = 30_000
 SOLVED = 0.95
 FIELDS = ("policy", "seed", "model", "success_rate", "success_rate_low", "success_rate_high",
           "final_position_error_median",
@@ -73,6 +77,20 @@ FIELDS = ("policy", "seed", "model", "success_rate", "success_rate_low", "succes
           "settling_time", "timesteps", "wall_s", "stopped_by")
 #: --floor-cache: where the fuel floors are cached (None: agents.optimal's default folder)
 FLOOR_CACHE = None
+
+
+def check_seeds(seeds, episodes: int) -> None:
+    """``ValueError`` for a training seed whose env seeds ``[S, S + RUN_SPAN)`` could meet the
+    held-out episodes' ``[EVAL_SEED, EVAL_SEED + episodes)``: the held-out set stays disjoint
+    from everything training and its evaluations see."""
+    lo, hi = EVAL_SEED, EVAL_SEED + episodes
+    for s in seeds:
+        if s < 0:
+            raise ValueError(f"--seeds: a seed must be >= 0, got {s}")
+        if s < hi and lo < s + RUN_SPAN:
+            raise ValueError(f"--seeds: seed {s} trains and evaluates on env seeds [{s}, "
+                             f"{s + RUN_SPAN}), which meet the held-out episodes' [{lo}, {hi}):"
+                             f" pick seeds below {lo - RUN_SPAN + 1} or from {hi} on")
 
 
 def train_one(algo, seed, log_folder, env_id, extra, reuse=False):
@@ -317,6 +335,10 @@ def main(argv=None):
     p.add_argument("--train-args", nargs=argparse.REMAINDER, default=[],
                    help="passed on to train.py (e.g. -n 30000); none: the README command")
     args = p.parse_args(argv)
+    try:
+        check_seeds(args.seeds, args.episodes)
+    except ValueError as err:
+        p.error(str(err))
     env_kwargs = {}
     if args.scenario is not None:
         env_kwargs = {"scenario": args.scenario}

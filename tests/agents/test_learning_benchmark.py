@@ -128,3 +128,17 @@ def test_the_tables_come_back_from_the_csv(learning, tmp_path):
     (tmp_path / "other.csv").write_text("a,b\n1,2\n")
     with pytest.raises(SystemExit, match=r"not a benchmarks/learning\.py results\.csv"):
         learning.main(["--from-csv", str(tmp_path / "other.csv"), "-f", str(tmp_path)])
+
+
+@pytest.mark.parametrize("seed", [70_001, 99_999, 100_050])
+def test_training_seeds_that_could_meet_the_held_out_episodes_are_refused(learning, seed,
+                                                                          capsys):
+    with pytest.raises(SystemExit):
+        learning.main(["--seeds", "0", str(seed), "--episodes", "100"])
+    assert f"seed {seed} trains" in capsys.readouterr().err
+
+
+def test_seeds_clear_of_the_held_out_episodes_pass(learning):
+    learning.check_seeds([0, 4, 70_000, 100_100], 100)
+    with pytest.raises(ValueError, match=">= 0"):
+        learning.check_seeds([-1], 100)
