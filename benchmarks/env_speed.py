@@ -296,7 +296,8 @@ def numba_rates(n: int, steps: int, repeats: int) -> tuple[float, float]:
 
 def torch_rate(n: int, steps: int, repeats: int, device: str, dtype) -> float:
     """env-steps/s of the torch core's batch step at batch n (start pool of 1 episode: the
-    envs restart from their start states, a gather on the device)."""
+    envs restart from their start states, a gather on the device); the best of ``repeats``
+    runs of ``steps`` steps, or one step where a step takes over 5 s."""
     import torch
 
     from formation_env.torch_core.batch import TorchBatch
@@ -306,8 +307,10 @@ def torch_rate(n: int, steps: int, repeats: int, device: str, dtype) -> float:
         b.reset(seed=0)
         g = torch.Generator(device=device).manual_seed(0)
         a = torch.rand((n, 6), generator=g, device=device, dtype=dtype) * 2.0 - 1.0
-        b.step(a)
         sync = torch.cuda.synchronize if b.device.type == "cuda" else None
+        first = _timed(lambda: b.step(a), 1, sync)
+        if first > 5.0:  # a slow size (10^6 envs on a CPU): one more step, timed once
+            steps, repeats = 1, 1
         best = min(_timed(lambda: b.step(a), steps, sync) for _ in range(repeats))
     return n / best
 
