@@ -143,7 +143,9 @@ def make(config=None, device="cpu", dtype=torch.float64, **overrides) -> TorchPa
         else make_config(config or "default", **overrides)
     check_supported(cfg)
     dtype = _dtype(dtype)
-    device = torch.device(device)
+    # the device as its tensors report it ("cuda" -> "cuda:0"), so that a tensor's device
+    # compares equal to it
+    device = torch.empty(0, device=device).device
     base = core.make_params(cfg)
     m = [float(v) for v in base.model]
     mu, re = m[L.MU], m[L.RE]
