@@ -11,8 +11,9 @@ env (:data:`agents.datasets.DATASET_ENV_KWARGS` over the scenario). One row per 
 * median final position error and settling time;
 * compute time per env step on one thread: inside the batched evaluation (time in
   ``predict`` over the env steps it answered) and, for a learned policy, one observation at a
-  time (the onboard case); with ``--mpc`` also the MPC's batched time over each policy's,
-  measured in the same run.
+  time (the onboard case); with ``--mpc`` also the MPC's batched time over each policy's
+  (batched and single), measured in the same run. ``--mpc-episodes M`` runs the MPC rows on
+  the first M episodes only (the MPC costs seconds per episode).
 
 The command line and the machine are printed with the table; ``--csv`` writes the rows::
 
@@ -118,8 +119,10 @@ def table(rows: list[dict], mpc_us: float | None) -> str:
     for r in rows:
         ci = (f" [{_fmt(r['success_low'], '{:.0%}')}, {_fmt(r['success_high'], '{:.0%}')}]"
               if r.get("success_low") is not None else "")
-        ratio = (_fmt(mpc_us / r["us_per_step_batched"], "{:.0f}")
-                 if mpc_us and r["policy"] != "mpc" else "")
+        ratio = ""
+        if mpc_us and not r["policy"].startswith("mpc") and r.get("us_per_step_single"):
+            ratio = (f"{mpc_us / r['us_per_step_batched']:.0f} batched, "
+                     f"{mpc_us / r['us_per_step_single']:.0f} single")
         lines.append(
             f"| {r['policy']} | {r['episodes']} | {_fmt(r['success'], '{:.0%}')}{ci} | "
             f"{_fmt(r['dv_floor_mean'])} | {_fmt(r['dv_floor_median'])} | "
@@ -142,6 +145,9 @@ def main(argv=None):
                    help="also the MPC as the recipe's expert (configs/bc.yml expert_kwargs: "
                         "the tightened ball, the longer hold)")
     p.add_argument("--pd", action="store_true", help="also PD+")
+    p.add_argument("--mpc-episodes", type=int, default=None,
+                   help="the MPC rows on the first M of the episodes only (default: all; the "
+                        "MPC costs seconds per episode)")
     p.add_argument("--floor-cache", type=Path, default=None)
     p.add_argument("--csv", type=Path, default=None, help="write the rows to this CSV file")
     args = p.parse_args(argv)
@@ -161,11 +167,16 @@ def main(argv=None):
     rows = []
     for name, make in todo:
         t0 = time.perf_counter()
-        rows.append(evaluate_one(name, make, args.scenario, args.episodes, args.seed,
-                                 args.floor_cache))
+        n = args.mpc_episodes if name.startswith("mpc") and args.mpc_episodes else args.episodes
+        rows.append(evaluate_one(name, make, args.scenario, n, args.seed, args.floor_cache))
         print(f"  {name}: {time.perf_counter() - t0:.0f} s", flush=True)
     mpc_us = next((r["us_per_step_batched"] for r in rows if r["policy"] == "mpc"), None)
-    print(f"\n{args.scenario}, env seeds {args.seed}-{args.seed + args.episodes - 1}\n")
+    for r in rows:
+        if mpc_us and r.get("us_per_step_single"):
+            r["mpc_over_policy_batched"] = mpc_us / r["us_per_step_batched"]
+            r["mpc_over_policy_single"] = mpc_us / r["us_per_step_single"]
+    print(f"\n{args.scenario}, env seeds {args.seed} to {args.seed + args.episodes - 1} (a row "
+          "of n episodes: the first n)\n")
     print(table(rows, mpc_us))
     if args.csv:
         args.csv.parent.mkdir(parents=True, exist_ok=True)
