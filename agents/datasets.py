@@ -19,8 +19,9 @@ actions (T), rewards, terminations, truncations, the env seed, and the infos (T 
 ``position_error`` [m], ``attitude_error`` [deg], ``delta_v`` [m/s, so far] and
 ``is_success``. The env is Formation6DOF-v0 with the scenario and :data:`DATASET_ENV_KWARGS`
 (the cubic action map of the SAC recipe, the guidance-error features and the time to go; none
-of them changes the dynamics, the success test or the fuel floor). A run folder's episodes
-are stored with the raw (not VecNormalize'd) observations of that run's env.
+of them changes the dynamics, the success test or the fuel floor). A learned policy's
+episodes are recorded in the env it was trained in (its env kwargs, the scenario replaced:
+its observation layout), a run folder's with the raw (not VecNormalize'd) observations.
 
 Datasets are written under ``--root`` (default: Minari's, ``$MINARI_DATASETS_PATH`` or
 ``~/.minari/datasets``) in Minari's Arrow format (pyarrow). Needs the ``data`` extra
@@ -112,6 +113,27 @@ def make_policy(policy: str, n_envs: int, seed: int, env_kwargs: dict,
         return model, venv
     raise ValueError(f"--policy {policy!r} is neither a controller ({', '.join(CONTROLLER_NAMES)})"
                      ", a BC policy file (*.pt) nor a run folder (args.yml)")
+
+
+def policy_env_kwargs(policy: str, scenario: str, extra: dict | None = None) -> dict:
+    """The env a policy's dataset is recorded in: :func:`env_kwargs_for` for a controller;
+    for a BC file or a run folder the env kwargs it was trained with (its observation layout),
+    the scenario set to ``scenario`` and ``extra`` merged over them."""
+    from formation_env.config import merge_overrides
+
+    path = Path(policy)
+    own = None
+    if policy not in CONTROLLER_NAMES and path.suffix == ".pt":
+        from agents import bc
+
+        own = bc.load(path).env_kwargs
+    elif policy not in CONTROLLER_NAMES and (path / "args.yml").is_file():
+        from agents.run_folder import read_run
+
+        own = read_run(path)[0].get("env_kwargs") or {}
+    if own is None:
+        return env_kwargs_for(scenario, extra)
+    return merge_overrides(merge_overrides(dict(own), {"scenario": scenario}), extra or {})
 
 
 def controller(name: str, venv, kwargs: dict | None = None):
@@ -240,7 +262,7 @@ def _generate(minari, policy, scenario, episodes, seed, batch, name, env_extra, 
     from tqdm.auto import tqdm
 
     name = name or dataset_id(scenario, policy)
-    kwargs = env_kwargs_for(scenario, env_extra)
+    kwargs = policy_env_kwargs(policy, scenario, env_extra)
     import gymnasium as gym
 
     import formation_env  # noqa: F401  (registers the env ids)
