@@ -71,7 +71,8 @@ def test_label_episodes_labels_the_policys_states_with_the_expert():
 
 
 def test_the_recipe_clones_and_runs_dagger_on_a_small_pd_dataset(tmp_path):
-    cfg = {"expert": "pd", "episode_steps": STEPS, "dataset_episodes": 3, "epochs": 2,
+    cfg = {"expert": "pd", "expert_kwargs": {}, "dataset_name": None,
+           "episode_steps": STEPS, "dataset_episodes": 3, "epochs": 2,
            "dagger_iterations": 1, "dagger_episodes": 2, "dagger_epochs": 2,
            "net_arch": [16]}
     stages = []
@@ -79,7 +80,10 @@ def test_the_recipe_clones_and_runs_dagger_on_a_small_pd_dataset(tmp_path):
                         on_stage=lambda p, s: stages.append(s))
     assert stages == ["clone", "dagger1"]
     hist = rec["history"]
-    assert [h["samples"] for h in hist] == [3 * STEPS, 5 * STEPS]
+    assert hist[0]["samples"] == 3 * STEPS  # the expert's three whole episodes
+    # the policy's two flights, labelled step by step (an episode may end early)
+    assert 3 * STEPS + 2 <= hist[1]["samples"] <= 5 * STEPS
     assert pol.env_kwargs["task"] == {"max_episode_steps": STEPS}
+    assert (tmp_path / "formation" / "default" / f"pd_{STEPS}steps-v0").is_dir()
     path = bc.save(pol, tmp_path / "pd.pt")
     assert bc.load(path).meta["history"][1]["stage"] == "dagger 1"
