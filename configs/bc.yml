@@ -8,8 +8,8 @@ default:
   # The expert flies the MPC's plans with slack for its imitator: its success ball tightened to
   # half the tolerances (0.5 m, 0.5 cm/s; the MPC's default 0.7 ends about 0.7 m off, as the
   # floor does) and held over the last 360 s (hold_time; the task's window is 300 s, which the
-  # MPC's default reaches at about 1690 s, just in time). It costs fuel: 1.10x the floor against
-  # 1.02x (4 held-out episodes). With the default expert BC + 3 DAgger iterations (seed 0)
+  # MPC's default reaches at about 1690 s, just in time). It costs fuel: 1.09x the floor against
+  # 1.02x (20 held-out episodes). With the default expert BC + 3 DAgger iterations (seed 0)
   # ended at a median 1.02 m, 5 % success on 20 held-out episodes; with margin_p 0.3 alone the
   # policies' failures arrived after 1700 s (docs/results/near-floor.md).
   expert_kwargs: {margin_p: 0.5, margin_v: 0.5, hold_time: 360.0}
