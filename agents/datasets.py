@@ -93,9 +93,9 @@ def make_policy(policy: str, n_envs: int, seed: int, env_kwargs: dict,
         return controller(policy, venv, policy_kwargs), venv
     path = Path(policy)
     if path.suffix == ".pt":
-        from agents import bc
+        from agents import bc_policy
 
-        pol = bc.load(path)
+        pol = bc_policy.load(path)
         return pol, make_venv(ENV_ID, n_envs, "auto", seed, env_kwargs)
     if (path / "args.yml").is_file():
         from agents.run_folder import load_policy, read_run
@@ -124,9 +124,9 @@ def policy_env_kwargs(policy: str, scenario: str, extra: dict | None = None) -> 
     path = Path(policy)
     own = None
     if policy not in CONTROLLER_NAMES and path.suffix == ".pt":
-        from agents import bc
+        from agents import bc_policy
 
-        own = bc.load(path).env_kwargs
+        own = bc_policy.load(path).env_kwargs
     elif policy not in CONTROLLER_NAMES and (path / "args.yml").is_file():
         from agents.run_folder import read_run
 

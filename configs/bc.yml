@@ -26,6 +26,7 @@ default:
   label_replan_every: 10    # the labelling MPC replans every 10 steps from the policy's state
   dagger_seed: 50000
 # Measured (benchmarks/near_floor.py, training seed 0, held-out env seeds 100000-100099):
-# default 72 % success at 1.20x the floor after 4 DAgger iterations (cloning alone: 0 %).
+# default 72 % success at 1.20x the floor after 4 DAgger iterations (cloning alone: 0 %);
+# hard 83 % at 1.14x (cloning alone: 0 %).
 hard: {}                    # the same recipe (see docs/results/near-floor.md)
 realistic: {}               # not run
