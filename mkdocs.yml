@@ -49,6 +49,7 @@ nav:
   - Training:
       - Training and evaluation: training.md
       - Fuel floor and MPC: fuel.md
+      - Offline-RL datasets (Minari): datasets.md
   - Results:
       - Overview: results/index.md
       - Default task: results/default.md
@@ -57,6 +58,8 @@ nav:
       - Hard scenario: results/hard.md
       - Goal-conditioned: results/goal-conditioned.md
       - Docking: results/docking.md
+      - Model-mismatch ladder: results/ladder.md
+      - Near the fuel floor (BC + DAgger): results/near-floor.md
       - "Benchmark tables":
           - "Learning (default task)": results/learning.md
           - "Hard scenario, SAC": results/hard_sac.md
