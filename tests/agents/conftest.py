@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -15,6 +16,20 @@ ROOT = Path(__file__).resolve().parents[2]
 ENV = "Formation6DOF-v0"
 #: Short episodes keep evaluations cheap (the env's time limit is an env kwarg).
 SHORT = ["--env-kwargs", "max_episode_steps:100"]
+
+
+def load_benchmark(name: str):
+    """``benchmarks/<name>.py`` as a module (the scripts import their neighbours, e.g.
+    machine.py, from their own folder)."""
+    folder = str(ROOT / "benchmarks")
+    sys.path.insert(0, folder)
+    try:
+        spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    finally:
+        sys.path.remove(folder)
+    return module
 
 
 def train_cmd(algo, log_folder, n=300, *extra, params=()):

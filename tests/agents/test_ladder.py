@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
 import itertools
-import sys
 
 import gymnasium as gym
 import numpy as np
@@ -13,20 +11,12 @@ import pytest
 from agents.hyperparams import parse_key_values
 from formation_env.config import make_config
 
-from .conftest import ROOT
+from .conftest import load_benchmark
 
 
 @pytest.fixture(scope="module")
 def ladder():
-    sys.path.insert(0, str(ROOT / "benchmarks"))  # the script imports learning.py beside it
-    try:
-        spec = importlib.util.spec_from_file_location("ladder", ROOT / "benchmarks" /
-                                                      "ladder.py")
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-    finally:
-        sys.path.remove(str(ROOT / "benchmarks"))
-    return module
+    return load_benchmark("ladder")
 
 
 def _flat(d, prefix=""):

@@ -2,25 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-
 import pytest
 
-from .conftest import ROOT
+from .conftest import load_benchmark
 
 
 @pytest.fixture(scope="module")
 def learning():
-    sys.path.insert(0, str(ROOT / "benchmarks"))  # the script imports machine.py beside it
-    try:
-        spec = importlib.util.spec_from_file_location("learning", ROOT / "benchmarks" /
-                                                      "learning.py")
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-    finally:
-        sys.path.remove(str(ROOT / "benchmarks"))
-    return module
+    return load_benchmark("learning")
 
 
 def test_with_scenario_joins_the_env_kwargs(learning):
